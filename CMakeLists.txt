@@ -1,0 +1,48 @@
+cmake_minimum_required(VERSION 3.18)
+project(mdi_comp_core LANGUAGES C)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+find_package(OpenMP COMPONENTS C)
+
+# The pure native core: no Python, no USD, no EXR.
+add_library(mdi_core STATIC
+  nodes/src/util.c
+  nodes/src/raster.c
+  nodes/src/camera.c
+  nodes/src/footprint.c
+  nodes/src/weights.c
+  nodes/src/cull.c
+  nodes/src/shadow.c)
+target_include_directories(mdi_core PUBLIC nodes/include)
+set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
+  # -fno-fast-math keeps results identical across machines and thread counts.
+  target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math)
+endif()
+if(OpenMP_C_FOUND)
+  target_link_libraries(mdi_core PUBLIC OpenMP::OpenMP_C)
+endif()
+find_library(MATH_LIBRARY m)
+if(MATH_LIBRARY)
+  target_link_libraries(mdi_core PUBLIC ${MATH_LIBRARY})
+endif()
+
+# The one binding file.
+python_add_library(_core MODULE nodes/python/_core.c WITH_SOABI)
+target_link_libraries(_core PRIVATE mdi_core)
+install(TARGETS _core DESTINATION mdi_comp)
+
+# C unit tests of the core (ctest), built on request: cmake -DMDI_BUILD_TESTS=ON
+option(MDI_BUILD_TESTS "Build the C unit tests" OFF)
+if(MDI_BUILD_TESTS)
+  enable_testing()
+  add_executable(test_core nodes/tests/test_core.c)
+  target_link_libraries(test_core PRIVATE mdi_core)
+  add_test(NAME test_core COMMAND test_core)
+endif()

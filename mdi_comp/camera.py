@@ -1,0 +1,138 @@
+"""Camera projection: screen window, pixel rays and the OpenEXR camera matrices.
+
+One place decides how a pixel maps to a ray, so the C camera pass, the ground truth and the EXR
+headers agree: pixel centres at +0.5, row 0 at the top, the aperture conformed to the image aspect
+by expanding it (UsdRender's default ``expandAperture``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import Camera
+
+# OpenEXR NDC: (0, 0) top-left, (1, 1) bottom-right, applied after the GL projection.
+_GL_TO_EXR_NDC = np.array(
+    [[0.5, 0, 0, 0], [0, -0.5, 0, 0], [0, 0, 1, 0], [0.5, 0.5, 0, 1]], dtype=np.float64
+)
+# OpenEXR camera space looks down +Z (left-handed); USD cameras look down -Z.
+_FLIP_Z = np.diag([1.0, 1.0, -1.0, 1.0])
+
+CONFORM_POLICIES = ("expandAperture", "cropAperture", "adjustApertureWidth",
+                    "adjustApertureHeight", "adjustPixelAspectRatio")
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera bound to an image size.
+
+    ``window`` is (left, right, bottom, top) of the image on the plane at unit distance in front of
+    a perspective camera, or in scene units for an orthographic one, in camera space.
+    """
+
+    camera_to_world: np.ndarray
+    world_to_camera: np.ndarray
+    orthographic: bool
+    window: tuple[float, float, float, float]
+    width: int
+    height: int
+    near: float
+    far: float
+
+    def pixel_rays(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World-space ray origins and unit directions through continuous pixel positions.
+
+        Parameters
+        ----------
+        px, py : numpy.ndarray
+            Pixel coordinates; the centre of pixel (i, j) is (i + 0.5, j + 0.5), row 0 at the top.
+        """
+        left, right, bottom, top = self.window
+        sx = left + (np.asarray(px, np.float64) / self.width) * (right - left)
+        sy = top - (np.asarray(py, np.float64) / self.height) * (top - bottom)
+        n = sx.size
+        if self.orthographic:
+            o = np.stack([sx.ravel(), sy.ravel(), np.zeros(n), np.ones(n)], axis=1)
+            d = np.tile([0.0, 0.0, -1.0, 0.0], (n, 1))
+        else:
+            o = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+            d = np.stack([sx.ravel(), sy.ravel(), -np.ones(n), np.zeros(n)], axis=1)
+        o_w = (o @ self.camera_to_world)[:, :3]
+        d_w = (d @ self.camera_to_world)[:, :3]
+        d_w /= np.linalg.norm(d_w, axis=1, keepdims=True)
+        return o_w, d_w
+
+    def gl_projection(self) -> np.ndarray:
+        """The OpenGL projection as a row-vector matrix (clip = p_cam @ P)."""
+        left, right, bottom, top = self.window
+        n, f = self.near, self.far
+        p = np.zeros((4, 4))
+        if self.orthographic:
+            p[0, 0] = 2.0 / (right - left)
+            p[1, 1] = 2.0 / (top - bottom)
+            p[2, 2] = -2.0 / (f - n)
+            p[3, 0] = -(right + left) / (right - left)
+            p[3, 1] = -(top + bottom) / (top - bottom)
+            p[3, 2] = -(f + n) / (f - n)
+            p[3, 3] = 1.0
+        else:
+            p[0, 0] = 2.0 / (right - left)
+            p[1, 1] = 2.0 / (top - bottom)
+            p[2, 0] = (right + left) / (right - left)
+            p[2, 1] = (top + bottom) / (top - bottom)
+            p[2, 2] = -(f + n) / (f - n)
+            p[2, 3] = -1.0
+            p[3, 2] = -2.0 * f * n / (f - n)
+        return p
+
+    def exr_world_to_camera(self) -> np.ndarray:
+        """OpenEXR ``worldToCamera`` (row-vector, +Z forward)."""
+        return self.world_to_camera @ _FLIP_Z
+
+    def exr_world_to_ndc(self) -> np.ndarray:
+        """OpenEXR ``worldToNDC``: (0, 0) top-left, (1, 1) bottom-right after the divide."""
+        return self.world_to_camera @ self.gl_projection() @ _GL_TO_EXR_NDC
+
+
+def conform_window(window, image_aspect: float, policy: str = "expandAperture"):
+    """Fit a (left, right, bottom, top) window to ``image_aspect`` = width / height (square pixels).
+
+    Implements UsdRender's ``aspectRatioConformPolicy`` by hand (CameraUtil is not in usd-core).
+    """
+    left, right, bottom, top = window
+    w, h = right - left, top - bottom
+    cx, cy = 0.5 * (left + right), 0.5 * (bottom + top)
+    aspect = w / h
+    if policy == "expandAperture":
+        policy = "adjustApertureWidth" if image_aspect > aspect else "adjustApertureHeight"
+    elif policy == "cropAperture":
+        policy = "adjustApertureWidth" if image_aspect < aspect else "adjustApertureHeight"
+    if policy == "adjustApertureWidth":
+        w = h * image_aspect
+    elif policy == "adjustApertureHeight":
+        h = w / image_aspect
+    # adjustPixelAspectRatio keeps the aperture: pixels stretch instead.
+    return (cx - 0.5 * w, cx + 0.5 * w, cy - 0.5 * h, cy + 0.5 * h)
+
+
+def make_view(camera: Camera, width: int, height: int, policy: str = "expandAperture",
+              pixel_aspect: float = 1.0) -> View:
+    """Bind ``camera`` to a ``width`` x ``height`` image."""
+    if camera.projection == "orthographic":
+        scale = 0.1  # orthographic apertures are in tenths of a scene unit
+        ortho = True
+    else:
+        scale = 1.0 / camera.focal_length
+        ortho = False
+    hw = 0.5 * camera.horizontal_aperture * scale
+    hh = 0.5 * camera.vertical_aperture * scale
+    ox = camera.horizontal_aperture_offset * scale
+    oy = camera.vertical_aperture_offset * scale
+    window = (ox - hw, ox + hw, oy - hh, oy + hh)
+    window = conform_window(window, width * pixel_aspect / height, policy)
+    c2w = np.asarray(camera.camera_to_world, dtype=np.float64)
+    near, far = camera.clipping_range
+    return View(c2w, np.linalg.inv(c2w), ortho, tuple(float(v) for v in window),
+                int(width), int(height), float(near), float(far))

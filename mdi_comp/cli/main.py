@@ -1,0 +1,59 @@
+"""``mdi-comp``: the command group. ``mdi-comp STAGE`` is short for ``mdi-comp render STAGE``."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from ..errors import MdiCompError
+from . import render_cmd
+
+
+class _DefaultGroup(click.Group):
+    """A group whose unknown first word is the ``render`` command's STAGE."""
+
+    def parse_args(self, ctx, args):
+        if args and args[0] not in self.commands and args[0] not in ("--help", "-h",
+                                                                      "--version"):
+            args = ["render", *args]
+        elif not args:
+            args = ["--help"]
+        return super().parse_args(ctx, args)
+
+
+@click.group(cls=_DefaultGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="mdi-comp")
+def cli():
+    """Soft-shadow AOVs from USD stages by filtering multi-layer depth images
+    (Keating & Max 1999).
+
+    \b
+      mdi-comp STAGE [options]          render the stage's shadow AOVs
+      mdi-comp --example poles_and_bush the bundled example
+    """
+
+
+cli.add_command(render_cmd.render)
+
+
+def main(argv=None) -> int:
+    """Console entry point: one error line and a non-zero status for bad input."""
+    try:
+        cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.ClickException as exc:
+        exc.show()
+        return 2
+    except click.exceptions.Abort:
+        click.echo("mdi-comp: aborted", err=True)
+        return 1
+    except MdiCompError as exc:
+        click.echo(f"mdi-comp: error: {exc}", err=True)
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""Options shared by the commands, and their parsing."""
+
+from __future__ import annotations
+
+import re
+
+import click
+
+from ..errors import UsageError
+
+
+def parse_resolution(value: str | None) -> tuple[int, int] | None:
+    """``WxH`` -> (W, H)."""
+    if value is None:
+        return None
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
+    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+        raise UsageError(f"--resolution {value}: expected WxH, e.g. 1920x1080")
+    return int(m.group(1)), int(m.group(2))
+
+
+def node_options(f):
+    """The node's knobs: shared by ``mdi-comp STAGE`` and ``mdi-comp shadow``."""
+    for opt in reversed([
+        click.option("--samples", type=int, default=None,
+                     help="Rays per receiver, a square number [schema, else 36]."),
+        click.option("--seed", type=int, default=0, show_default=True,
+                     help="Seed of the jitter and bias; same seed, same pixels."),
+        click.option("--threads", type=click.IntRange(min=1), default=None,
+                     help="Threads [all cores]; the output does not depend on it."),
+        click.option("--stats", "stats_path", type=click.Path(dir_okay=False), default=None,
+                     help="Write timings and per-light MDI figures as JSON."),
+    ]):
+        f = opt(f)
+    return f

@@ -1,0 +1,77 @@
+"""EXR output: the flat shadow AOV with OpenEXR's standard camera attributes, written atomically.
+
+The only module that imports OpenEXR (and, for deep files, OpenImageIO). Every file is written
+under a temporary name in its own folder (same extension, so any tool picks the right writer) and
+renamed into place when complete: a killed run leaves no half-written EXR.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+
+import numpy as np
+
+from .errors import MdiCompError
+
+
+@contextlib.contextmanager
+def atomic_path(path: str) -> Iterator[str]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise MdiCompError(f"cannot create output folder {folder}: {exc.strerror}") from exc
+    base, ext = os.path.splitext(os.path.basename(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _m44f(m: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
+
+
+def write_flat_aov(path: str, channels: dict[str, np.ndarray], world_to_camera: np.ndarray,
+                   world_to_ndc: np.ndarray, attributes: dict | None = None) -> None:
+    """Write a scanline float EXR of ``channels`` ((H, W) arrays).
+
+    ``worldToCamera`` and ``worldToNDC`` follow OpenEXR's standard attributes (M44f, row-vector).
+    """
+    import OpenEXR
+
+    header = {
+        "compression": OpenEXR.ZIP_COMPRESSION,
+        "type": OpenEXR.scanlineimage,
+        "worldToCamera": _m44f(world_to_camera),
+        "worldToNDC": _m44f(world_to_ndc),
+    }
+    header.update(attributes or {})
+    data = {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in channels.items()}
+    with atomic_path(path) as tmp:
+        try:
+            OpenEXR.File(header, data).write(tmp)
+        except Exception as exc:  # the bindings raise bare RuntimeErrors
+            raise MdiCompError(f"cannot write {path}: {exc}") from exc
+
+
+def read_flat(path: str) -> tuple[dict[str, np.ndarray], dict]:
+    """Channels and header of a flat EXR."""
+    import OpenEXR
+
+    if not os.path.exists(path):
+        raise MdiCompError(f"{path}: no such file")
+    try:
+        with OpenEXR.File(path, separate_channels=True) as f:
+            return {k: np.array(v.pixels) for k, v in f.channels().items()}, dict(f.header())
+    except Exception as exc:
+        raise MdiCompError(f"{path}: cannot read EXR: {exc}") from exc

@@ -1,0 +1,114 @@
+"""Light models: the MDI projection of each UsdLux light, its shape and its filter.
+
+- DistantLight: a parallel MDI along the light's -Z; a cone of half-angle ``angle / 2``; disk filter.
+- RectLight: a perspective MDI from its centre looking down its -Z (its emitting side); a
+  ``width`` x ``height`` rectangle in its local XY; box filter.
+- DiskLight: as RectLight, a disk of ``radius``; disk filter.
+- SphereLight: a perspective MDI from its centre looking at the scene; a sphere of ``radius``
+  that shows every receiver the same disk; disk filter. ``treatAsPoint`` makes it a point.
+
+A finite light's MDI sees the half-space in front of it up to ``MAX_HALF_FOV_DEG`` off its axis;
+what lies outside that cone gets no shadow from this light (the paper's single-MDI limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import MdiCompError
+from .scene import Light
+
+MAX_HALF_FOV_DEG = 80.0
+DEFAULT_FILTERS = {"distant": "disk", "rect": "box", "disk": "disk", "sphere": "disk"}
+
+
+@dataclass(frozen=True)
+class LightModel:
+    """A light reduced to what the MDI and the node need.
+
+    Attributes
+    ----------
+    light : Light
+    perspective : bool
+        True for finite lights (perspective MDI, Euclidean depths).
+    spherical : bool
+        A SphereLight: its apparent disk faces every receiver.
+    planar : bool
+        A RectLight or DiskLight: it emits only toward its local -Z.
+    frame : numpy.ndarray
+        (3, 3) rows = unit light-space x, y, z axes in world space (the MDI looks down -z).
+    origin : numpy.ndarray
+        (3,) the light centre in world space (the MDI's eye for finite lights).
+    half_x, half_y : float
+        Half size of the light in world units along x and y (finite lights).
+    tan_half_angle : float
+        Tangent of the cone half-angle (distant lights).
+    """
+
+    light: Light
+    perspective: bool
+    spherical: bool
+    planar: bool
+    frame: np.ndarray
+    origin: np.ndarray
+    half_x: float = 0.0
+    half_y: float = 0.0
+    tan_half_angle: float = 0.0
+
+    @property
+    def default_filter(self) -> str:
+        return DEFAULT_FILTERS[self.light.kind]
+
+    def world_to_light(self) -> np.ndarray:
+        """(4, 4) row-vector matrix: ``p_light = p_world @ M``."""
+        m = np.eye(4)
+        m[:3, :3] = self.frame.T
+        m[3, :3] = -self.origin @ self.frame.T
+        return m
+
+
+def _orthonormal(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit axes from a transform's first three rows (Gram-Schmidt, z kept), and their scales."""
+    scale = np.linalg.norm(rows, axis=1)
+    if np.any(scale < 1e-12):
+        raise MdiCompError("light transform is singular")
+    z = rows[2] / scale[2]
+    x = rows[0] - (rows[0] @ z) * z
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.stack([x, y, z]), scale
+
+
+def _look_frame(forward: np.ndarray) -> np.ndarray:
+    """Axes whose -z is ``forward`` (unit), with y as close to world +Y as possible."""
+    z = -forward
+    up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.99 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def light_model(light: Light, scene_center: np.ndarray) -> LightModel:
+    """The model of ``light``; ``scene_center`` aims SphereLight MDIs."""
+    m = np.asarray(light.light_to_world, np.float64)
+    frame, scale = _orthonormal(m[:3, :3])
+    origin = m[3, :3].copy()
+    if light.kind == "distant":
+        half = np.radians(max(light.angle, 0.0)) / 2.0
+        return LightModel(light, False, False, False, frame, origin,
+                          tan_half_angle=float(np.tan(min(half, np.radians(89.0)))))
+    if light.kind == "rect":
+        return LightModel(light, True, False, True, frame, origin,
+                          half_x=0.5 * light.width * scale[0], half_y=0.5 * light.height * scale[1])
+    if light.kind == "disk":
+        return LightModel(light, True, False, True, frame, origin,
+                          half_x=light.radius * scale[0], half_y=light.radius * scale[1])
+    if light.kind == "sphere":
+        r = 0.0 if light.treat_as_point else light.radius * float(np.mean(scale))
+        forward = np.asarray(scene_center, np.float64) - origin
+        n = np.linalg.norm(forward)
+        frame = _look_frame(forward / n if n > 1e-12 else np.array([0.0, -1.0, 0.0]))
+        return LightModel(light, True, True, False, frame, origin, half_x=r, half_y=r)
+    raise MdiCompError(f"{light.path}: unsupported light kind {light.kind!r}")

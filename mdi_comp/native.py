@@ -1,0 +1,70 @@
+"""The C structs of ``nodes/include/mdi/mdi.h`` as numpy structured scalars, and the views.
+
+Everything that crosses into ``mdi_comp._core`` is built here, so the struct layouts live in one
+Python file next to the one C header.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import _core
+from .camera import View
+
+VIEW_DTYPE = np.dtype([
+    ("world_to_view", "<f8", (16,)),
+    ("x_left", "<f8"), ("y_top", "<f8"), ("pixel_x", "<f8"), ("pixel_y", "<f8"),
+    ("near_clip", "<f8"), ("perspective", "<i8"), ("width", "<i8"), ("height", "<i8"),
+])
+RECEIVER_DTYPE = np.dtype([
+    (name, "<f8") for name in ("x", "y", "z", "fx", "fy", "gx", "gy", "dist", "lx", "ly", "lz")
+])
+SHADOW_PARAMS_DTYPE = np.dtype([
+    ("n", "<i8"), ("perspective", "<i8"), ("spherical", "<i8"),
+    ("tan_half_angle", "<f8"), ("half_x", "<f8"), ("half_y", "<f8"),
+    ("bias_min", "<f8"), ("bias_max", "<f8"), ("seed", "<u8"),
+])
+for _dtype, _size in ((VIEW_DTYPE, _core.SIZEOF_VIEW), (RECEIVER_DTYPE, _core.SIZEOF_RECEIVER),
+                      (SHADOW_PARAMS_DTYPE, _core.SIZEOF_SHADOW_PARAMS)):
+    if _dtype.itemsize != _size:  # a build out of step with this file
+        raise ImportError(f"mdi_comp._core struct size {_size} != {_dtype.itemsize}")
+
+FILTERS = {"disk": 0, "box": 1, "corners": 2, "line": 3}
+
+
+def default_threads() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def make_view(world_to_view, x_left, y_top, pixel_x, pixel_y, width, height, perspective,
+              near_clip) -> np.ndarray:
+    """An ``mdi_view`` struct."""
+    v = np.zeros((), VIEW_DTYPE)
+    v["world_to_view"] = np.asarray(world_to_view, np.float64).reshape(16)
+    v["x_left"], v["y_top"] = x_left, y_top
+    v["pixel_x"], v["pixel_y"] = pixel_x, pixel_y
+    v["width"], v["height"] = width, height
+    v["perspective"] = int(bool(perspective))
+    v["near_clip"] = near_clip
+    return v
+
+
+def camera_view_struct(view: View) -> np.ndarray:
+    """The camera as an ``mdi_view``: USD camera space, -z forward, near clip from the camera."""
+    left, right, bottom, top = view.window
+    return make_view(view.world_to_camera, left, top, (right - left) / view.width,
+                     (top - bottom) / view.height, view.width, view.height,
+                     not view.orthographic, view.near)
+
+
+def filter_weights(name: str, n: int) -> np.ndarray:
+    """n x n filter weights of a named light shape (``disk``, ``box``, ``corners``, ``line``)."""
+    w = np.zeros((n, n), np.float32)
+    _core.filter_weights(FILTERS[name], n, w)
+    return w

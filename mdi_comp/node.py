@@ -1,0 +1,125 @@
+"""The node: MDI + camera fragments -> the soft-shadow AOV of one light (paper §3-4).
+
+The work is ``mdi_shadow`` in ``nodes/src/shadow.c``; this module moves fragments into the MDI
+(``mdi_footprints``), picks the filter weights for the light's shape and the depth bias, and
+flattens the per-fragment result into the premultiplied AOV.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _core
+from .camera import View
+from .errors import MdiCompError
+from .fragments import Fragments
+from .lights import LightModel
+from .mdi import MDI
+from .native import (
+    RECEIVER_DTYPE,
+    SHADOW_PARAMS_DTYPE,
+    camera_view_struct,
+    filter_weights,
+)
+
+# Default depth bias range, in units of the bucket size D. The z-test compares against the
+# receiver's own plane, so the bias only has to absorb curvature and float rounding.
+DEFAULT_BIAS = (0.02, 0.2)
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """Per-light settings of the node.
+
+    samples : int
+        Rays per receiver, a square number n*n (the paper uses 36).
+    filter : str or None
+        ``disk``, ``box``, ``corners`` or ``line``; None for the light's own shape.
+    bias_min, bias_max : float or None
+        Depth bias range in scene units; None for ``DEFAULT_BIAS`` times the bucket size.
+    seed : int
+    """
+
+    samples: int = 36
+    filter: str | None = None
+    bias_min: float | None = None
+    bias_max: float | None = None
+    seed: int = 0
+
+
+def samples_per_axis(samples: int) -> int:
+    """n for n*n samples; refuses counts that are not positive squares."""
+    n = math.isqrt(max(int(samples), 0))
+    if samples < 1 or n * n != samples:
+        raise MdiCompError(f"--samples {samples}: must be a positive square number (36 = 6x6)")
+    if n > 64:
+        raise MdiCompError(f"--samples {samples}: at most 4096 (64x64)")
+    return n
+
+
+def receivers(frags: Fragments, view: View, mdi: MDI, nthreads: int = 1) -> np.ndarray:
+    """(M,) receivers of the valid fragments, in the order of ``frags.valid``."""
+    valid = frags.valid
+    pos = np.ascontiguousarray(frags.position[valid], np.float32)
+    nrm = np.ascontiguousarray(frags.normal[valid], np.float32)
+    out = np.zeros(pos.shape[0], RECEIVER_DTYPE)
+    _core.footprints(pos, nrm, camera_view_struct(view), mdi.view, out, nthreads)
+    return out
+
+
+def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
+          settings: NodeSettings, nthreads: int = 1) -> np.ndarray:
+    """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]."""
+    n = samples_per_axis(settings.samples)
+    weights = filter_weights(settings.filter or model.default_filter, n)
+    d = mdi.bucket_size
+    bmin = DEFAULT_BIAS[0] * d if settings.bias_min is None else float(settings.bias_min)
+    bmax = DEFAULT_BIAS[1] * d if settings.bias_max is None else float(settings.bias_max)
+    if not (0.0 <= bmin <= bmax):
+        raise MdiCompError(f"bias range [{bmin}, {bmax}] must satisfy 0 <= biasMin <= biasMax")
+    prm = np.zeros((), SHADOW_PARAMS_DTYPE)
+    prm["n"] = n
+    prm["perspective"] = int(model.perspective)
+    prm["spherical"] = int(model.spherical)
+    prm["tan_half_angle"] = model.tan_half_angle
+    prm["half_x"], prm["half_y"] = model.half_x, model.half_y
+    prm["bias_min"], prm["bias_max"] = bmin, bmax
+    prm["seed"] = np.uint64(settings.seed % 2**64)
+    out = np.zeros(rcv.shape[0], np.float32)
+    _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
+                 mdi.bucket_size, mdi.view, prm, weights, np.ascontiguousarray(rcv),
+                 np.ascontiguousarray(ids, np.uint64), out, nthreads)
+    if model.planar:
+        out[rcv["lz"] >= 0.0] = 1.0  # behind a rect or disk light: it emits only toward -Z
+    return out
+
+
+def fragment_ids(frags: Fragments) -> np.ndarray:
+    """Stable receiver ids (pixel index * K + slot) of the valid fragments: the random numbers of
+    a receiver depend on its pixel alone, whatever the tiling or thread count."""
+    h, w, k = frags.depth.shape
+    ids = np.arange(h * w * k, dtype=np.uint64).reshape(h, w, k)
+    return ids[frags.valid]
+
+
+def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
+               settings: NodeSettings, nthreads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The light's shadow AOV.
+
+    Returns
+    -------
+    flat : numpy.ndarray
+        (H, W) float32: sum over the pixel's fragments of coverage * occluded fraction, i.e. the
+        shadow premultiplied by the pixel's alpha.
+    per_fragment : numpy.ndarray
+        (H, W, K) float32 occluded fraction of each fragment (0 in unused slots).
+    """
+    rcv = receivers(frags, view, mdi, nthreads)
+    s = shade(mdi, model, rcv, fragment_ids(frags), settings, nthreads)
+    per_fragment = np.zeros(frags.depth.shape, np.float32)
+    per_fragment[frags.valid] = s
+    flat = (per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)
+    return flat, per_fragment

@@ -1,0 +1,183 @@
+"""One frame, end to end: stage -> scene -> light MDIs and camera fragments -> node -> AOV file.
+
+``render_frame`` is a pure function of (stage, time, options): what makes frames safe to hand to
+other processes or machines, and outputs identical across thread counts.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import make_view
+from .errors import MdiCompError
+from .fragments import camera_fragments
+from .lights import light_model
+from .mdi import build_mdi, fit_view, mdi_bytes
+from .native import default_threads
+from .node import NodeSettings, samples_per_axis, shadow_aov
+from .scene import Light, Scene
+
+DEFAULT_RESOLUTION = (1920, 1080)
+DEFAULT_MDI_RESOLUTION = 1024
+DEFAULT_BUCKETS = 32
+DEFAULT_SAMPLES = 36
+MAX_PIXELS = 16384 * 16384
+SUBPIXEL = 4
+MAX_FRAGMENTS = 4
+
+
+@dataclass
+class RenderOptions:
+    """What a run was asked for; None means "not given" (the schema, then the default, decide).
+
+    Attributes mirror the CLI flags of ``mdi-comp STAGE``.
+    """
+
+    camera: str | None = None
+    lights: list[str] | None = None
+    resolution: tuple[int, int] | None = None
+    mdi_resolution: int | None = None
+    buckets: int | None = None
+    samples: int | None = None
+    seed: int = 0
+    threads: int | None = None
+    extend: bool = True
+    subpixel: int = SUBPIXEL
+    max_fragments: int = MAX_FRAGMENTS
+
+    @property
+    def nthreads(self) -> int:
+        return self.threads if self.threads else default_threads()
+
+
+@dataclass
+class LightResult:
+    """One light's AOV and what ``--stats`` reports of it."""
+
+    light: Light
+    flat: np.ndarray
+    per_fragment: np.ndarray
+    stats: dict
+
+
+@dataclass
+class FrameResult:
+    """Everything one frame produced, before it is written."""
+
+    scene: Scene
+    view: object
+    fragments: object
+    lights: list[LightResult] = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def alpha(self) -> np.ndarray:
+        return self.fragments.alpha
+
+    def channels(self) -> dict[str, np.ndarray]:
+        """``A`` and one ``shadow.<light>`` channel per light, premultiplied by ``A``."""
+        out = {"A": self.alpha}
+        for lr in self.lights:
+            out[f"shadow.{lr.light.name}"] = lr.flat
+        return out
+
+
+def _setting(flag, light: Light, key: str, default):
+    """CLI flag > MdiShadowAPI attribute > default."""
+    if flag is not None:
+        return flag
+    value = light.settings.get(key)
+    return default if value is None else value
+
+
+def _check_int(value, name: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise MdiCompError(f"{name} {value}: must be an integer in [{lo}, {hi}]")
+    return int(value)
+
+
+def select_lights(scene: Scene, opts: RenderOptions) -> list[Light]:
+    """The lights that get a channel: all with shadows enabled, or those named with --light."""
+    if opts.lights:
+        return list(scene.lights)  # read_scene already kept only the named ones
+    return [lt for lt in scene.lights if lt.shadow_enable and lt.settings.get("enable", True)]
+
+
+def validate_scene(scene: Scene) -> None:
+    """One clear error for a stage the node cannot shade."""
+    where = scene.stage_path or "stage"
+    if scene.camera is None:
+        raise MdiCompError(f"{where}: no camera (add a UsdGeom.Camera or pass --camera)")
+    if not scene.lights:
+        raise MdiCompError(f"{where}: no light (add a UsdLux Distant/Rect/Sphere/DiskLight)")
+    if scene.triangles.shape[0] == 0:
+        raise MdiCompError(f"{where}: no geometry to cast or receive shadows")
+
+
+def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
+    w, h = opts.resolution or scene.resolution or DEFAULT_RESOLUTION
+    if w < 1 or h < 1 or w * h > MAX_PIXELS:
+        raise MdiCompError(f"--resolution {w}x{h}: must be at least 1x1 and at most "
+                           f"{MAX_PIXELS} pixels")
+    return int(w), int(h)
+
+
+def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
+                seconds: dict) -> LightResult:
+    """Build one light's MDI and run the node over the camera fragments."""
+    res = _check_int(_setting(opts.mdi_resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
+                     "--mdi-resolution", 8, 16384)
+    buckets = _setting(opts.buckets, light, "buckets", DEFAULT_BUCKETS)
+    if buckets not in (32, 64):
+        raise MdiCompError(f"--buckets {buckets}: must be 32 or 64 ({light.path})")
+    samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
+    samples_per_axis(samples)
+    center = 0.5 * (scene.bounds[0] + scene.bounds[1])
+    model = light_model(light, center)
+    t0 = _time.perf_counter()
+    mview = fit_view(model, scene.triangles, res)
+    mdi = build_mdi(scene.triangles, mview, buckets, opts.extend, opts.nthreads)
+    t1 = _time.perf_counter()
+    settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
+                            bias_min=light.settings.get("biasMin"),
+                            bias_max=light.settings.get("biasMax"), seed=opts.seed)
+    flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
+    t2 = _time.perf_counter()
+    seconds["mdi"] = seconds.get("mdi", 0.0) + (t1 - t0)
+    seconds["shadow"] = seconds.get("shadow", 0.0) + (t2 - t1)
+    st = mdi.stats()
+    assert st["bytes"] == mdi_bytes(mdi.width, mdi.height, buckets, st["depth_pixels"])
+    stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
+             "samples": samples, **st}
+    return LightResult(light, flat, per_fragment, stats)
+
+
+def render_scene(scene: Scene, opts: RenderOptions) -> FrameResult:
+    """Camera pass and every light's MDI and AOV for an already-read scene."""
+    validate_scene(scene)
+    w, h = resolution_of(scene, opts)
+    view = make_view(scene.camera, w, h)
+    seconds: dict = {}
+    t0 = _time.perf_counter()
+    frags = camera_fragments(scene.triangles, scene.colors, view, opts.subpixel,
+                             opts.max_fragments, opts.nthreads)
+    seconds["camera"] = _time.perf_counter() - t0
+    result = FrameResult(scene, view, frags, seconds=seconds)
+    for light in select_lights(scene, opts):
+        result.lights.append(shade_light(scene, light, view, frags, opts, seconds))
+    return result
+
+
+def render_frame(stage_path: str, time: float | None, opts: RenderOptions) -> FrameResult:
+    """Read ``stage_path`` at ``time`` and render it."""
+    from .stage import read_scene  # the only pxr user; imported when work starts
+
+    t0 = _time.perf_counter()
+    scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights)
+    load = _time.perf_counter() - t0
+    result = render_scene(scene, opts)
+    result.seconds = {"load": load, "mdi": 0.0, "camera": 0.0, "shadow": 0.0, **result.seconds}
+    return result

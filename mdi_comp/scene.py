@@ -1,0 +1,133 @@
+"""Plain scene types: what everything past ``stage.py`` sees.
+
+A :class:`Scene` is the stage flattened at one time code: world-space triangles, one camera and the
+lights. Matrices follow Gf/Imath's row-vector convention (``p_world = p_local @ M``, translation in
+the last row), so they pass between USD, EXR headers and the C core without a transpose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LIGHT_KINDS = ("distant", "rect", "sphere", "disk")
+
+
+@dataclass
+class Camera:
+    """A USD camera at one time code.
+
+    Attributes
+    ----------
+    path : str
+        Prim path of the camera.
+    camera_to_world : numpy.ndarray
+        (4, 4) float64, row-vector convention. The camera looks down its local -Z with +Y up.
+    projection : str
+        ``"perspective"`` or ``"orthographic"``.
+    focal_length, horizontal_aperture, vertical_aperture : float
+        As authored (tenths of a scene unit for perspective; only ratios matter there). For an
+        orthographic camera the apertures are the view size in tenths of a scene unit.
+    horizontal_aperture_offset, vertical_aperture_offset : float
+        Film-back offsets, same units as the apertures.
+    clipping_range : tuple of float
+        (near, far) in scene units.
+    """
+
+    path: str
+    camera_to_world: np.ndarray
+    projection: str = "perspective"
+    focal_length: float = 50.0
+    horizontal_aperture: float = 20.955
+    vertical_aperture: float = 15.2908
+    horizontal_aperture_offset: float = 0.0
+    vertical_aperture_offset: float = 0.0
+    clipping_range: tuple[float, float] = (1.0, 1.0e6)
+
+
+@dataclass
+class Light:
+    """A UsdLux light at one time code.
+
+    Attributes
+    ----------
+    path : str
+        Prim path of the light.
+    name : str
+        Prim name; the AOV channel is ``shadow.<name>``.
+    kind : str
+        One of ``"distant"``, ``"rect"``, ``"sphere"``, ``"disk"``.
+    light_to_world : numpy.ndarray
+        (4, 4) float64 world transform of the light prim as authored (scale included).
+    angle : float
+        DistantLight ``inputs:angle``: angular diameter in degrees.
+    width, height : float
+        RectLight size in the light's local units (local X and Y).
+    radius : float
+        SphereLight / DiskLight radius in local units.
+    treat_as_point : bool
+        SphereLight ``treatAsPoint``.
+    shadow_enable : bool
+        UsdLux ShadowAPI ``inputs:shadow:enable``.
+    shadow_color : tuple of float
+        ``inputs:shadow:color``.
+    settings : dict
+        ``mdi:*`` attributes of the MdiShadowAPI schema that are authored (name without ``mdi:``).
+    """
+
+    path: str
+    name: str
+    kind: str
+    light_to_world: np.ndarray
+    angle: float = 0.53
+    width: float = 1.0
+    height: float = 1.0
+    radius: float = 0.5
+    treat_as_point: bool = False
+    shadow_enable: bool = True
+    shadow_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    settings: dict = field(default_factory=dict)
+
+
+@dataclass
+class Scene:
+    """The stage flattened at one time code.
+
+    Attributes
+    ----------
+    triangles : numpy.ndarray
+        (T, 3, 3) float32 world-space vertex positions of every shadow-casting triangle.
+    colors : numpy.ndarray
+        (T, 3) float32 linear displayColor per triangle (0.18 grey where none is authored).
+    prim_ids : numpy.ndarray
+        (T,) int32 index into ``prim_paths`` of the prim each triangle came from.
+    prim_paths : list of str
+        Prim paths of the gprims that produced triangles.
+    camera : Camera or None
+    lights : list of Light
+    time : float
+        The USD time code the scene was evaluated at.
+    stage_path : str
+    resolution : tuple of int or None
+        (width, height) from UsdRender.Settings, if the stage has it.
+    warnings : list of str
+        Problems that did not stop the read (unresolvable assets, skipped triangles), once each.
+    """
+
+    triangles: np.ndarray
+    colors: np.ndarray
+    prim_ids: np.ndarray
+    prim_paths: list[str]
+    camera: Camera | None
+    lights: list[Light]
+    time: float = 0.0
+    stage_path: str = ""
+    resolution: tuple[int, int] | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World-space (min, max) corners of all triangles."""
+        pts = self.triangles.reshape(-1, 3)
+        return pts.min(axis=0).astype(np.float64), pts.max(axis=0).astype(np.float64)

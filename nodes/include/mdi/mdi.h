@@ -1,0 +1,184 @@
+/*
+ * mdi.h: the public C API of the mdi-comp node.
+ *
+ * Keating & Max 1999, "Shadow Penumbras for Complex Objects by Depth-Dependent Filtering of
+ * Multi-Layer Depth Images". The core knows nothing of USD, EXR or Python: arrays in, arrays out,
+ * a status code back. Every kernel takes a thread count; results do not depend on it.
+ *
+ * Conventions
+ *   - Matrices are 4x4 doubles, row-major, row-vector convention (p' = p * M, translation in the
+ *     last row), as in Gf and Imath.
+ *   - Light space: the light sits at the origin looking down -z; x right, y up.
+ *   - MDI pixel coordinates: px = (sx - x_left) / pixel, py = (y_top - sy) / pixel, so row 0 is
+ *     the top row; the centre of layered depth pixel (i, j) is (i + 0.5, j + 0.5). The screen
+ *     coordinate (sx, sy) is (x, y) for a parallel MDI and (x, y) / -z for a perspective one.
+ *   - MDI depth: -z (distance along the light direction) for a parallel MDI, Euclidean distance
+ *     from the light centre for a perspective MDI (the paper's §3.5).
+ *   - Buckets: bucket k = [B + kD, B + (k+1)D), k = 0 nearest the light; depths outside the range
+ *     are clamped into bucket 0 or N-1. Bit k of a layered depth pixel's bitmask is set iff one of
+ *     its depth pixels lies in bucket k (or, with MDI_RASTER_EXTEND, its surface spans bucket k
+ *     inside the pixel).
+ */
+#ifndef MDI_MDI_H
+#define MDI_MDI_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Status codes: every entry point returns one; none aborts. */
+typedef enum mdi_status {
+    MDI_OK = 0,
+    MDI_ERR_ARGUMENT = 1, /* a size, count or parameter out of its documented range */
+    MDI_ERR_MEMORY = 2,   /* a scratch allocation failed */
+    MDI_ERR_OVERFLOW = 3  /* more depth pixels than a 32-bit offset can address */
+} mdi_status;
+
+const char *mdi_status_string(mdi_status status);
+
+/* A view: the light's MDI projection or the camera. All fields are doubles or int64 so that the
+ * Python binding can hand a numpy structured scalar over without padding surprises. */
+typedef struct mdi_view {
+    double world_to_view[16]; /* world -> light/camera space, row-vector */
+    double x_left, y_top;     /* screen coordinate of the window's left and top edges */
+    double pixel_x, pixel_y;  /* screen size of one pixel (camera pixels may be non-square) */
+    double near_clip;         /* geometry with -z < near_clip is clipped away */
+    int64_t perspective;      /* 0 parallel / orthographic, 1 perspective */
+    int64_t width, height;    /* P x Q pixels */
+} mdi_view;
+
+/* Rasterisation flags. */
+enum { MDI_RASTER_EXTEND = 1 /* set the bits of every bucket a surface spans inside a pixel */ };
+
+/* The compact MDI of §4.1, views over caller-owned arrays. Memory PQ(R + 8) + 4S bytes, with
+ * R = 4 (32 buckets) or 8 (64 buckets) mask bytes per layered depth pixel. */
+typedef struct mdi_image {
+    int64_t width, height; /* P x Q */
+    int64_t nbuckets;      /* N: 32 or 64 */
+    double bucket_base;    /* B */
+    double bucket_size;    /* D */
+    const int32_t *offset; /* [P*Q] into depth, -1 where the layered depth pixel is empty */
+    const int32_t *count;  /* [P*Q] depth pixels per layered depth pixel */
+    const void *mask;      /* [P*Q] uint32 (N = 32) or uint64 (N = 64) bucket bitmasks */
+    const float *depth;    /* [S] depths, sorted ascending within each layered depth pixel */
+} mdi_image;
+
+/* raster.c --------------------------------------------------------------------------------- */
+
+/* Count the depth pixels of every layered depth pixel: for each triangle (tris[T][3][3], world
+ * space) and each pixel whose centre it covers (edges inclusive), count[py * P + px] += 1. Also
+ * returns the nearest and farthest depth written (+inf / -inf when nothing was). */
+mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view,
+                            int32_t *count, double *depth_min, double *depth_max, int nthreads);
+
+/* Fill the depth array and the bucket bitmasks. offset/count come from mdi_raster_count (offset
+ * the exclusive prefix sum of count, -1 where count is 0); depth has S entries; mask is zeroed
+ * here. Depths are sorted within each layered depth pixel, so the result is independent of
+ * nthreads. */
+mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
+                           const int32_t *offset, const int32_t *count, int64_t nbuckets,
+                           double bucket_base, double bucket_size, int flags, void *mask,
+                           float *depth, int64_t ndepth, int nthreads);
+
+/* camera.c --------------------------------------------------------------------------------- */
+
+/* The camera pass: up to max_frags visible surface fragments per camera pixel, from
+ * subpixel x subpixel samples (a regular grid, pixel centres at +0.5). Sub-samples that see the
+ * same triangle form a group; groups whose depths lie within 1 % of each other and whose normals
+ * agree merge; at most max_frags fragments remain, the smallest merged into the nearest in depth.
+ * Per fragment f of pixel (x, y), at index (y * W + x) * max_frags + f:
+ *   position[3]  world-space point (coverage-weighted mean of the groups' points on their planes)
+ *   normal[3]    unit world-space geometric normal, facing the camera
+ *   depth        distance along the camera's view axis (-z in camera space)
+ *   coverage     fraction of the pixel's sub-samples
+ *   color[3]     coverage-weighted mean of the triangles' colours
+ *   prim         triangle index of the largest group, -1 for unused slots
+ * nfrag[y * W + x] holds the number of fragments (0 .. max_frags), nearest first. */
+typedef struct mdi_fragments {
+    float *position, *normal, *depth, *coverage, *color;
+    int32_t *prim;
+    int32_t *nfrag;
+} mdi_fragments;
+
+mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris,
+                           const mdi_view *camera, int subpixel, int max_frags,
+                           const mdi_fragments *out, int nthreads);
+
+/* footprint.c ------------------------------------------------------------------------------ */
+
+/* A receiver as the node sees it (the paper's "pixel3D" and "pixelsize"), in MDI pixels. */
+typedef struct mdi_receiver {
+    double x, y;        /* MDI pixel coordinates of the surface point */
+    double z;           /* its MDI depth */
+    double fx, fy;      /* half extents of the camera pixel's footprint (>= 0.5) */
+    double gx, gy;      /* receiver-plane depth gradient per MDI pixel (for the z-test) */
+    double dist;        /* perspective: |p| (= z); parallel: unused */
+    double lx, ly, lz;  /* light-space position, for the finite-light filter growth */
+} mdi_receiver;
+
+/* Transform n fragments (world position and normal) into the MDI of `light`: position, depth,
+ * the camera pixel's footprint (its corners through `camera`, met on the fragment's tangent
+ * plane, transformed into the MDI, bounding box) and the receiver-plane gradient. */
+mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
+                          const mdi_view *camera, const mdi_view *light,
+                          mdi_receiver *out, int nthreads);
+
+/* Per-boundary filter growth (half size, MDI pixels) of the ray volume from a receiver toward a
+ * finite light of half size (ax, ay) at the boundary depth d_k, for k = 0 .. nb-1 with
+ * d_k = B + k D. `spherical` lights face every receiver (SphereLight); planar ones lie in the
+ * light's z = 0 plane (RectLight, DiskLight). Exact: each edge ray meets the shell |p| = d_k. */
+void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                             int spherical, double bucket_base, double bucket_size, int nb,
+                             double *gx, double *gy);
+
+/* The paper's closed form (§3.5), screensize/2 in MDI pixels at depth d_k for a planar light:
+ * a cos(theta) b (d_x - d_k) / (d_x d_k) / 2 / pixel, b = 1. Kept to be checked against the
+ * exact form (NOTES.md: on axis they agree, off axis the paper's cos(theta) should be 1/cos). */
+double mdi_growth_finite_paper(double a, double screen_coord, double dx, double dk, double pixel);
+
+/* weights.c -------------------------------------------------------------------------------- */
+
+typedef enum mdi_filter {
+    MDI_FILTER_DISK = 0,    /* the inscribed disk: distant, sphere and disk lights */
+    MDI_FILTER_BOX = 1,     /* the full square: rect lights */
+    MDI_FILTER_CORNERS = 2, /* four corner squares of 3/8 the side: four lights at once (§4.3) */
+    MDI_FILTER_LINE = 3     /* one centred row: a linear light along the light's x */
+} mdi_filter;
+
+/* n x n filter weights, row-major (v major), each the area of its cell inside the filter shape,
+ * so weights sum to the shape's area in cell units. Returns MDI_ERR_ARGUMENT for n < 1. */
+mdi_status mdi_filter_weights(mdi_filter filter, int n, float *weights);
+
+/* shadow.c --------------------------------------------------------------------------------- */
+
+typedef struct mdi_shadow_params {
+    int64_t n;               /* samples per axis: n x n jittered samples and rays */
+    int64_t perspective;     /* light kind: 0 parallel, 1 finite */
+    int64_t spherical;       /* finite light that faces every receiver (SphereLight) */
+    double tan_half_angle;   /* parallel: tan of the cone half-angle */
+    double half_x, half_y;   /* finite: half size of the light along light x and y */
+    double bias_min, bias_max; /* depth bias range, scene units, toward the light */
+    uint64_t seed;
+} mdi_shadow_params;
+
+/* The node: for each receiver i, the occluded fraction of the light in [0, 1] (Fig. 5):
+ * the receiver's bucket b; n x n jittered samples over its footprint, each with a random depth
+ * bias in [bias_min, bias_max] (which may move it to bucket b - 1); the self-shadow z-test
+ * against the real depths of buckets b and b - 1 at the sample's layered depth pixel (compared
+ * with the receiver plane there); then the correlated ray toward the light point (u, v), stepping
+ * boundary to boundary and testing the two bits of each crossing. Culling ORs the bitmasks the
+ * rays can reach (an OR pyramid). Returns sum(w * shadowed) / sum(w) over the rays of non-zero
+ * weight. The random numbers of receiver i derive from (seed, id[i]) alone, so the output does not
+ * depend on nthreads or on how receivers are split into calls. */
+mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
+                      const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
+                      int64_t n, float *shadow, int nthreads);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* MDI_MDI_H */

@@ -1,0 +1,272 @@
+/* _core.c: the one file that knows Python. It checks buffers, releases the GIL around every
+ * kernel and turns status codes into exceptions; all the work is in nodes/src. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include "mdi/mdi.h"
+
+/* A contiguous buffer of exactly `nbytes` bytes (any size when nbytes < 0). */
+static int get_buffer(PyObject *obj, Py_buffer *b, int writable, Py_ssize_t nbytes,
+                      const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous%s buffer", name,
+                     writable ? " writable" : "");
+        return 0;
+    }
+    if (nbytes >= 0 && b->len != nbytes) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd bytes, got %zd", name, nbytes, b->len);
+        PyBuffer_Release(b);
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *status_error(mdi_status st) {
+    PyErr_Format(st == MDI_ERR_MEMORY ? PyExc_MemoryError : PyExc_ValueError, "mdi core: %s",
+                 mdi_status_string(st));
+    return NULL;
+}
+
+#define RELEASE(...)                                                                               \
+    do {                                                                                           \
+        Py_buffer *bufs_[] = {__VA_ARGS__};                                                        \
+        for (size_t i_ = 0; i_ < sizeof bufs_ / sizeof bufs_[0]; ++i_)                             \
+            if (bufs_[i_]->obj) PyBuffer_Release(bufs_[i_]);                                       \
+    } while (0)
+
+static PyObject *py_raster_count(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otris, *oview, *ocount;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOi", &otris, &oview, &ocount, &nthreads)) return NULL;
+    Py_buffer tris = {0}, view = {0}, count = {0};
+    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
+        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    const mdi_view *v = (const mdi_view *)view.buf;
+    if (!get_buffer(ocount, &count, 1, (Py_ssize_t)(v->width * v->height * 4), "count")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    double dmin = 0, dmax = 0;
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_raster_count((const float *)tris.buf, tris.len / 36, v,
+                                                 (int32_t *)count.buf, &dmin, &dmax, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &count);
+    if (st != MDI_OK) return status_error(st);
+    return Py_BuildValue("dd", dmin, dmax);
+}
+
+static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth;
+    long long nbuckets;
+    double base, size;
+    int flags, nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOLddiOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
+                          &size, &flags, &omask, &odepth, &nthreads))
+        return NULL;
+    Py_buffer tris = {0}, view = {0}, off = {0}, count = {0}, mask = {0}, depth = {0};
+    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
+        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    const mdi_view *v = (const mdi_view *)view.buf;
+    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
+    if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
+        !get_buffer(ocount, &count, 0, npix * 4, "count") ||
+        !get_buffer(omask, &mask, 1, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
+        !get_buffer(odepth, &depth, 1, -1, "depth")) {
+        RELEASE(&tris, &view, &off, &count, &mask, &depth);
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_raster_fill(
+        (const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
+        (const int32_t *)count.buf, nbuckets, base, size, flags, mask.buf, (float *)depth.buf,
+        depth.len / 4, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otris, *ocol, *oview, *o[7];
+    int subpixel, max_frags, nthreads;
+    if (!PyArg_ParseTuple(args, "OOOiiOOOOOOOi", &otris, &ocol, &oview, &subpixel, &max_frags,
+                          &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &nthreads))
+        return NULL;
+    Py_buffer tris = {0}, col = {0}, view = {0}, b[7] = {{0}};
+    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
+        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    Py_ssize_t ntris = tris.len / 36;
+    if (!get_buffer(ocol, &col, 0, ntris * 12, "colors")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    const mdi_view *v = (const mdi_view *)view.buf;
+    Py_ssize_t nf = (Py_ssize_t)(v->width * v->height) * max_frags;
+    Py_ssize_t sizes[7] = {nf * 12, nf * 12, nf * 4, nf * 4, nf * 12, nf * 4, nf / max_frags * 4};
+    const char *names[7] = {"position", "normal", "depth", "coverage", "color", "prim", "nfrag"};
+    for (int i = 0; i < 7; ++i)
+        if (!get_buffer(o[i], &b[i], 1, sizes[i], names[i])) {
+            for (int k = 0; k < i; ++k) PyBuffer_Release(&b[k]);
+            RELEASE(&tris, &view, &col);
+            return NULL;
+        }
+    mdi_fragments out = {(float *)b[0].buf, (float *)b[1].buf, (float *)b[2].buf,
+                         (float *)b[3].buf, (float *)b[4].buf, (int32_t *)b[5].buf,
+                         (int32_t *)b[6].buf};
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_camera_pass((const float *)tris.buf, (const float *)col.buf,
+                                                ntris, v, subpixel, max_frags, &out, nthreads);
+    Py_END_ALLOW_THREADS for (int i = 0; i < 7; ++i) PyBuffer_Release(&b[i]);
+    RELEASE(&tris, &view, &col);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_footprints(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *opos, *onrm, *ocam, *olight, *oout;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOOi", &opos, &onrm, &ocam, &olight, &oout, &nthreads))
+        return NULL;
+    Py_buffer pos = {0}, nrm = {0}, cam = {0}, light = {0}, out = {0};
+    if (!get_buffer(opos, &pos, 0, -1, "position")) return NULL;
+    Py_ssize_t n = pos.len / 12;
+    if (!get_buffer(onrm, &nrm, 0, n * 12, "normal") ||
+        !get_buffer(ocam, &cam, 0, sizeof(mdi_view), "camera") ||
+        !get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
+        !get_buffer(oout, &out, 1, n * (Py_ssize_t)sizeof(mdi_receiver), "receivers")) {
+        RELEASE(&pos, &nrm, &cam, &light, &out);
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_footprints(
+        (const float *)pos.buf, (const float *)nrm.buf, n, (const mdi_view *)cam.buf,
+        (const mdi_view *)light.buf, (mdi_receiver *)out.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&pos, &nrm, &cam, &light, &out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_shadow(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *orcv, *oids, *oout;
+    long long nbuckets;
+    double base, size;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets,
+                          &base, &size, &olight, &oprm, &ow, &orcv, &oids, &oout, &nthreads))
+        return NULL;
+    Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, light = {0}, prm = {0}, w = {0},
+              rcv = {0}, ids = {0}, out = {0};
+    if (!get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
+        !get_buffer(oprm, &prm, 0, sizeof(mdi_shadow_params), "params")) {
+        RELEASE(&light, &prm);
+        return NULL;
+    }
+    const mdi_view *v = (const mdi_view *)light.buf;
+    const mdi_shadow_params *p = (const mdi_shadow_params *)prm.buf;
+    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
+    if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
+        !get_buffer(ocount, &count, 0, npix * 4, "count") ||
+        !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
+        !get_buffer(odepth, &depth, 0, -1, "depth") ||
+        !get_buffer(ow, &w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights") ||
+        !get_buffer(orcv, &rcv, 0, -1, "receivers")) {
+        RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv);
+        return NULL;
+    }
+    Py_ssize_t n = rcv.len / (Py_ssize_t)sizeof(mdi_receiver);
+    if (!get_buffer(oids, &ids, 0, n * 8, "ids") || !get_buffer(oout, &out, 1, n * 4, "shadow")) {
+        RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv, &ids, &out);
+        return NULL;
+    }
+    mdi_image img = {v->width, v->height, nbuckets, base, size, (const int32_t *)off.buf,
+                     (const int32_t *)count.buf, mask.buf, (const float *)depth.buf};
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_shadow(&img, v, p, (const float *)w.buf, (const mdi_receiver *)rcv.buf,
+                   (const uint64_t *)ids.buf, n, (float *)out.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv, &ids, &out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_filter_weights(PyObject *self, PyObject *args) {
+    (void)self;
+    int kind, n;
+    PyObject *oout;
+    if (!PyArg_ParseTuple(args, "iiO", &kind, &n, &oout)) return NULL;
+    Py_buffer out = {0};
+    if (!get_buffer(oout, &out, 1, (Py_ssize_t)n * n * 4, "weights")) return NULL;
+    mdi_status st = mdi_filter_weights((mdi_filter)kind, n, (float *)out.buf);
+    PyBuffer_Release(&out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_growth_finite(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *orcv, *olight, *ogx, *ogy;
+    double ax, ay, base, size;
+    int spherical, nb;
+    if (!PyArg_ParseTuple(args, "OOddiddiOO", &orcv, &olight, &ax, &ay, &spherical, &base, &size,
+                          &nb, &ogx, &ogy))
+        return NULL;
+    Py_buffer rcv = {0}, light = {0}, gx = {0}, gy = {0};
+    if (nb < 0 || !get_buffer(orcv, &rcv, 0, sizeof(mdi_receiver), "receiver") ||
+        !get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
+        !get_buffer(ogx, &gx, 1, (Py_ssize_t)nb * 8, "gx") ||
+        !get_buffer(ogy, &gy, 1, (Py_ssize_t)nb * 8, "gy")) {
+        RELEASE(&rcv, &light, &gx, &gy);
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "nb must be >= 0");
+        return NULL;
+    }
+    mdi_growth_finite_exact((const mdi_receiver *)rcv.buf, (const mdi_view *)light.buf, ax, ay,
+                            spherical, base, size, nb, (double *)gx.buf, (double *)gy.buf);
+    RELEASE(&rcv, &light, &gx, &gy);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_growth_paper(PyObject *self, PyObject *args) {
+    (void)self;
+    double a, x, dx, dk, pixel;
+    if (!PyArg_ParseTuple(args, "ddddd", &a, &x, &dx, &dk, &pixel)) return NULL;
+    return PyFloat_FromDouble(mdi_growth_finite_paper(a, x, dx, dk, pixel));
+}
+
+static PyMethodDef methods[] = {
+    {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
+    {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},
+    {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},
+    {"footprints", py_footprints, METH_VARARGS, "Fragments -> MDI receivers with footprints."},
+    {"shadow", py_shadow, METH_VARARGS, "The node: occluded fraction per receiver."},
+    {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
+    {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},
+    {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_core",
+                                    "The native core of mdi-comp (see nodes/include/mdi/mdi.h).",
+                                    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__core(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (!m) return NULL;
+    PyModule_AddIntConstant(m, "SIZEOF_VIEW", (long)sizeof(mdi_view));
+    PyModule_AddIntConstant(m, "SIZEOF_RECEIVER", (long)sizeof(mdi_receiver));
+    PyModule_AddIntConstant(m, "SIZEOF_SHADOW_PARAMS", (long)sizeof(mdi_shadow_params));
+    PyModule_AddIntConstant(m, "RASTER_EXTEND", MDI_RASTER_EXTEND);
+    return m;
+}

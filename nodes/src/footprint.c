@@ -1,0 +1,159 @@
+/* footprint.c: a camera pixel's surface point and area moved into the light's MDI (the paper's
+ * "transformed pixel" and its bounding box), and the filter growth per blocker image. */
+#include <math.h>
+
+#include "internal.h"
+
+/* Longest a footprint corner may reach from its point, in world-space pixel widths: a surface
+ * seen edge-on by the camera would otherwise stretch its footprint without bound. */
+#define MAX_CORNER_REACH 4.0
+
+/* Ray (o, d) against the plane through p with normal n; returns 0 when parallel or behind. */
+static int ray_plane(const double o[3], const double d[3], const double p[3], const double n[3],
+                     double out[3]) {
+    double den = mdi_dot3(d, n);
+    if (fabs(den) < 1e-12) return 0;
+    double r[3] = {p[0] - o[0], p[1] - o[1], p[2] - o[2]};
+    double t = mdi_dot3(r, n) / den;
+    if (!(t > 0)) return 0;
+    for (int k = 0; k < 3; ++k) out[k] = o[k] + t * d[k];
+    return 1;
+}
+
+static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y,
+                         double *z, double pl[3]) {
+    mdi_xform_point(light->world_to_view, pw, pl);
+    if (!mdi_project(light, pl, 1, x, y, z)) {
+        *x = *y = -1e30;
+        *z = 0;
+    }
+}
+
+/* Depth of the receiver's tangent plane along the MDI ray through (px, py); NaN if parallel. */
+static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3],
+                          double px, double py) {
+    double o[3], d[3], q[3];
+    mdi_pixel_ray(light, px, py, o, d);
+    double den = mdi_dot3(d, nl);
+    if (fabs(den) < 1e-12) return NAN;
+    double r[3] = {pl[0] - o[0], pl[1] - o[1], pl[2] - o[2]};
+    double t = mdi_dot3(r, nl) / den;
+    for (int k = 0; k < 3; ++k) q[k] = o[k] + t * d[k];
+    return light->perspective ? sqrt(mdi_dot3(q, q)) : -q[2];
+}
+
+static void footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
+                          const double cam_to_world[16], const mdi_view *light,
+                          mdi_receiver *r) {
+    double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
+    world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
+    r->lx = pl[0];
+    r->ly = pl[1];
+    r->lz = pl[2];
+    r->dist = sqrt(mdi_dot3(pl, pl));
+    /* Where the point falls in the camera, and the world size of a camera pixel there. */
+    double pc[3], cx, cy, cd;
+    mdi_xform_point(camera->world_to_view, p, pc);
+    double fx = 0.5, fy = 0.5;
+    if (mdi_project(camera, pc, 0, &cx, &cy, &cd)) {
+        double reach = MAX_CORNER_REACH * fmax(camera->pixel_x, camera->pixel_y) *
+                       (camera->perspective ? cd : 1.0);
+        for (int k = 0; k < 4; ++k) {
+            double o[3], d[3], ow[3], dw[3], q[3];
+            mdi_pixel_ray(camera, cx + ((k & 1) ? 0.5 : -0.5), cy + ((k & 2) ? 0.5 : -0.5), o, d);
+            mdi_xform_point(cam_to_world, o, ow);
+            mdi_xform_dir(cam_to_world, d, dw);
+            if (!ray_plane(ow, dw, p, n, q)) continue;
+            double e[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]}, len = sqrt(mdi_dot3(e, e));
+            if (len > reach)
+                for (int c = 0; c < 3; ++c) q[c] = p[c] + e[c] * (reach / len);
+            double qx, qy, qz, ql[3];
+            world_to_mdi(light, q, &qx, &qy, &qz, ql);
+            fx = fmax(fx, fabs(qx - r->x));
+            fy = fmax(fy, fabs(qy - r->y));
+        }
+    }
+    r->fx = fx;
+    r->fy = fy;
+    /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
+    double nl[3];
+    mdi_xform_dir(light->world_to_view, n, nl);
+    double zx = plane_depth(light, pl, nl, r->x + 1.0, r->y);
+    double zy = plane_depth(light, pl, nl, r->x, r->y + 1.0);
+    r->gx = isfinite(zx) ? zx - r->z : 0.0;
+    r->gy = isfinite(zy) ? zy - r->z : 0.0;
+}
+
+mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
+                          const mdi_view *camera, const mdi_view *light, mdi_receiver *out,
+                          int nthreads) {
+    if (!camera || !light || n < 0 || (n > 0 && (!position || !normal || !out)) ||
+        !(light->pixel_x > 0) || !(light->pixel_y > 0))
+        return MDI_ERR_ARGUMENT;
+    double c2w[16];
+    if (!mdi_invert4(camera->world_to_view, c2w)) return MDI_ERR_ARGUMENT;
+#pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
+    for (int64_t i = 0; i < n; ++i)
+        footprint_one(position + i * 3, normal + i * 3, camera, c2w, light, &out[i]);
+    return MDI_OK;
+}
+
+/* Where the ray from the receiver p toward the light point l meets the shell |q| = dk,
+ * in MDI pixel coordinates. */
+static void shell_crossing(const mdi_view *light, const double p[3], const double l[3], double dk,
+                           double *x, double *y) {
+    double e[3] = {l[0] - p[0], l[1] - p[1], l[2] - p[2]};
+    double a = mdi_dot3(e, e), b = 2.0 * mdi_dot3(p, e), c = mdi_dot3(p, p) - dk * dk;
+    double disc = b * b - 4.0 * a * c, t = 1.0;
+    if (a > 0 && disc >= 0) {
+        t = (-b - sqrt(disc)) / (2.0 * a);
+        if (!(t >= 0 && t <= 1)) t = 1.0;
+    }
+    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]}, d;
+    if (!mdi_project(light, q, 1, x, y, &d)) {
+        *x = *y = 0;
+    }
+}
+
+void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                             int spherical, double bucket_base, double bucket_size, int nb,
+                             double *gx, double *gy) {
+    double p[3] = {r->lx, r->ly, r->lz};
+    double ex[3] = {ax, 0, 0}, ey[3] = {0, ay, 0};
+    if (spherical) {
+        /* A sphere shows the receiver a disk facing it: its axes, made perpendicular to p. */
+        double len = sqrt(mdi_dot3(p, p));
+        double u[3] = {p[0] / len, p[1] / len, p[2] / len};
+        for (int axis = 0; axis < 2; ++axis) {
+            double *e = axis ? ey : ex, s = axis ? ay : ax, dot = axis ? u[1] : u[0];
+            e[0] = (axis ? 0.0 : 1.0) - dot * u[0];
+            e[1] = (axis ? 1.0 : 0.0) - dot * u[1];
+            e[2] = -dot * u[2];
+            double el = sqrt(mdi_dot3(e, e));
+            for (int c = 0; c < 3; ++c) e[c] = el > 0 ? e[c] * s / el : 0;
+        }
+    }
+    for (int k = 0; k < nb; ++k) {
+        double dk = bucket_base + k * bucket_size;
+        if (dk >= r->dist || dk <= 0) {
+            gx[k] = gy[k] = 0.0;
+            continue;
+        }
+        double x0, y0, x1, y1, l[3];
+        for (int c = 0; c < 3; ++c) l[c] = ex[c];
+        shell_crossing(light, p, l, dk, &x1, &y1);
+        for (int c = 0; c < 3; ++c) l[c] = -ex[c];
+        shell_crossing(light, p, l, dk, &x0, &y0);
+        gx[k] = 0.5 * hypot(x1 - x0, y1 - y0);
+        for (int c = 0; c < 3; ++c) l[c] = ey[c];
+        shell_crossing(light, p, l, dk, &x1, &y1);
+        for (int c = 0; c < 3; ++c) l[c] = -ey[c];
+        shell_crossing(light, p, l, dk, &x0, &y0);
+        gy[k] = 0.5 * hypot(x1 - x0, y1 - y0);
+    }
+}
+
+double mdi_growth_finite_paper(double a, double screen_coord, double dx, double dk, double pixel) {
+    double cos_theta = 1.0 / sqrt(1.0 + screen_coord * screen_coord);
+    return 0.5 * a * cos_theta * (dx - dk) / (dx * dk) / pixel;
+}

@@ -1,0 +1,98 @@
+/* internal.h: helpers shared by the node's source files (not part of the public API). */
+#ifndef MDI_INTERNAL_H
+#define MDI_INTERNAL_H
+
+#include <math.h>
+#include <stdint.h>
+
+#include "mdi/mdi.h"
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+/* Relaxed atomics: the passes only need each update to land, ordering is restored by sorting. */
+#define MDI_ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
+#define MDI_ATOMIC_OR(p, v) __atomic_fetch_or((p), (v), __ATOMIC_RELAXED)
+
+static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
+
+/* p' = p * M for a point (w = 1), row-vector convention. */
+static inline void mdi_xform_point(const double m[16], const double p[3], double out[3]) {
+    for (int c = 0; c < 3; ++c)
+        out[c] = p[0] * m[0 * 4 + c] + p[1] * m[1 * 4 + c] + p[2] * m[2 * 4 + c] + m[3 * 4 + c];
+}
+
+/* v' = v * M for a direction (w = 0). */
+static inline void mdi_xform_dir(const double m[16], const double v[3], double out[3]) {
+    for (int c = 0; c < 3; ++c)
+        out[c] = v[0] * m[0 * 4 + c] + v[1] * m[1 * 4 + c] + v[2] * m[2 * 4 + c];
+}
+
+static inline double mdi_dot3(const double a[3], const double b[3]) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+/* Invert a 4x4 matrix; returns 0 when singular. */
+int mdi_invert4(const double m[16], double out[16]);
+
+/* View-space point -> (px, py, depth) of an MDI or camera view. Returns 0 when the point is
+ * behind a perspective view (w <= 0). Depth: -z for parallel views, Euclidean distance for
+ * perspective ones when `euclidean`, else -z. */
+static inline int mdi_project(const mdi_view *v, const double p[3], int euclidean, double *px,
+                              double *py, double *depth) {
+    double sx = p[0], sy = p[1], w = -p[2];
+    if (v->perspective) {
+        if (w <= 1e-12) return 0;
+        sx /= w;
+        sy /= w;
+        *depth = euclidean ? sqrt(mdi_dot3(p, p)) : w;
+    } else {
+        *depth = w;
+    }
+    *px = (sx - v->x_left) / v->pixel_x;
+    *py = (v->y_top - sy) / v->pixel_y;
+    return 1;
+}
+
+/* The view-space ray through pixel coordinates (px, py): origin and (unnormalised) direction. */
+static inline void mdi_pixel_ray(const mdi_view *v, double px, double py, double o[3],
+                                 double d[3]) {
+    double sx = v->x_left + px * v->pixel_x, sy = v->y_top - py * v->pixel_y;
+    if (v->perspective) {
+        o[0] = o[1] = o[2] = 0.0;
+        d[0] = sx;
+        d[1] = sy;
+        d[2] = -1.0;
+    } else {
+        o[0] = sx;
+        o[1] = sy;
+        o[2] = 0.0;
+        d[0] = d[1] = 0.0;
+        d[2] = -1.0;
+    }
+}
+
+/* Counter-based random numbers (splitmix64): a receiver's stream depends on (seed, id) only. */
+typedef struct mdi_rng {
+    uint64_t state;
+} mdi_rng;
+
+static inline uint64_t mdi_mix64(uint64_t z) {
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+}
+
+static inline mdi_rng mdi_rng_seed(uint64_t seed, uint64_t id) {
+    mdi_rng r = {mdi_mix64(seed * 0x9e3779b97f4a7c15ULL + mdi_mix64(id + 0x632be59bd9b4e019ULL))};
+    return r;
+}
+
+/* Uniform double in [0, 1). */
+static inline double mdi_rng_uniform(mdi_rng *r) {
+    r->state += 0x9e3779b97f4a7c15ULL;
+    return (double)(mdi_mix64(r->state) >> 11) * 0x1.0p-53;
+}
+
+#endif /* MDI_INTERNAL_H */

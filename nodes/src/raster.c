@@ -1,0 +1,300 @@
+/* raster.c: triangles -> fragments per layered depth pixel (the light's MDI) and per camera
+ * sub-sample (the camera's z-buffer).
+ *
+ * One scan converter serves both: a triangle is moved into view space, clipped against the near
+ * plane, projected to pixel coordinates and every pixel centre inside it (edges inclusive, so no
+ * pixel on a shared edge is lost) is visited with its depth. Depth is interpolated exactly: -z is
+ * linear in screen space for a parallel view, 1/w for a perspective one. */
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "raster.h"
+
+/* Clip a view-space polygon against w = -z >= near (Sutherland-Hodgman, one plane). */
+static int clip_near(const double in[][3], int n, double near, double out[][3]) {
+    int m = 0;
+    for (int i = 0; i < n; ++i) {
+        const double *a = in[i], *b = in[(i + 1) % n];
+        double da = -a[2] - near, db = -b[2] - near;
+        if (da >= 0) {
+            memcpy(out[m++], a, sizeof(double) * 3);
+        }
+        if ((da >= 0) != (db >= 0)) {
+            double t = da / (da - db);
+            for (int c = 0; c < 3; ++c) out[m][c] = a[c] + t * (b[c] - a[c]);
+            ++m;
+        }
+    }
+    return m;
+}
+
+/* Plane of an attribute over pixel coordinates: attr(px, py) = a*px + b*py + c. */
+typedef struct plane2 {
+    double a, b, c;
+} plane2;
+
+static plane2 attr_plane(const double X[3], const double Y[3], const double q[3], double area) {
+    plane2 p;
+    p.a = ((q[1] - q[0]) * (Y[2] - Y[0]) - (q[2] - q[0]) * (Y[1] - Y[0])) / area;
+    p.b = ((q[2] - q[0]) * (X[1] - X[0]) - (q[1] - q[0]) * (X[2] - X[0])) / area;
+    p.c = q[0] - p.a * X[0] - p.b * Y[0];
+    return p;
+}
+
+/* Depth at pixel coordinates from the interpolated quantity (see raster_setup). */
+static inline double depth_at(const raster_tri *t, double px, double py) {
+    double q = t->q.a * px + t->q.b * py + t->q.c;
+    if (!t->perspective) return q;
+    double w = 1.0 / q; /* q = 1/w */
+    if (!t->euclidean) return w;
+    double sx = t->x_left + px * t->pixel_x, sy = t->y_top - py * t->pixel_y;
+    return w * sqrt(1.0 + sx * sx + sy * sy);
+}
+
+double raster_depth(const raster_tri *t, double px, double py) { return depth_at(t, px, py); }
+
+/* Scan one projected triangle (pixel coordinates X, Y; interpolant q per vertex). */
+static void scan(raster_tri *t, const double X[3], const double Y[3], const double q[3],
+                 raster_visit visit, void *ctx) {
+    double area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0]);
+    if (!(fabs(area) > 1e-14)) return; /* edge-on or degenerate: covers no pixel centre */
+    double xmin = fmin(X[0], fmin(X[1], X[2])), xmax = fmax(X[0], fmax(X[1], X[2]));
+    double ymin = fmin(Y[0], fmin(Y[1], Y[2])), ymax = fmax(Y[0], fmax(Y[1], Y[2]));
+    int64_t i0 = (int64_t)ceil(xmin - 0.5), i1 = (int64_t)floor(xmax - 0.5);
+    int64_t j0 = (int64_t)ceil(ymin - 0.5), j1 = (int64_t)floor(ymax - 0.5);
+    if (i0 < 0) i0 = 0;
+    if (j0 < 0) j0 = 0;
+    if (i1 >= t->width) i1 = t->width - 1;
+    if (j1 >= t->height) j1 = t->height - 1;
+    if (i0 > i1 || j0 > j1) return;
+    plane2 pl = attr_plane(X, Y, q, area);
+    t->q.a = pl.a;
+    t->q.b = pl.b;
+    t->q.c = pl.c;
+    double s = area > 0 ? 1.0 : -1.0;
+    /* Edge functions e_k(px, py) = A_k px + B_k py + C_k, >= 0 inside (after the sign flip). */
+    double A[3], B[3], C[3];
+    for (int k = 0; k < 3; ++k) {
+        int a = (k + 1) % 3, b = (k + 2) % 3;
+        A[k] = s * (Y[a] - Y[b]);
+        B[k] = s * (X[b] - X[a]);
+        C[k] = s * (X[a] * Y[b] - X[b] * Y[a]);
+    }
+    for (int64_t j = j0; j <= j1; ++j) {
+        double py = (double)j + 0.5;
+        /* The span of this row inside all three half-planes, solved per edge. */
+        double lo = (double)i0 + 0.5, hi = (double)i1 + 0.5;
+        int empty = 0;
+        for (int k = 0; k < 3 && !empty; ++k) {
+            double r = B[k] * py + C[k];
+            if (A[k] > 0) {
+                double x = -r / A[k];
+                if (x > lo) lo = x;
+            } else if (A[k] < 0) {
+                double x = -r / A[k];
+                if (x < hi) hi = x;
+            } else if (r < 0) {
+                empty = 1;
+            }
+        }
+        if (empty || lo > hi) continue;
+        int64_t a = (int64_t)ceil(lo - 0.5), b = (int64_t)floor(hi - 0.5);
+        if (a < i0) a = i0;
+        if (b > i1) b = i1;
+        for (int64_t i = a; i <= b; ++i) {
+            double px = (double)i + 0.5;
+            /* The solved span can round past an edge by an ulp: re-test exactly. */
+            if (A[0] * px + B[0] * py + C[0] < 0 || A[1] * px + B[1] * py + C[1] < 0 ||
+                A[2] * px + B[2] * py + C[2] < 0)
+                continue;
+            visit(ctx, t, i, j, depth_at(t, px, py));
+        }
+    }
+}
+
+void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int64_t tri_index,
+                     raster_visit visit, void *ctx) {
+    double v[3][3], poly[4][3];
+    for (int k = 0; k < 3; ++k) {
+        double p[3] = {tri[k * 3 + 0], tri[k * 3 + 1], tri[k * 3 + 2]};
+        mdi_xform_point(view->world_to_view, p, v[k]);
+    }
+    int n = clip_near((const double(*)[3])v, 3, view->near_clip, poly);
+    if (n < 3) return;
+    raster_tri t;
+    t.perspective = (int)view->perspective;
+    t.euclidean = euclidean;
+    t.x_left = view->x_left;
+    t.y_top = view->y_top;
+    t.pixel_x = view->pixel_x;
+    t.pixel_y = view->pixel_y;
+    t.width = view->width;
+    t.height = view->height;
+    t.index = tri_index;
+    double dmin = DBL_MAX, dmax = -DBL_MAX;
+    double X[4], Y[4], Q[4];
+    for (int k = 0; k < n; ++k) {
+        double px = 0, py = 0, d = 0;
+        mdi_project(view, poly[k], euclidean, &px, &py, &d); /* clipped: in front */
+        X[k] = px;
+        Y[k] = py;
+        Q[k] = view->perspective ? 1.0 / (-poly[k][2]) : -poly[k][2];
+        dmin = fmin(dmin, d);
+        dmax = fmax(dmax, d);
+    }
+    t.depth_min = dmin;
+    t.depth_max = dmax;
+    for (int k = 1; k + 1 < n; ++k) {
+        double x3[3] = {X[0], X[k], X[k + 1]}, y3[3] = {Y[0], Y[k], Y[k + 1]};
+        double q3[3] = {Q[0], Q[k], Q[k + 1]};
+        scan(&t, x3, y3, q3, visit, ctx);
+    }
+}
+
+/* ---- the MDI passes ------------------------------------------------------------------------ */
+
+typedef struct count_ctx {
+    int32_t *count;
+    double dmin, dmax;
+} count_ctx;
+
+static void visit_count(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
+    count_ctx *ctx = (count_ctx *)c;
+    MDI_ATOMIC_ADD(&ctx->count[j * t->width + i], 1);
+    if (d < ctx->dmin) ctx->dmin = d;
+    if (d > ctx->dmax) ctx->dmax = d;
+}
+
+static int view_ok(const mdi_view *v) {
+    return v && v->width > 0 && v->height > 0 && v->pixel_x > 0 && v->pixel_y > 0 &&
+           v->width <= (1 << 20) && v->height <= (1 << 20);
+}
+
+mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view,
+                            int32_t *count, double *depth_min, double *depth_max, int nthreads) {
+    if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !count) return MDI_ERR_ARGUMENT;
+    int64_t npix = view->width * view->height;
+    memset(count, 0, sizeof(int32_t) * (size_t)npix);
+    double dmin = INFINITY, dmax = -INFINITY;
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        count_ctx ctx = {count, INFINITY, -INFINITY};
+#pragma omp for schedule(dynamic, 256)
+        for (int64_t k = 0; k < ntris; ++k)
+            raster_triangle(view, tris + k * 9, 1, k, visit_count, &ctx);
+#pragma omp critical
+        {
+            if (ctx.dmin < dmin) dmin = ctx.dmin;
+            if (ctx.dmax > dmax) dmax = ctx.dmax;
+        }
+    }
+    if (depth_min) *depth_min = dmin;
+    if (depth_max) *depth_max = dmax;
+    return MDI_OK;
+}
+
+typedef struct fill_ctx {
+    const int32_t *offset, *count;
+    int32_t *cursor;
+    float *depth;
+    void *mask;
+    int wide; /* 64-bit masks */
+    int64_t nbuckets;
+    double base, inv_size;
+    int extend;
+} fill_ctx;
+
+static inline int64_t bucket_of(const fill_ctx *c, double d) {
+    double k = floor((d - c->base) * c->inv_size);
+    if (k < 0) return 0;
+    if (k > (double)(c->nbuckets - 1)) return c->nbuckets - 1;
+    return (int64_t)k;
+}
+
+/* Bits lo..hi inclusive. */
+static inline uint64_t bit_range(int64_t lo, int64_t hi) {
+    uint64_t upper = hi >= 63 ? ~0ULL : ((1ULL << (hi + 1)) - 1);
+    return upper & ~((1ULL << lo) - 1);
+}
+
+static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
+    fill_ctx *ctx = (fill_ctx *)c;
+    int64_t idx = j * t->width + i;
+    int32_t slot = MDI_ATOMIC_ADD(&ctx->cursor[idx], 1);
+    if (slot >= ctx->count[idx]) return; /* count from another view: reported after the pass */
+    ctx->depth[ctx->offset[idx] + slot] = (float)d;
+    int64_t lo = bucket_of(ctx, d), hi = lo;
+    if (ctx->extend) {
+        /* The surface's depth over the pixel's square, from its plane at the four corners,
+         * kept within the triangle's own depth range: a steep wall becomes a solid column. */
+        double px = (double)i + 0.5, py = (double)j + 0.5, e0 = d, e1 = d;
+        for (int k = 0; k < 4; ++k) {
+            double cd = raster_depth(t, px + ((k & 1) ? 0.5 : -0.5), py + ((k & 2) ? 0.5 : -0.5));
+            if (cd < e0) e0 = cd;
+            if (cd > e1) e1 = cd;
+        }
+        e0 = fmax(e0, t->depth_min);
+        e1 = fmin(e1, t->depth_max);
+        if (e0 < d) lo = bucket_of(ctx, e0);
+        if (e1 > d) hi = bucket_of(ctx, e1);
+    }
+    uint64_t bits = bit_range(lo, hi);
+    if (ctx->wide)
+        MDI_ATOMIC_OR(&((uint64_t *)ctx->mask)[idx], bits);
+    else
+        MDI_ATOMIC_OR(&((uint32_t *)ctx->mask)[idx], (uint32_t)bits);
+}
+
+static int cmp_float(const void *a, const void *b) {
+    float x = *(const float *)a, y = *(const float *)b;
+    return (x > y) - (x < y);
+}
+
+static void sort_depths(float *d, int32_t n) {
+    if (n > 24) {
+        qsort(d, (size_t)n, sizeof(float), cmp_float);
+        return;
+    }
+    for (int32_t i = 1; i < n; ++i) {
+        float v = d[i];
+        int32_t k = i - 1;
+        while (k >= 0 && d[k] > v) {
+            d[k + 1] = d[k];
+            --k;
+        }
+        d[k + 1] = v;
+    }
+}
+
+mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
+                           const int32_t *offset, const int32_t *count, int64_t nbuckets,
+                           double bucket_base, double bucket_size, int flags, void *mask,
+                           float *depth, int64_t ndepth, int nthreads) {
+    if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !offset || !count || !mask ||
+        (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0) || (ndepth > 0 && !depth))
+        return MDI_ERR_ARGUMENT;
+    int64_t npix = view->width * view->height;
+    int wide = nbuckets == 64;
+    memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
+    int32_t *cursor = (int32_t *)calloc((size_t)npix, sizeof(int32_t));
+    if (!cursor) return MDI_ERR_MEMORY;
+    fill_ctx base = {offset, count, cursor, depth, mask, wide, nbuckets, bucket_base, 1.0 / bucket_size,
+                     (flags & MDI_RASTER_EXTEND) != 0};
+    int bad = 0;
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        fill_ctx ctx = base;
+#pragma omp for schedule(dynamic, 256)
+        for (int64_t k = 0; k < ntris; ++k)
+            raster_triangle(view, tris + k * 9, 1, k, visit_fill, &ctx);
+#pragma omp for schedule(dynamic, 1024) reduction(| : bad)
+        for (int64_t p = 0; p < npix; ++p) {
+            if (cursor[p] != count[p]) bad |= 1;
+            if (count[p] > 1) sort_depths(depth + offset[p], count[p]);
+        }
+    }
+    free(cursor);
+    return bad ? MDI_ERR_ARGUMENT : MDI_OK;
+}

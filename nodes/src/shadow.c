@@ -1,0 +1,171 @@
+/* shadow.c: the node, the paper's Fig. 5 for every receiver.
+ *
+ *   Find the bucket b that holds the receiver;
+ *   for each of the n x n jittered samples over its footprint:
+ *     draw a depth bias (it may move the sample to bucket b - 1);
+ *     self-shadow: a depth pixel of bucket b or b - 1, in front of the receiver's plane at the
+ *       sample's layered depth pixel, shadows it (real depths: the receiver's own bit would hit);
+ *     else trace the correlated ray toward the light point (u, v): at every blocker image between
+ *       the receiver's two buckets and the light, test the two bits of the crossing pixel;
+ *   return the weighted fraction of shadowed rays.
+ *
+ * The bitmasks the rays can reach are ORed first (§3.2), through a pyramid of ORed bitmasks so
+ * that the query costs four reads whatever the reach; boundaries whose two bits are clear in that
+ * OR are never visited. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cull.h"
+
+typedef struct shade_ctx {
+    const mdi_image *mdi;
+    const mdi_view *light;
+    const mdi_shadow_params *prm;
+    const float *weights;
+    const or_pyramid *pyr;
+    double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
+} shade_ctx;
+
+static inline int64_t bucket_of(const mdi_image *m, double d) {
+    double k = floor((d - m->bucket_base) / m->bucket_size);
+    if (k < 0) return 0;
+    if (k > (double)(m->nbuckets - 1)) return m->nbuckets - 1;
+    return (int64_t)k;
+}
+
+static inline double boundary(const mdi_image *m, int64_t k) {
+    return m->bucket_base + (double)k * m->bucket_size;
+}
+
+/* Index of the first depth >= v in the sorted run d[0 .. n). */
+static inline int32_t lower_bound(const float *d, int32_t n, double v) {
+    int32_t lo = 0, hi = n;
+    while (lo < hi) {
+        int32_t mid = lo + (hi - lo) / 2;
+        if ((double)d[mid] < v)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* §3.4: is a depth pixel of bucket bs or bs - 1 in front of the receiver plane (less the bias)
+ * at the sample's layered depth pixel? */
+static int self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
+                         double bias, int64_t bs) {
+    const mdi_image *m = c->mdi;
+    int64_t ix = (int64_t)floor(sx), iy = (int64_t)floor(sy);
+    if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
+    int64_t idx = iy * m->width + ix;
+    uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
+    if (!(c->pyr->level[0][idx] & two)) return 0; /* the paper's bitmask shortcut */
+    double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
+    double upper = bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
+    double plane = r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
+    upper = fmin(upper, plane - bias);
+    const float *d = m->depth + m->offset[idx];
+    int32_t n = m->count[idx], i = lower_bound(d, n, lower);
+    return i < n && (double)d[i] < upper;
+}
+
+/* §3.2: step the ray from boundary to boundary toward the light, testing two bits a crossing.
+ * `reach` is the OR of every bitmask the receiver's rays can touch. */
+static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
+                       int64_t bs, uint64_t reach, const double *gx, const double *gy) {
+    if (bs < 2) return 0;
+    const mdi_image *m = c->mdi;
+    uint64_t bits = reach & ((1ULL << (bs - 1)) - 1); /* buckets 0 .. bs-2: not the receiver's */
+    if (!bits) return 0;
+    /* Boundary k (between buckets k-1 and k) matters iff bit k or k-1 survives the cull. */
+    uint64_t bounds = (bits | (bits << 1)) & ((1ULL << bs) - 1);
+    const uint64_t *mask = c->pyr->level[0];
+    while (bounds) {
+        int k = 63 - __builtin_clzll(bounds);
+        bounds &= ~(1ULL << k);
+        double cx, cy;
+        if (c->prm->perspective) {
+            cx = sx + su * gx[k];
+            cy = sy + sv * gy[k];
+        } else {
+            double t = zs - boundary(m, k);
+            cx = sx + su * t * c->tan_x;
+            cy = sy + sv * t * c->tan_y;
+        }
+        int64_t ix = (int64_t)floor(cx), iy = (int64_t)floor(cy);
+        if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
+        uint64_t test = k > 0 ? (3ULL << (k - 1)) : 1ULL;
+        if (mask[iy * m->width + ix] & bits & test) return 1;
+    }
+    return 0;
+}
+
+static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+    const mdi_image *m = c->mdi;
+    const mdi_shadow_params *p = c->prm;
+    int64_t b = bucket_of(m, r->z);
+    double gx[64], gy[64], reach_x, reach_y;
+    if (p->perspective) {
+        mdi_growth_finite_exact(r, c->light, p->half_x, p->half_y, (int)p->spherical,
+                                m->bucket_base, m->bucket_size, (int)b + 1, gx, gy);
+        reach_x = gx[0];
+        reach_y = gy[0];
+    } else {
+        double t = r->z - m->bucket_base;
+        reach_x = t * c->tan_x;
+        reach_y = t * c->tan_y;
+    }
+    double ex = r->fx + reach_x + 1.0, ey = r->fy + reach_y + 1.0;
+    uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
+                                      (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
+    uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
+    if (!(reach & upto_b)) return 0.0f; /* nothing between the receiver and the light */
+
+    mdi_rng rng = mdi_rng_seed(p->seed, id);
+    int64_t n = p->n;
+    double sum_w = 0.0, sum_s = 0.0;
+    for (int64_t j = 0; j < n; ++j)
+        for (int64_t i = 0; i < n; ++i) {
+            /* Draw every sample's numbers, used or not, so streams never shift. */
+            double ju = mdi_rng_uniform(&rng), jv = mdi_rng_uniform(&rng);
+            double jb = mdi_rng_uniform(&rng);
+            double w = c->weights[j * n + i];
+            if (!(w > 0)) continue;
+            double su = 2.0 * (((double)i + ju) / (double)n) - 1.0;
+            double sv = 2.0 * (((double)j + jv) / (double)n) - 1.0;
+            double sx = r->x + su * r->fx, sy = r->y + sv * r->fy;
+            double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
+            double zs = r->z - bias;
+            int64_t bs = bucket_of(m, zs);
+            int hit = self_shadowed(c, r, sx, sy, bias, bs) ||
+                      ray_blocked(c, sx, sy, su, sv, zs, bs, reach, gx, gy);
+            sum_w += w;
+            if (hit) sum_s += w;
+        }
+    return sum_w > 0 ? (float)(sum_s / sum_w) : 0.0f;
+}
+
+static int image_ok(const mdi_image *m) {
+    return m && m->width > 0 && m->height > 0 && (m->nbuckets == 32 || m->nbuckets == 64) &&
+           m->bucket_size > 0 && m->offset && m->count && m->mask;
+}
+
+mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
+                      const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
+                      int64_t n, float *shadow, int nthreads) {
+    if (!image_ok(mdi) || !light || !params || !weights || params->n < 1 || params->n > 64 ||
+        !(params->bias_max >= params->bias_min) || params->bias_min < 0 || n < 0 ||
+        (n > 0 && (!receivers || !ids || !shadow)) || light->width != mdi->width ||
+        light->height != mdi->height)
+        return MDI_ERR_ARGUMENT;
+    or_pyramid pyr;
+    mdi_status st = or_pyramid_build(&pyr, mdi, nthreads);
+    if (st != MDI_OK) return st;
+    shade_ctx c = {mdi, light, params, weights, &pyr, params->tan_half_angle / light->pixel_x,
+                   params->tan_half_angle / light->pixel_y};
+#pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
+    for (int64_t i = 0; i < n; ++i) shadow[i] = shade(&c, &receivers[i], ids[i]);
+    or_pyramid_free(&pyr);
+    return MDI_OK;
+}
