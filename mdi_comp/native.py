@@ -19,7 +19,8 @@ VIEW_DTYPE = np.dtype([
     ("near_clip", "<f8"), ("perspective", "<i8"), ("width", "<i8"), ("height", "<i8"),
 ])
 RECEIVER_DTYPE = np.dtype([
-    (name, "<f8") for name in ("x", "y", "z", "fx", "fy", "gx", "gy", "dist", "lx", "ly", "lz")
+    (name, "<f8") for name in ("x", "y", "z", "fx", "fy", "gx", "gy", "dist", "lx", "ly", "lz",
+                               "nx", "ny", "nz")
 ])
 SHADOW_PARAMS_DTYPE = np.dtype([
     ("n", "<i8"), ("perspective", "<i8"), ("spherical", "<i8"),

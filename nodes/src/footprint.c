@@ -78,6 +78,10 @@ static void footprint_one(const float *pos, const float *nrm, const mdi_view *ca
     /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
     double nl[3];
     mdi_xform_dir(light->world_to_view, n, nl);
+    double nlen = sqrt(mdi_dot3(nl, nl));
+    r->nx = nlen > 0 ? nl[0] / nlen : 0.0;
+    r->ny = nlen > 0 ? nl[1] / nlen : 0.0;
+    r->nz = nlen > 0 ? nl[2] / nlen : 0.0;
     double zx = plane_depth(light, pl, nl, r->x + 1.0, r->y);
     double zy = plane_depth(light, pl, nl, r->x, r->y + 1.0);
     r->gx = isfinite(zx) ? zx - r->z : 0.0;

@@ -5,6 +5,7 @@
  *     draw a depth bias (it may move the sample to bucket b - 1);
  *     self-shadow: a depth pixel of bucket b or b - 1, in front of the receiver's plane at the
  *       sample's layered depth pixel, shadows it (real depths: the receiver's own bit would hit);
+ *     a ray that leaves below the receiver's own tangent plane is shadowed by the receiver;
  *     else trace the correlated ray toward the light point (u, v): at every blocker image between
  *       the receiver's two buckets and the light, test the two bits of the crossing pixel;
  *   return the weighted fraction of shadowed rays.
@@ -101,6 +102,48 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
     return 0;
 }
 
+/* The light point of sample (su, sv) relative to the light centre, in light space: +x for su > 0
+ * and -y for sv > 0, because MDI rows run downward. Parallel lights give a direction instead. */
+typedef struct light_axes {
+    double ex[3], ey[3]; /* the light's half axes as the receiver sees them */
+} light_axes;
+
+static light_axes axes_for(const shade_ctx *c, const mdi_receiver *r) {
+    const mdi_shadow_params *p = c->prm;
+    light_axes a = {{p->half_x, 0, 0}, {0, p->half_y, 0}};
+    if (!p->perspective) {
+        a.ex[0] = a.ey[1] = p->tan_half_angle;
+    } else if (p->spherical) {
+        double len = r->dist > 0 ? r->dist : 1.0;
+        double u[3] = {r->lx / len, r->ly / len, r->lz / len};
+        for (int axis = 0; axis < 2; ++axis) {
+            double *e = axis ? a.ey : a.ex, s = axis ? p->half_y : p->half_x;
+            double dot = axis ? u[1] : u[0];
+            e[0] = (axis ? 0.0 : 1.0) - dot * u[0];
+            e[1] = (axis ? 1.0 : 0.0) - dot * u[1];
+            e[2] = -dot * u[2];
+            double el = sqrt(mdi_dot3(e, e));
+            for (int k = 0; k < 3; ++k) e[k] = el > 0 ? e[k] * s / el : 0.0;
+        }
+    }
+    return a;
+}
+
+/* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
+static int above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a,
+                         double su, double sv) {
+    double d[3];
+    for (int k = 0; k < 3; ++k) d[k] = su * a->ex[k] - sv * a->ey[k];
+    if (c->prm->perspective) {
+        d[0] -= r->lx;
+        d[1] -= r->ly;
+        d[2] -= r->lz;
+    } else {
+        d[2] += 1.0; /* toward a parallel light is +z */
+    }
+    return d[0] * r->nx + d[1] * r->ny + d[2] * r->nz > 0.0;
+}
+
 static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
@@ -120,7 +163,12 @@ static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
                                       (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
     uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
-    if (!(reach & upto_b)) return 0.0f; /* nothing between the receiver and the light */
+    light_axes axes = axes_for(c, r);
+    /* Nothing between the receiver and the light, and all of the light above its horizon. */
+    int all_above = 1;
+    for (int k = 0; k < 4 && all_above; ++k)
+        all_above = above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
+    if (!(reach & upto_b) && all_above) return 0.0f;
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
@@ -138,7 +186,8 @@ static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
             double zs = r->z - bias;
             int64_t bs = bucket_of(m, zs);
-            int hit = self_shadowed(c, r, sx, sy, bias, bs) ||
+            int hit = (!all_above && !above_horizon(c, r, &axes, su, sv)) ||
+                      self_shadowed(c, r, sx, sy, bias, bs) ||
                       ray_blocked(c, sx, sy, su, sv, zs, bs, reach, gx, gy);
             sum_w += w;
             if (hit) sum_s += w;

@@ -117,6 +117,7 @@ typedef struct mdi_receiver {
     double gx, gy;      /* receiver-plane depth gradient per MDI pixel (for the z-test) */
     double dist;        /* perspective: |p| (= z); parallel: unused */
     double lx, ly, lz;  /* light-space position, for the finite-light filter growth */
+    double nx, ny, nz;  /* light-space unit normal, facing the camera (the horizon test) */
 } mdi_receiver;
 
 /* Transform n fragments (world position and normal) into the MDI of `light`: position, depth,
@@ -169,7 +170,9 @@ typedef struct mdi_shadow_params {
  * bias in [bias_min, bias_max] (which may move it to bucket b - 1); the self-shadow z-test
  * against the real depths of buckets b and b - 1 at the sample's layered depth pixel (compared
  * with the receiver plane there); then the correlated ray toward the light point (u, v), stepping
- * boundary to boundary and testing the two bits of each crossing. Culling ORs the bitmasks the
+ * boundary to boundary and testing the two bits of each crossing. A ray that leaves below the
+ * receiver's tangent plane (its normal faces the camera) is shadowed by the receiver itself, as a
+ * ray traced against the real surface would be. Culling ORs the bitmasks the
  * rays can reach (an OR pyramid). Returns sum(w * shadowed) / sum(w) over the rays of non-zero
  * weight. The random numbers of receiver i derive from (seed, id[i]) alone, so the output does not
  * depend on nthreads or on how receivers are split into calls. */

@@ -1,0 +1,111 @@
+/* test_core.c: C unit tests of the core, run by ctest (cmake -DMDI_BUILD_TESTS=ON). */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mdi/mdi.h"
+
+static int failures = 0;
+#define CHECK(cond)                                                                                \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond);              \
+            ++failures;                                                                            \
+        }                                                                                          \
+    } while (0)
+
+static void test_weights(void) {
+    float w[36];
+    CHECK(mdi_filter_weights(MDI_FILTER_BOX, 6, w) == MDI_OK);
+    for (int i = 0; i < 36; ++i) CHECK(w[i] == 1.0f);
+    CHECK(mdi_filter_weights(MDI_FILTER_DISK, 6, w) == MDI_OK);
+    double sum = 0;
+    for (int i = 0; i < 36; ++i) sum += w[i];
+    /* The inscribed disk covers pi/4 of the square, measured on a 16 x 16 grid per cell. */
+    CHECK(fabs(sum / 36.0 - M_PI / 4.0) < 0.01);
+    CHECK(w[0] < w[14]);
+    CHECK(mdi_filter_weights(MDI_FILTER_DISK, 0, w) == MDI_ERR_ARGUMENT);
+}
+
+/* One triangle covering the whole window of a 4 x 4 parallel MDI at depth 2 - y: counts,
+ * sorted depths and bitmasks. */
+static void test_raster(void) {
+    mdi_view v;
+    memset(&v, 0, sizeof v);
+    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
+    v.x_left = 0;
+    v.y_top = 4;
+    v.pixel_x = v.pixel_y = 1;
+    v.near_clip = -1e300;
+    v.width = v.height = 4;
+    /* Two big triangles at z = -1 and z = -3 (depths 1 and 3). */
+    float tris[18] = {-10, -10, -1, 30, -10, -1, -10, 30, -1,
+                      -10, -10, -3, 30, -10, -3, -10, 30, -3};
+    int32_t count[16], offset[16];
+    double dmin, dmax;
+    CHECK(mdi_raster_count(tris, 2, &v, count, &dmin, &dmax, 2) == MDI_OK);
+    CHECK(fabs(dmin - 1.0) < 1e-9 && fabs(dmax - 3.0) < 1e-9);
+    int32_t total = 0;
+    for (int i = 0; i < 16; ++i) {
+        CHECK(count[i] == 2);
+        offset[i] = total;
+        total += count[i];
+    }
+    float depth[32];
+    uint32_t mask[16];
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, 0, mask, depth, total, 2) ==
+          MDI_OK);
+    for (int i = 0; i < 16; ++i) {
+        CHECK(depth[offset[i]] == 1.0f && depth[offset[i] + 1] == 3.0f);
+        CHECK(mask[i] == ((1u << 8) | (1u << 24)));
+    }
+    int32_t wrong[16];
+    for (int i = 0; i < 16; ++i) wrong[i] = 1;
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, 0, mask, depth, total, 1) ==
+          MDI_ERR_ARGUMENT);
+}
+
+static void test_growth(void) {
+    /* On the axis the paper's closed form and the exact shell crossing agree. */
+    mdi_view v;
+    memset(&v, 0, sizeof v);
+    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
+    v.perspective = 1;
+    v.pixel_x = v.pixel_y = 0.01;
+    v.x_left = -1;
+    v.y_top = 1;
+    v.width = v.height = 200;
+    mdi_receiver r;
+    memset(&r, 0, sizeof r);
+    r.lz = -20;
+    r.dist = 20;
+    r.x = r.y = 100;
+    double gx[4], gy[4];
+    mdi_growth_finite_exact(&r, &v, 1.0, 1.0, 0, 5.0, 5.0, 4, gx, gy);
+    for (int k = 1; k < 4; ++k) {
+        double paper = mdi_growth_finite_paper(2.0, 0.0, 20.0, 5.0 * (k + 1), 0.01);
+        /* The paper's similar triangles are tangent to the shell: 1 % on axis. */
+        CHECK(fabs(gx[k] - paper) <= 1e-2 * paper);
+        CHECK(fabs(gy[k] - paper) <= 1e-2 * paper);
+    }
+    /* 45 degrees off axis (screen x = 1): the exact growth along x is the paper's over
+     * cos^2(theta) = 1/2 (NOTES.md: the projection gives 1/cos, the paper wrote cos). */
+    r.lx = 14.142135623730951;
+    r.lz = -14.142135623730951;
+    mdi_growth_finite_exact(&r, &v, 1.0, 1.0, 0, 5.0, 5.0, 4, gx, gy);
+    double paper = mdi_growth_finite_paper(2.0, 1.0, 20.0, 10.0, 0.01);
+    CHECK(fabs(gx[1] / paper - 2.0) < 0.05);
+}
+
+int main(void) {
+    test_weights();
+    test_raster();
+    test_growth();
+    if (failures) {
+        fprintf(stderr, "%d failed\n", failures);
+        return 1;
+    }
+    printf("test_core: all passed\n");
+    return 0;
+}

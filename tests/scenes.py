@@ -1,0 +1,144 @@
+"""Small scenes built directly as ``Scene`` objects (no USD), for the node's measured tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mdi_comp.scene import Camera, Light, Scene
+
+
+def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """Row-vector transform whose -Z looks from ``eye`` at ``target``."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = eye - target
+    z /= np.linalg.norm(z)
+    up = np.asarray(up, float)
+    if abs(z @ up) > 0.99:
+        up = np.array([0.0, 0.0, -1.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3], m[3, :3] = x, y, z, eye
+    return m
+
+
+def quad(p0, p1, p2, p3) -> list:
+    return [[p0, p1, p2], [p0, p2, p3]]
+
+
+def ground(half: float, y: float = 0.0) -> list:
+    return quad([-half, y, -half], [half, y, -half], [half, y, half], [-half, y, half])
+
+
+def box(center, size) -> list:
+    c, s = np.asarray(center, float), 0.5 * np.asarray(size, float)
+    v = [c + s * np.array([x, y, z]) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    out = []
+    for a, b, cc, d in faces:
+        out += quad(v[a], v[b], v[cc], v[d])
+    return out
+
+
+def distant(name, to_light, angle) -> Light:
+    to_light = np.asarray(to_light, float)
+    return Light(f"/{name}", name, "distant", look_at(to_light * 100.0, (0, 0, 0)), angle=angle)
+
+
+def rect(name, center, target, width, height) -> Light:
+    return Light(f"/{name}", name, "rect", look_at(center, target, up=(0, 0, -1)), width=width,
+                 height=height)
+
+
+def camera(eye, target, focal=35.0, hap=36.0, vap=24.0) -> Camera:
+    return Camera("/cam", look_at(eye, target), focal_length=focal, horizontal_aperture=hap,
+                  vertical_aperture=vap, clipping_range=(0.1, 1e4))
+
+
+def make_scene(tris, cam, lights) -> Scene:
+    t = np.asarray(tris, np.float32).reshape(-1, 3, 3)
+    n = t.shape[0]
+    return Scene(t, np.full((n, 3), 0.5, np.float32), np.zeros(n, np.int32), ["/geo"], cam,
+                 list(lights))
+
+
+def edge_over_plane(angle=4.0, height=10.0, elevation=60.0) -> Scene:
+    """A large square plate ``height`` above the ground under a tilted distant light."""
+    el = np.radians(elevation)
+    sun = distant("sun", (np.cos(el), np.sin(el), 0.0), angle)
+    plate = quad([-6, height, -6], [6, height, -6], [6, height, 6], [-6, height, 6])
+    cam = camera((-14.0, 30.0, 0.01), (-14.0, 0.0, 0.0), focal=35.0, hap=36.0, vap=36.0)
+    return make_scene(ground(60) + plate, cam, [sun])
+
+
+def box_under_rect(size=4.0) -> Scene:
+    """A box above the ground under a square rect light."""
+    tris = ground(40) + box((0, 4, 0), (4, 2, 4))
+    lt = rect("area", (1.0, 16.0, 0.5), (1.0, 0.0, 0.5), size, size)
+    cam = camera((0.0, 30.0, 26.0), (0.0, 0.0, 0.0), focal=35.0)
+    return make_scene(tris, cam, [lt])
+
+
+def slanted_wall(tilt=5.0, angle=0.53, thickness=0.05) -> Scene:
+    """The paper's Fig. 1: a thin wall tilted ``tilt`` degrees off the light direction, so that
+    its depth jumps by more than a bucket per MDI pixel. Its shadow on the ground, a strip, must
+    stay dark: rays that slip between the wall's depth samples are light leaks."""
+    el = np.radians(50.0)
+    to_light = np.array([np.cos(el), np.sin(el), 0.0])
+    sun = distant("sun", to_light, angle)
+    side = np.array([-np.sin(el), np.cos(el), 0.0])  # perpendicular to the light, in xy
+    t = np.radians(tilt)
+    up = to_light * np.cos(t) + side * np.sin(t)
+    nrm = np.cross(up, [0.0, 0.0, 1.0])
+    tris = []
+    base = np.array([0.0, 0.5, 0.0])
+    for off in (0.0, thickness):
+        b = base + nrm * off
+        top = b + up * 12.0
+        tris += quad(b + [0, 0, -4], b + [0, 0, 4], top + [0, 0, 4], top + [0, 0, -4])
+    # The strip of shadow lies around x = -0.5 .. -1.5: a close camera straight above it.
+    cam = camera((-1.0, 9.0, 0.01), (-1.0, 0.0, 0.0), focal=35.0, hap=18.0, vap=18.0)
+    return make_scene(ground(30) + tris, cam, [sun])
+
+
+def grazing_plane(elevation=6.0, angle=0.53) -> Scene:
+    """A lit ground plane and a few boxes under a sun ``elevation`` degrees above the horizon."""
+    el = np.radians(elevation)
+    sun = distant("sun", (np.cos(el) * 0.8, np.sin(el), np.cos(el) * 0.6), angle)
+    tris = ground(60) + box((-8, 1.5, -4), (3, 3, 3)) + box((6, 1, 5), (2, 2, 6))
+    cam = camera((0.0, 25.0, 30.0), (0.0, 0.0, 0.0), focal=30.0)
+    return make_scene(tris, cam, [sun])
+
+
+def fence_under_rect() -> Scene:
+    """Vertical slats of a fence under a rect light: many parallel penumbrae."""
+    tris = ground(40)
+    for i in range(9):
+        x = -8.0 + 2.0 * i
+        tris += box((x, 3.0, 0.0), (0.6, 6.0, 0.3))
+    tris += box((0.0, 5.0, 0.0), (18.0, 0.4, 0.4))
+    lt = rect("area", (2.0, 14.0, 6.0), (0.0, 0.0, -4.0), 3.0, 2.0)
+    cam = camera((4.0, 22.0, -22.0), (0.0, 0.0, -6.0), focal=30.0)
+    return make_scene(tris, cam, [lt])
+
+
+def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
+    """A ball of small random leaves on a trunk under a 3 degree sun."""
+    rng = np.random.default_rng(seed)
+    c = np.array([0.0, 7.0, 0.0])
+    u = rng.normal(size=(leaves, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pos = c + u * (4.0 * rng.random(leaves) ** (1 / 3))[:, None]
+    a = rng.normal(size=(leaves, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(a, rng.normal(size=(leaves, 3)))
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    h = 0.35
+    tris = ground(40) + box((0, 2, 0), (0.6, 4, 0.6))
+    for p, x, y in zip(pos, a, b):
+        tris += [[p - h * x - h * y, p + h * x - h * y, p + h * x + h * y]]
+    el = np.radians(58.0)
+    sun = distant("sun", (np.cos(el) * 0.6, np.sin(el), np.cos(el) * 0.8), angle)
+    cam = camera((-14.0, 22.0, -18.0), (-1.0, 0.0, -2.0), focal=30.0)
+    return make_scene(tris, cam, [sun])

@@ -1,0 +1,51 @@
+"""The node against ground truth: distributed ray tracing against the real triangles.
+
+Tolerances (interior pixels, 160 x 96, MDI 1024^2, 32 buckets, 36 rays):
+mean absolute error <= 0.02, light leaks (truth >= 0.98, ours <= 0.5) <= 0.2 %, acne (truth <=
+0.02, ours >= 0.5) <= 0.2 %. The issue's acceptance bound is 0.03 MAE at 480 x 270.
+"""
+
+from __future__ import annotations
+
+import pytest
+import scenes
+
+MAE, LEAKS, ACNE = 0.02, 0.002, 0.002
+
+CASES = ["edge_over_plane", "box_under_rect", "slanted_wall", "grazing_plane", "fence_under_rect",
+         "foliage"]
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_matches_ground_truth(measure, name):
+    figures, result, _ = measure(name, getattr(scenes, name)())
+    assert figures["pixels"] > 5000
+    assert figures["mae"] <= MAE, figures
+    assert figures["leak_rate"] <= LEAKS, figures
+    assert figures["acne_rate"] <= ACNE, figures
+
+
+def test_shadow_is_visible_in_every_case(measure):
+    """Each case must hold real shadow, or the bounds above would prove nothing."""
+    for name in CASES:
+        _, result, truth = measure(name, getattr(scenes, name)())
+        shadowed = (truth["shadow"] > 0.5).mean()
+        assert 0.01 < shadowed < 0.9, (name, shadowed)
+
+
+def test_slanted_wall_does_not_leak_at_low_mdi_resolution(measure):
+    """Fig. 1: at a 256^2 MDI the wall's depth jumps over several buckets per pixel; the
+    bucket boundaries must still stop the rays."""
+    figures, _, _ = measure("slanted_wall", scenes.slanted_wall(), mdi_resolution=256)
+    assert figures["leak_rate"] <= LEAKS, figures
+
+
+def test_grazing_light_has_no_acne(measure):
+    figures, _, truth = measure("grazing_plane_2deg", scenes.grazing_plane(elevation=2.0))
+    assert figures["acne_rate"] <= ACNE, figures
+
+
+def test_more_samples_do_not_hurt(measure):
+    coarse, _, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=9)
+    fine, _, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=64)
+    assert fine["mae"] <= coarse["mae"] + 1e-3, (coarse, fine)
