@@ -20,8 +20,14 @@ Light sampling (``u`` is a jittered stratified point of the unit square):
     ray ending on the sphere's near surface. The radius is scaled by the mean length of the
     transform's axes; ``treat_as_point`` makes it 0. A receiver inside the sphere gets 0.
 
+Shadow rays start at the primary hit (rebuilt from its barycentrics) pushed along the geometric
+normal that faces the camera, by :data:`OFFSET_SCALE` times the scene's bounds diagonal; so a
+surface seen from the side away from the light shadows itself. The camera's clipping range is
+not applied to primary rays.
+
 Random numbers come from one :class:`numpy.random.Generator` per image row, seeded with
-``(seed, row)``, so a row's values do not depend on ``rows`` or on how the work is chunked.
+``(seed, row)``, so a row's values do not depend on ``rows``, on how the work is chunked or on
+how many worker processes trace it.
 
 ``embreex`` is an optional dependency: it is imported only when tracing.
 """
@@ -38,6 +44,8 @@ from .scene import Light, Scene
 
 #: Default number of shadow rays traced per Embree call (bounds memory to a few hundred MB).
 CHUNK_RAYS = 1 << 21
+#: Most primary sub-rays handled at once (their hit records are float64).
+PRIMARY_RAYS = 1 << 18
 #: Shadow-ray origin offset along the normal, relative to the scene's bounding-box diagonal
 #: (hit points are rebuilt from barycentrics, so they lie on their triangle's plane).
 OFFSET_SCALE = 1.0e-5
@@ -212,7 +220,8 @@ def _concentric_disk(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return x, a
 
 
-def _cone_local(u: tuple[np.ndarray, np.ndarray], one_minus_cos) -> np.ndarray:
+def _cone_local(u: tuple[np.ndarray, np.ndarray],
+                one_minus_cos) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit directions uniform by solid angle in a cone around local +Z.
 
     The concentric disk point's squared radius is the fraction of the cap's solid angle inside
@@ -362,7 +371,7 @@ class _ShadowRays(NamedTuple):
     tmax: np.ndarray | None  # (N * S,) float32 ray lengths, None for unbounded rays
 
 
-def _sample_distant(shape: _LightShape, origins: np.ndarray, u: np.ndarray) -> _ShadowRays:
+def _sample_distant(shape: _LightShape, origins: np.ndarray, u: tuple) -> _ShadowRays:
     """Directions in the light's cone around its world +Z.
 
     Parameters
@@ -403,20 +412,20 @@ def _rays_to_points(origins: np.ndarray, base: np.ndarray, x: np.ndarray, y: np.
     return _ShadowRays(d, dist)
 
 
-def _sample_rect(shape: _LightShape, origins: np.ndarray, u: np.ndarray) -> _ShadowRays:
+def _sample_rect(shape: _LightShape, origins: np.ndarray, u: tuple) -> _ShadowRays:
     """Rays to points uniform on the ``width`` x ``height`` rectangle (see _sample_distant)."""
     x = (u[0] - np.float32(0.5)) * np.float32(shape.width)
     y = (u[1] - np.float32(0.5)) * np.float32(shape.height)
     return _rays_to_points(origins, shape.centre, x, y, shape.matrix[:2, :3])
 
 
-def _sample_disk(shape: _LightShape, origins: np.ndarray, u: np.ndarray) -> _ShadowRays:
+def _sample_disk(shape: _LightShape, origins: np.ndarray, u: tuple) -> _ShadowRays:
     """Rays to points uniform on the disk of ``radius`` (see _sample_distant)."""
     x, y = _concentric_disk(*u)
     return _rays_to_points(origins, shape.centre, x, y, shape.matrix[:2, :3] * shape.radius)
 
 
-def _sample_sphere(shape: _LightShape, origins: np.ndarray, u: np.ndarray) -> _ShadowRays:
+def _sample_sphere(shape: _LightShape, origins: np.ndarray, u: tuple) -> _ShadowRays:
     """Rays uniform in the cone the sphere subtends, ending on its near surface.
 
     See _sample_distant for the parameters.
@@ -518,8 +527,8 @@ def _offset_scale(scene: Scene) -> float:
 def _offset_origins(hits: dict, eps: float) -> np.ndarray:
     """Hit positions pushed along their camera-facing normals.
 
-    The offset is at least a few float32 ulps of the position, so far-from-origin scenes do not
-    self-shadow once Embree rounds the origin to float32.
+    The offset is at least :data:`OFFSET_ULPS` float32 ulps of the position, so far-from-origin
+    scenes do not self-shadow once Embree rounds the origin to float32.
     """
     p = hits["position"]
     step = np.maximum(eps, OFFSET_ULPS * np.finfo(np.float32).eps * np.abs(p).max(axis=1))
@@ -642,15 +651,23 @@ def primary_hits(scene: Scene, view: View, subpixel: int = 1,
         ``"t"`` float64 camera distance, ``"position"`` (..., 3) float64, ``"normal"`` (..., 3)
         unit geometric normal facing the camera, ``"prim"`` int32 triangle index (-1 on a miss).
     """
+    if subpixel < 1:
+        raise ValueError("subpixel must be positive")
     r0, r1 = _check_rows(view, rows)
     shape = (r1 - r0, view.width, subpixel * subpixel)
+    out = {"mask": np.zeros(shape, bool), "t": np.zeros(shape),
+           "position": np.zeros(shape + (3,)), "normal": np.zeros(shape + (3,)),
+           "prim": np.full(shape, -1, np.int32)}
     if len(scene.triangles) == 0:
         _import_embreex()
-        return {"mask": np.zeros(shape, bool), "t": np.zeros(shape),
-                "position": np.zeros(shape + (3,)), "normal": np.zeros(shape + (3,)),
-                "prim": np.full(shape, -1, np.int32)}
-    hits = _primary_block(_Tracer(scene.triangles), view, r0, r1, subpixel)
-    return {k: v.reshape(shape + v.shape[1:]) for k, v in hits.items()}
+        return out
+    tracer = _Tracer(scene.triangles)
+    step = max(1, PRIMARY_RAYS // (view.width * subpixel * subpixel))
+    for b0 in range(r0, r1, step):
+        b1 = min(b0 + step, r1)
+        for key, value in _primary_block(tracer, view, b0, b1, subpixel).items():
+            out[key][b0 - r0:b1 - r0] = value.reshape((b1 - b0,) + shape[1:] + value.shape[1:])
+    return out
 
 
 class _Settings(NamedTuple):
@@ -672,7 +689,7 @@ def _trace_rows(tracer: _Tracer, view: View, shape: _LightShape, r0: int, r1: in
            "interior": np.zeros((r1 - r0, w), bool),
            "depth": np.zeros((r1 - r0, w), np.float32)}
     per_row = w * s2
-    block_rows = max(1, cfg.chunk_rays // (per_row * cfg.spp))
+    block_rows = max(1, min(cfg.chunk_rays // (per_row * cfg.spp), PRIMARY_RAYS // per_row))
     for b0 in range(r0, r1, block_rows):
         b1 = min(b0 + block_rows, r1)
         hits = _primary_block(tracer, view, b0, b1, cfg.subpixel)
@@ -748,8 +765,9 @@ def trace_shadow(scene: Scene, view: View, light: Light, spp: int = 256, subpixe
     chunk_rays : int
         About how many shadow rays to trace per Embree call (bounds memory, per process).
     workers : int
-        Processes to trace in (embreex holds the GIL). The result does not depend on it; each
-        worker pays a process start and its own Embree build, so use it for large images.
+        Processes to trace in (embreex holds the GIL). The result does not depend on it. Each
+        worker is spawned (so a calling script needs the usual ``if __name__ == "__main__":``
+        guard) and builds its own Embree scene: worth it for large images only.
 
     Returns
     -------

@@ -99,11 +99,12 @@ def fit_view(model: LightModel, triangles: np.ndarray, resolution: int) -> np.nd
         diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) or 1.0
         near = 1e-4 * diag
         front = w > near
-        if not np.any(front):
-            raise MdiCompError(f"{model.light.path}: no geometry in front of the light")
         lim = np.tan(np.radians(MAX_HALF_FOV_DEG))
-        sx = np.clip(p[front, 0] / w[front], -lim, lim)
-        sy = np.clip(p[front, 1] / w[front], -lim, lim)
+        if np.any(front):
+            sx = np.clip(p[front, 0] / w[front], -lim, lim)
+            sy = np.clip(p[front, 1] / w[front], -lim, lim)
+        else:  # the light faces away from everything: an empty MDI, every receiver behind it
+            sx = sy = np.array([-1.0, 1.0])
         m = np.eye(4)
         origin_shift = np.zeros(3)
     else:
@@ -136,10 +137,20 @@ def _depth_range(view: np.ndarray, triangles: np.ndarray, raster_min: float,
     return lo, hi
 
 
+def view_depths(view: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """MDI depths of world-space ``points`` ((M, 3)): -z for parallel, |p| for perspective."""
+    w2l = view["world_to_view"].reshape(4, 4)
+    p = np.asarray(points, np.float64).reshape(-1, 3) @ w2l[:3, :3] + w2l[3, :3]
+    return np.linalg.norm(p, axis=1) if view["perspective"] else -p[:, 2]
+
+
 def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, extend: bool = True,
-              nthreads: int = 1) -> MDI:
+              nthreads: int = 1, receiver_depths: np.ndarray | None = None) -> MDI:
     """Rasterise ``triangles`` ((T, 3, 3) float32, world space) into the MDI of ``view``.
 
+    The buckets span the geometry's depth range, cut short at the farthest receiver when
+    ``receiver_depths`` are given: nothing beyond the last receiver can shadow it, and thinner
+    buckets round occluders less (the paper's shadow growth is one bucket at most).
     ``extend`` also sets the bits of every bucket a surface spans inside a pixel, so that a steep
     wall is a solid column of buckets rather than one sample per pixel (fewer light leaks).
     """
@@ -158,6 +169,10 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, exten
     np.cumsum(flat[:-1], out=offset.reshape(-1)[1:])
     offset[count == 0] = -1
     lo, hi = _depth_range(view, tris, rmin, rmax) if tris.size else (0.0, 1.0)
+    if receiver_depths is not None and np.size(receiver_depths):
+        far = float(np.max(receiver_depths))
+        if lo < far < hi:
+            hi = far
     span = max(hi - lo, 1e-6)
     base = lo - _DEPTH_MARGIN * span
     size = span * (1.0 + 2.0 * _DEPTH_MARGIN) / nbuckets

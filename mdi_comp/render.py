@@ -15,7 +15,7 @@ from .camera import make_view
 from .errors import MdiCompError
 from .fragments import camera_fragments
 from .lights import light_model
-from .mdi import build_mdi, fit_view, mdi_bytes
+from .mdi import build_mdi, fit_view, mdi_bytes, view_depths
 from .native import default_threads
 from .node import NodeSettings, samples_per_axis, shadow_aov
 from .scene import Light, Scene
@@ -44,7 +44,8 @@ class RenderOptions:
     samples: int | None = None
     seed: int = 0
     threads: int | None = None
-    extend: bool = True
+    extend: bool = False
+    fit_depth: bool = True
     subpixel: int = SUBPIXEL
     max_fragments: int = MAX_FRAGMENTS
 
@@ -139,7 +140,9 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     model = light_model(light, center)
     t0 = _time.perf_counter()
     mview = fit_view(model, scene.triangles, res)
-    mdi = build_mdi(scene.triangles, mview, buckets, opts.extend, opts.nthreads)
+    receivers = frags.position[frags.valid]
+    mdi = build_mdi(scene.triangles, mview, buckets, opts.extend, opts.nthreads,
+                    receiver_depths=view_depths(mview, receivers) if opts.fit_depth else None)
     t1 = _time.perf_counter()
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),
@@ -151,7 +154,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     st = mdi.stats()
     assert st["bytes"] == mdi_bytes(mdi.width, mdi.height, buckets, st["depth_pixels"])
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
-             "samples": samples, **st}
+             "samples": samples, **st, "bucket_base": mdi.bucket_base,
+             "bucket_size": mdi.bucket_size}
     return LightResult(light, flat, per_fragment, stats)
 
 

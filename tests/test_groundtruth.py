@@ -265,7 +265,7 @@ def test_same_seed_same_result_and_seed_matters():
     assert not np.array_equal(a["shadow"], c["shadow"])
 
 
-def test_rows_and_chunking_do_not_change_values():
+def test_rows_and_chunking_do_not_change_values(monkeypatch):
     scene, view = penumbra_case()
     full = gt.trace_shadow(scene, view, SUN, spp=64, subpixel=2)
     part = gt.trace_shadow(scene, view, SUN, spp=64, subpixel=2, rows=(2, 5))
@@ -275,6 +275,13 @@ def test_rows_and_chunking_do_not_change_values():
     # Tiny chunks split every row into several Embree calls.
     chunked = gt.trace_shadow(scene, view, SUN, spp=64, subpixel=2, chunk_rays=1000)
     np.testing.assert_array_equal(chunked["shadow"], full["shadow"])
+    # One row per primary block.
+    monkeypatch.setattr(gt, "PRIMARY_RAYS", 8)
+    blocked = gt.trace_shadow(scene, view, SUN, spp=64, subpixel=2)
+    for key in ("shadow", "alpha", "interior", "depth"):
+        np.testing.assert_array_equal(blocked[key], full[key])
+    hits = gt.primary_hits(scene, view, subpixel=2)
+    np.testing.assert_allclose(hits["t"].mean(axis=2), full["depth"], rtol=1e-6)
 
 
 def test_workers_give_the_same_result():

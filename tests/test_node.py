@@ -1,0 +1,118 @@
+"""The node's contracts: determinism, seeds, the memory formula, the finite-light filter growth,
+settings and bad values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scenes
+
+from mdi_comp import _core
+from mdi_comp.errors import MdiCompError
+from mdi_comp.mdi import mdi_bytes
+from mdi_comp.native import RECEIVER_DTYPE, filter_weights, make_view
+from mdi_comp.node import samples_per_axis
+from mdi_comp.render import RenderOptions, render_scene
+
+RES = (96, 64)
+
+
+def run(scene, **kw):
+    return render_scene(scene, RenderOptions(resolution=RES, **kw))
+
+
+@pytest.mark.parametrize("name", ["fence_under_rect", "foliage"])
+def test_identical_for_any_thread_count(name):
+    scene = getattr(scenes, name)()
+    one = run(scene, threads=1).lights[0].flat
+    two = run(scene, threads=2).lights[0].flat
+    five = run(scene, threads=5).lights[0].flat
+    assert one.tobytes() == two.tobytes() == five.tobytes()
+
+
+def test_seed_changes_noise_not_picture():
+    scene = scenes.fence_under_rect()
+    a = run(scene, seed=1).lights[0].flat
+    b = run(scene, seed=1).lights[0].flat
+    c = run(scene, seed=2).lights[0].flat
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != c.tobytes()
+    assert np.abs(a - c).mean() < 0.02
+
+
+@pytest.mark.parametrize("buckets", [32, 64])
+def test_memory_formula(buckets):
+    scene = scenes.foliage(leaves=300)
+    res = run(scene, buckets=buckets, mdi_resolution=256)
+    st = res.lights[0].stats
+    assert st["bytes"] == mdi_bytes(256, 256, buckets, st["depth_pixels"])
+    assert st["bytes"] == 256 * 256 * (buckets // 8 + 8) + 4 * st["depth_pixels"]
+    assert st["max_layers"] >= 2 and st["mean_layers"] >= 1.0
+
+
+def test_foliage_makes_deep_layered_depth_pixels():
+    res = run(scenes.foliage(leaves=600), mdi_resolution=256)
+    assert res.lights[0].stats["max_layers"] >= 6
+
+
+def test_samples_must_be_square():
+    assert samples_per_axis(36) == 6
+    for bad in (0, -4, 10, 35):
+        with pytest.raises(MdiCompError, match="--samples"):
+            samples_per_axis(bad)
+
+
+def test_filter_weights_shapes():
+    disk = filter_weights("disk", 8)
+    assert disk.sum() / 64 == pytest.approx(np.pi / 4, abs=0.01)
+    corners = filter_weights("corners", 8)
+    assert corners[0, 0] == 1 and corners[4, 4] == 0 and corners.sum() == 36
+    line = filter_weights("line", 7)
+    assert line[3].sum() == 7 and line[0].sum() == 0
+    assert filter_weights("box", 5).sum() == 25
+
+
+def _growth(lx, ly, lz, half, base, size, nb):
+    v = make_view(np.eye(4), -2.0, 2.0, 0.01, 0.01, 400, 400, True, 1e-3)
+    r = np.zeros((), RECEIVER_DTYPE)
+    r["lx"], r["ly"], r["lz"] = lx, ly, lz
+    r["dist"] = np.sqrt(lx * lx + ly * ly + lz * lz)
+    gx, gy = np.zeros(nb), np.zeros(nb)
+    _core.growth_finite(r, v, half, half, 0, base, size, nb, gx, gy)
+    return gx, gy
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 20.0, 38.5])
+def test_paper_closed_form_against_shell_intersection(theta_deg):
+    """NOTES.md: the paper's screensize uses cos(theta); projecting exactly gives 1/cos(theta).
+    The exact shell crossing must match the closed form times 1/cos^2(theta)."""
+    t = np.radians(theta_deg)
+    dx = 20.0
+    gx, _ = _growth(dx * np.sin(t), 0.0, -dx * np.cos(t), 0.5, 4.0, 4.0, 4)
+    for k in range(1, 4):
+        dk = 4.0 + 4.0 * k
+        paper = _core.growth_paper(1.0, np.tan(t), dx, dk, 0.01)
+        assert gx[k] == pytest.approx(paper / np.cos(t) ** 2, rel=0.03), (k, gx[k], paper)
+
+
+def test_growth_shrinks_toward_the_receiver():
+    gx, gy = _growth(0.0, 0.0, -20.0, 1.0, 2.0, 2.0, 10)
+    assert np.all(np.diff(gx[1:]) < 0) and np.allclose(gx, gy)
+
+
+def test_buckets_must_be_32_or_64():
+    with pytest.raises(MdiCompError, match="--buckets"):
+        run(scenes.fence_under_rect(), buckets=16)
+
+
+def test_receivers_behind_a_rect_light_are_dark():
+    scene = scenes.box_under_rect()
+    # Turn the light to face up: the ground now lies behind it.
+    lt = scene.lights[0]
+    m = lt.light_to_world.copy()
+    m[1:3] = -m[1:3]
+    lt.light_to_world = m
+    res = run(scene)
+    flat, alpha = res.lights[0].flat, res.alpha
+    covered = alpha > 0.999
+    assert np.allclose(flat[covered], 1.0)
