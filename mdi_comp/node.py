@@ -19,6 +19,7 @@ from .fragments import Fragments
 from .lights import LightModel
 from .mdi import MDI
 from .native import (
+    FILTERS,
     RECEIVER_DTYPE,
     SHADOW_PARAMS_DTYPE,
     camera_view_struct,
@@ -41,6 +42,8 @@ class NodeSettings:
     bias_min, bias_max : float or None
         Depth bias range in scene units; None for ``DEFAULT_BIAS`` times the bucket size.
     seed : int
+    weights : numpy.ndarray or None
+        Explicit (n, n) filter weights (the ``image`` filter); overrides ``filter``.
     """
 
     samples: int = 36
@@ -48,6 +51,7 @@ class NodeSettings:
     bias_min: float | None = None
     bias_max: float | None = None
     seed: int = 0
+    weights: np.ndarray | None = None
 
 
 def samples_per_axis(samples: int) -> int:
@@ -74,7 +78,15 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
           settings: NodeSettings, nthreads: int = 1) -> np.ndarray:
     """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]."""
     n = samples_per_axis(settings.samples)
-    weights = filter_weights(settings.filter or model.default_filter, n)
+    if settings.weights is not None:
+        weights = np.ascontiguousarray(settings.weights, np.float32)
+        if weights.shape != (n, n) or not np.all(np.isfinite(weights)) or weights.min() < 0:
+            raise MdiCompError(f"filter weights must be {n}x{n}, finite and >= 0")
+    else:
+        name = settings.filter or model.default_filter
+        if name not in FILTERS:
+            raise MdiCompError(f"filter {name!r}: expected one of {', '.join(FILTERS)} or image")
+        weights = filter_weights(name, n)
     d = mdi.bucket_size
     bmin = DEFAULT_BIAS[0] * d if settings.bias_min is None else float(settings.bias_min)
     bmax = DEFAULT_BIAS[1] * d if settings.bias_max is None else float(settings.bias_max)

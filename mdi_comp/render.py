@@ -100,6 +100,18 @@ def _check_int(value, name: str, lo: int, hi: int) -> int:
     return int(value)
 
 
+def _image_weights(light: Light, samples: int):
+    """The ``image`` filter: the light's shape from ``mdi:filterImage``."""
+    if light.settings.get("filter") != "image":
+        return None
+    from .filter_image import image_weights
+
+    path = light.settings.get("filterImage")
+    if not path:
+        raise MdiCompError(f"{light.path}: mdi:filter is 'image' but mdi:filterImage is not set")
+    return image_weights(path, samples_per_axis(samples))
+
+
 def select_lights(scene: Scene, opts: RenderOptions) -> list[Light]:
     """The lights that get a channel: all with shadows enabled, or those named with --light."""
     if opts.lights:
@@ -141,12 +153,16 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     t0 = _time.perf_counter()
     mview = fit_view(model, scene.triangles, res)
     receivers = frags.position[frags.valid]
-    mdi = build_mdi(scene.triangles, mview, buckets, opts.extend, opts.nthreads,
+    casters = scene.triangles
+    if light.shadow_excluded:  # light linking: these prims cast no shadow for this light
+        casters = casters[~np.isin(scene.prim_ids, np.asarray(light.shadow_excluded))]
+    mdi = build_mdi(casters, mview, buckets, opts.extend, opts.nthreads,
                     receiver_depths=view_depths(mview, receivers) if opts.fit_depth else None)
     t1 = _time.perf_counter()
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),
-                            bias_max=light.settings.get("biasMax"), seed=opts.seed)
+                            bias_max=light.settings.get("biasMax"), seed=opts.seed,
+                            weights=_image_weights(light, samples))
     flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
     t2 = _time.perf_counter()
     seconds["mdi"] = seconds.get("mdi", 0.0) + (t1 - t0)
@@ -163,7 +179,9 @@ def render_scene(scene: Scene, opts: RenderOptions) -> FrameResult:
     """Camera pass and every light's MDI and AOV for an already-read scene."""
     validate_scene(scene)
     w, h = resolution_of(scene, opts)
-    view = make_view(scene.camera, w, h)
+    rs = scene.render_settings or {}
+    view = make_view(scene.camera, w, h, rs.get("aspectRatioConformPolicy") or "expandAperture",
+                     float(rs.get("pixelAspectRatio") or 1.0))
     seconds: dict = {}
     t0 = _time.perf_counter()
     frags = camera_fragments(scene.triangles, scene.colors, view, opts.subpixel,

@@ -74,6 +74,9 @@ class Light:
         ``inputs:shadow:color``.
     settings : dict
         ``mdi:*`` attributes of the MdiShadowAPI schema that are authored (name without ``mdi:``).
+    shadow_excluded : tuple of int
+        Indices into ``Scene.prim_paths`` of prims that cast no shadow for this light (light
+        linking through ``collection:shadowLink``).
     """
 
     path: str
@@ -88,6 +91,7 @@ class Light:
     shadow_enable: bool = True
     shadow_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
     settings: dict = field(default_factory=dict)
+    shadow_excluded: tuple[int, ...] = ()
 
 
 @dataclass
@@ -113,6 +117,9 @@ class Scene:
         (width, height) from UsdRender.Settings, if the stage has it.
     warnings : list of str
         Problems that did not stop the read (unresolvable assets, skipped triangles), once each.
+    render_settings : dict
+        From UsdRender.Settings/Product where authored: ``resolution``, ``pixelAspectRatio``,
+        ``aspectRatioConformPolicy``.
     """
 
     triangles: np.ndarray
@@ -125,6 +132,7 @@ class Scene:
     stage_path: str = ""
     resolution: tuple[int, int] | None = None
     warnings: list[str] = field(default_factory=list)
+    render_settings: dict = field(default_factory=dict)
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:

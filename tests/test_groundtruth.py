@@ -225,20 +225,42 @@ def test_sphere_light_cone_and_scale():
 # ------------------------------------------------------------------------------------------
 
 
+FACING_UP = np.diag([1.0, -1.0, -1.0])  # local -Z (the emission side) along world +Z
+
+
 @pytest.mark.parametrize("kind", ["rect", "disk"])
 def test_receiver_behind_planar_light_is_shadowed(kind):
-    """Lights below the ground (facing down) cannot light it: shadow 1 with nothing in the way;
-    flipped to face up (local +Z down), they light it fully."""
+    """A planar light emits toward its local -Z only. Above the ground and facing up, nothing
+    is in the way yet the ground gets shadow 1; facing down it gets 0."""
     scene = make_scene(GROUND)
-    view = ortho_view(0.0, 0.0, 1.0, 2.0, 2.0, 8, 8)
-    below = light(kind, xform((0, 0, -1)), width=1.0, height=1.0, radius=0.5)
+    view = ortho_view(0.0, 0.0, 0.5, 2.0, 2.0, 8, 8)
+    kw = {"width": 1.0, "height": 1.0, "radius": 0.5}
+    up = light(kind, xform((0, 0, 1), FACING_UP), **kw)
+    np.testing.assert_array_equal(gt.trace_shadow(scene, view, up, spp=16)["shadow"], 1.0)
+    down = light(kind, xform((0, 0, 1)), **kw)
+    np.testing.assert_array_equal(gt.trace_shadow(scene, view, down, spp=16)["shadow"], 0.0)
+    # Below the ground and facing up: the ground's upper side, which the camera sees, faces away.
+    below = light(kind, xform((0, 0, -1), FACING_UP), **kw)
     np.testing.assert_array_equal(gt.trace_shadow(scene, view, below, spp=16)["shadow"], 1.0)
-    flipped = light(kind, xform((0, 0, -1), np.diag([1.0, -1.0, -1.0])), width=1.0, height=1.0,
-                    radius=0.5)
-    # Seen from above, the ground's upper side faces away from a light below it: self-shadowed.
-    np.testing.assert_array_equal(gt.trace_shadow(scene, view, flipped, spp=16)["shadow"], 1.0)
-    above = light(kind, xform((0, 0, 3)), width=1.0, height=1.0, radius=0.5)
-    np.testing.assert_array_equal(gt.trace_shadow(scene, view, above, spp=16)["shadow"], 0.0)
+
+
+def test_vertical_rect_light_lights_one_side():
+    """A rect light standing on the y axis, facing -x: the ground at x > 0 is behind it."""
+    rows = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]  # local Z = world +X
+    wall = light("rect", xform((0, 0, 1), rows), width=1.0, height=1.0)
+    view = ortho_view(0.0, 0.0, 0.2, 2.0, 1.0, 8, 4)  # pixel edges at x = 0
+    shadow = gt.trace_shadow(make_scene(GROUND), view, wall, spp=16, subpixel=2)["shadow"]
+    np.testing.assert_array_equal(shadow[:, pixel_x(view, 0.0) > 0], 1.0)
+    np.testing.assert_array_equal(shadow[:, pixel_x(view, 0.0) < 0], 0.0)
+
+
+def test_sphere_rays_stop_at_the_near_surface():
+    """Geometry inside a sphere light (here a square through its centre) casts no shadow."""
+    sphere = light("sphere", xform((0, 0, 2)), radius=0.5)
+    inside = quad(-0.3, 0.3, -0.3, 0.3, 2.0)
+    view = ortho_view(0.0, 0.0, 0.5, 0.2, 0.2, 2, 2)
+    res = gt.trace_shadow(make_scene(GROUND, inside), view, sphere, spp=64, subpixel=2)
+    np.testing.assert_array_equal(res["shadow"], 0.0)
 
 
 # ------------------------------------------------------------------------------------------
@@ -321,6 +343,33 @@ def test_coverage_interior_and_depth_from_above():
     assert res["interior"][inside].all()
     np.testing.assert_allclose(res["depth"][inside], 5.0 - H_OCC, atol=1e-5)
     np.testing.assert_array_equal(res["shadow"][inside], 0.0)  # the occluder's top is lit
+
+
+def test_winding_does_not_matter():
+    """Normals are flipped to face the camera, so a ground wound the other way (normal -Z)
+    gives the same shadow."""
+    flipped = [[t[0], t[2], t[1]] for t in GROUND]
+    view = ortho_view(HALF_OCC, 0.0, 1.0, 0.8, 0.1, 16, 2)
+    a = gt.trace_shadow(make_scene(GROUND, OCCLUDER), view, SUN, spp=16, subpixel=2)
+    b = gt.trace_shadow(make_scene(flipped, OCCLUDER), view, SUN, spp=16, subpixel=2)
+    np.testing.assert_array_equal(a["shadow"], b["shadow"])
+    assert 0.0 < a["shadow"].mean() < 1.0
+    hits = gt.primary_hits(make_scene(flipped), view)
+    np.testing.assert_allclose(hits["normal"][..., 2], 1.0)
+
+
+def test_crease_pixels_are_not_interior():
+    """A shallow V (slopes +-0.5) seen from above: the pixels on the crease have nearly equal
+    depths (ratio < 1.003) but normals 53 degrees apart."""
+    a, b, c, d = [-1.0, -1.0, 0.5], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 1.0, 0.5]
+    e, f = [1.0, -1.0, 0.5], [1.0, 1.0, 0.5]
+    scene = make_scene([[a, b, c], [a, c, d]], [[b, e, f], [b, f, c]])
+    view = ortho_view(0.0, 0.0, 5.0, 0.45, 0.1, 9, 2)  # the middle column straddles x = 0
+    res = gt.trace_shadow(scene, view, SUN, spp=4, subpixel=4)
+    x = pixel_x(view, 0.0)
+    assert res["alpha"].min() == 1.0 and res["depth"].max() / res["depth"].min() < 1.02
+    assert not res["interior"][:, np.abs(x) < 0.025].any()
+    assert res["interior"][:, np.abs(x) > 0.025].all()
 
 
 def test_primary_hits_perspective():
