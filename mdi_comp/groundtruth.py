@@ -49,8 +49,9 @@ PRIMARY_RAYS = 1 << 18
 #: Shadow-ray origin offset along the normal, relative to the scene's bounding-box diagonal
 #: (hit points are rebuilt from barycentrics, so they lie on their triangle's plane).
 OFFSET_SCALE = 1.0e-5
-#: Minimum offset in float32 ulps of the hit position (Embree takes float32 origins).
-OFFSET_ULPS = 16
+#: Minimum offset in float32 ulps of the hit position's largest coordinate: rounding the origin
+#: to float32 moves it by at most sqrt(3) / 2 such ulps, so it stays on the normal's side.
+OFFSET_ULPS = 2
 #: Relative shortening of bounded shadow rays, so the light's own surface never counts.
 TFAR_SHRINK = 1.0e-4
 #: A pixel is interior when max/min hit distance is below this ...

@@ -96,6 +96,24 @@ def crossing(x, y, level):
 
 
 # ------------------------------------------------------------------------------------------
+# Sampling
+# ------------------------------------------------------------------------------------------
+
+
+def test_cone_sampling_is_uniform_by_solid_angle():
+    """Cone directions are unit, inside the cone, and cos(theta) is uniform on [cos(a), 1]."""
+    u = np.random.default_rng(0).random((2, 200_000), np.float32)
+    half = np.radians(20.0)
+    x, y, z = gt._cone_local((u[0], u[1]), 1.0 - np.cos(half))
+    np.testing.assert_allclose(x * x + y * y + z * z, 1.0, atol=1e-5)
+    assert z.min() >= np.cos(half) - 1e-6
+    hist, _ = np.histogram(z, bins=10, range=(np.cos(half), 1.0))
+    np.testing.assert_allclose(hist / len(z), 0.1, atol=0.005)
+    phi_hist, _ = np.histogram(np.arctan2(y, x), bins=8, range=(-np.pi, np.pi))
+    np.testing.assert_allclose(phi_hist / len(z), 0.125, atol=0.005)
+
+
+# ------------------------------------------------------------------------------------------
 # (1) Distant light over a square occluder
 # ------------------------------------------------------------------------------------------
 
@@ -179,6 +197,17 @@ def test_rect_light_blocker_fraction():
     np.testing.assert_allclose(res["shadow"], want, rtol=0.1)
 
 
+def test_rect_light_width_is_local_x():
+    """A half-plane x < -0.1 halfway up hides the light points with x < -0.2 from the receiver
+    below the centre: (0.5 - 0.2) / 1 of a 1 (x) by 0.2 (y) rect, none of a 0.2 by 1 one."""
+    blocker = quad(-5.0, -0.1, -5.0, 5.0, 0.5 * H_LIGHT)
+    view = ortho_view(0.0, 0.0, 0.5, 0.001, 0.001, 1, 1)
+    for width, height, want in ((1.0, 0.2, 0.3), (0.2, 1.0, 0.0)):
+        rect = light("rect", xform((0, 0, H_LIGHT)), width=width, height=height)
+        res = gt.trace_shadow(make_scene(GROUND, blocker), view, rect, spp=256, subpixel=2)
+        assert res["shadow"][0, 0] == pytest.approx(want, abs=0.01)
+
+
 def test_disk_light_blocker_fraction():
     disk = light("disk", xform((0, 0, H_LIGHT)), radius=1.0)
     res = gt.trace_shadow(make_scene(GROUND, BLOCKER), small_receiver_view(), disk, spp=256,
@@ -252,6 +281,16 @@ def test_vertical_rect_light_lights_one_side():
     shadow = gt.trace_shadow(make_scene(GROUND), view, wall, spp=16, subpixel=2)["shadow"]
     np.testing.assert_array_equal(shadow[:, pixel_x(view, 0.0) > 0], 1.0)
     np.testing.assert_array_equal(shadow[:, pixel_x(view, 0.0) < 0], 0.0)
+
+
+def test_rect_rays_stop_at_the_light():
+    """Geometry behind a rect light, even touching it, casts no shadow through it."""
+    view = ortho_view(0.0, 0.0, 0.5, 0.2, 0.2, 2, 2)
+    ceiling = quad(-20.0, 20.0, -20.0, 20.0, 1.5)
+    for height in (1.0, 1.5):  # below the ceiling, then in its plane
+        rect = light("rect", xform((0, 0, height)), width=0.5, height=0.5)
+        res = gt.trace_shadow(make_scene(GROUND, ceiling), view, rect, spp=64, subpixel=2)
+        np.testing.assert_array_equal(res["shadow"], 0.0)
 
 
 def test_sphere_rays_stop_at_the_near_surface():

@@ -43,8 +43,8 @@ def main(argv=None) -> int:
         cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return exc.exit_code
-    except click.ClickException as exc:
-        exc.show()
+    except click.ClickException as exc:  # usage errors: one line, like every other error
+        click.echo(f"mdi-comp: error: {exc.format_message()}", err=True)
         return 2
     except click.exceptions.Abort:
         click.echo("mdi-comp: aborted", err=True)
