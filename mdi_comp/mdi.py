@@ -80,61 +80,39 @@ def mdi_bytes(width: int, height: int, nbuckets: int, depth_pixels: int) -> int:
     return width * height * (nbuckets // 8 + 8) + 4 * depth_pixels
 
 
-def _light_space(model: LightModel, triangles: np.ndarray) -> np.ndarray:
-    pts = triangles.reshape(-1, 3).astype(np.float64)
-    return (pts - model.origin) @ model.frame.T
-
-
-def fit_view(model: LightModel, triangles: np.ndarray, resolution: int) -> np.ndarray:
+def fit_view(model: LightModel, triangles: np.ndarray, resolution: int,
+             nthreads: int = 1) -> np.ndarray:
     """The MDI projection fitted to the geometry as seen from the light.
 
     Parallel: the square window around the geometry projected along the light, the image plane
-    in front of all of it. Perspective: the square window around the geometry's directions from
-    the light centre, at most ``MAX_HALF_FOV_DEG`` off the axis.
+    just in front of all of it. Perspective: the square window around the geometry's directions
+    from the light centre, at most ``MAX_HALF_FOV_DEG`` off the axis.
     """
-    p = _light_space(model, triangles)
+    tris = np.ascontiguousarray(triangles, np.float32)
     n = int(resolution)
+    w2l = model.world_to_light()
+    lim = float(np.tan(np.radians(MAX_HALF_FOV_DEG)))
+    probe = make_view(w2l, 0.0, 0.0, 1.0, 1.0, 1, 1, model.perspective, 0.0)
     if model.perspective:
-        w = -p[:, 2]
-        diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) or 1.0
-        near = 1e-4 * diag
-        front = w > near
-        lim = np.tan(np.radians(MAX_HALF_FOV_DEG))
-        if np.any(front):
-            sx = np.clip(p[front, 0] / w[front], -lim, lim)
-            sy = np.clip(p[front, 1] / w[front], -lim, lim)
-        else:  # the light faces away from everything: an empty MDI, every receiver behind it
-            sx = sy = np.array([-1.0, 1.0])
-        m = np.eye(4)
-        origin_shift = np.zeros(3)
+        b = _core.view_bounds(tris, probe, lim, nthreads)
+        # Ignore what lies within a hair of the light's plane (it sees it edge-on).
+        near = 1e-4 * max(b[5], 1e-6) if b else 1e-6
+        probe["near_clip"] = near
+        b = _core.view_bounds(tris, probe, lim, nthreads) if b else None
+        # A light facing away from everything: an empty MDI, every receiver behind it.
+        x0, x1, y0, y1 = b[:4] if b else (-1.0, 1.0, -1.0, 1.0)
     else:
-        near = -np.inf
-        sx, sy = p[:, 0], p[:, 1]
-        # Put the image plane just in front of the nearest geometry: depth = -z >= 0.
-        origin_shift = np.array([0.0, 0.0, float(p[:, 2].max()) + 1.0])
-        m = np.eye(4)
-        m[3, :3] = -origin_shift
-    cx, cy = 0.5 * (sx.min() + sx.max()), 0.5 * (sy.min() + sy.max())
-    extent = max(float(sx.max() - sx.min()), float(sy.max() - sy.min()), 1e-9)
+        near = -1e300
+        b = _core.view_bounds(tris, probe, lim, nthreads) or (-1.0, 1.0, -1.0, 1.0, 1.0, 1.0)
+        x0, x1, y0, y1 = b[:4]
+        shift = np.eye(4)
+        shift[3, 2] = b[4] - 1.0  # depth' = depth - min depth + 1: all geometry in front
+        w2l = w2l @ shift
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    extent = max(x1 - x0, y1 - y0, 1e-9)
     pixel = extent / (n - 2.0 * _WINDOW_MARGIN_PX)
-    w2l = model.world_to_light() @ m
     return make_view(w2l, cx - 0.5 * n * pixel, cy + 0.5 * n * pixel, pixel, pixel, n, n,
-                     model.perspective, near if model.perspective else -1e300)
-
-
-def _depth_range(view: np.ndarray, triangles: np.ndarray, raster_min: float,
-                 raster_max: float) -> tuple[float, float]:
-    pts = triangles.reshape(-1, 3).astype(np.float64)
-    w2l = view["world_to_view"].reshape(4, 4)
-    p = pts @ w2l[:3, :3] + w2l[3, :3]
-    if view["perspective"]:
-        front = -p[:, 2] > view["near_clip"]
-        d = np.linalg.norm(p[front], axis=1)
-    else:
-        d = -p[:, 2]
-    lo = min(float(d.min()) if d.size else raster_min, raster_min)
-    hi = max(float(d.max()) if d.size else raster_max, raster_max)
-    return lo, hi
+                     model.perspective, near)
 
 
 def view_depths(view: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -168,7 +146,8 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, exten
     flat = count.reshape(-1)
     np.cumsum(flat[:-1], out=offset.reshape(-1)[1:])
     offset[count == 0] = -1
-    lo, hi = _depth_range(view, tris, rmin, rmax) if tris.size else (0.0, 1.0)
+    # Depth pixels exist only at pixel centres: their range is the buckets' range.
+    lo, hi = (rmin, rmax) if total else (0.0, 1.0)
     if receiver_depths is not None and np.size(receiver_depths):
         far = float(np.max(receiver_depths))
         if lo < far < hi:

@@ -151,7 +151,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     center = 0.5 * (scene.bounds[0] + scene.bounds[1])
     model = light_model(light, center)
     t0 = _time.perf_counter()
-    mview = fit_view(model, scene.triangles, res)
+    mview = fit_view(model, scene.triangles, res, opts.nthreads)
     receivers = frags.position[frags.valid]
     casters = scene.triangles
     if light.shadow_excluded:  # light linking: these prims cast no shadow for this light

@@ -60,6 +60,27 @@ static PyObject *py_raster_count(PyObject *self, PyObject *args) {
     return Py_BuildValue("dd", dmin, dmax);
 }
 
+static PyObject *py_view_bounds(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otris, *oview;
+    double limit;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOdi", &otris, &oview, &limit, &nthreads)) return NULL;
+    Py_buffer tris = {0}, view = {0};
+    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
+        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    double b[6];
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_view_bounds((const float *)tris.buf, tris.len / 36,
+                                                (const mdi_view *)view.buf, limit, b, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&tris, &view);
+    if (st != MDI_OK) Py_RETURN_NONE; /* nothing in front of the view */
+    return Py_BuildValue("dddddd", b[0], b[1], b[2], b[3], b[4], b[5]);
+}
+
 static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth;
@@ -247,6 +268,7 @@ static PyObject *py_growth_paper(PyObject *self, PyObject *args) {
 }
 
 static PyMethodDef methods[] = {
+    {"view_bounds", py_view_bounds, METH_VARARGS, "Vertex bounds as a view sees them."},
     {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
     {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},
     {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},

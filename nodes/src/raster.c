@@ -298,3 +298,40 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     free(cursor);
     return bad ? MDI_ERR_ARGUMENT : MDI_OK;
 }
+
+mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *view,
+                           double screen_limit, double out[6], int nthreads) {
+    if (!view || !out || ntris < 0 || (ntris > 0 && !tris)) return MDI_ERR_ARGUMENT;
+    double b[6] = {INFINITY, -INFINITY, INFINITY, -INFINITY, INFINITY, -INFINITY};
+    int64_t nv = ntris * 3;
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        double l[6] = {INFINITY, -INFINITY, INFINITY, -INFINITY, INFINITY, -INFINITY};
+#pragma omp for schedule(static)
+        for (int64_t i = 0; i < nv; ++i) {
+            double p[3] = {tris[i * 3], tris[i * 3 + 1], tris[i * 3 + 2]}, v[3];
+            mdi_xform_point(view->world_to_view, p, v);
+            double w = -v[2], sx = v[0], sy = v[1], d = w;
+            if (view->perspective) {
+                if (!(w > view->near_clip)) continue;
+                sx = fmax(-screen_limit, fmin(screen_limit, sx / w));
+                sy = fmax(-screen_limit, fmin(screen_limit, sy / w));
+                d = sqrt(mdi_dot3(v, v));
+            }
+            l[0] = fmin(l[0], sx);
+            l[1] = fmax(l[1], sx);
+            l[2] = fmin(l[2], sy);
+            l[3] = fmax(l[3], sy);
+            l[4] = fmin(l[4], d);
+            l[5] = fmax(l[5], d);
+        }
+#pragma omp critical
+        for (int k = 0; k < 6; k += 2) {
+            b[k] = fmin(b[k], l[k]);
+            b[k + 1] = fmax(b[k + 1], l[k + 1]);
+        }
+    }
+    if (!(b[0] <= b[1])) return MDI_ERR_ARGUMENT;
+    for (int k = 0; k < 6; ++k) out[k] = b[k];
+    return MDI_OK;
+}

@@ -68,6 +68,13 @@ typedef struct mdi_image {
 
 /* raster.c --------------------------------------------------------------------------------- */
 
+/* Bounds of the triangles' vertices as `view` sees them, ignoring its window: out[0..5] =
+ * screen x min/max, screen y min/max (perspective: x/-z, y/-z, clamped to +-screen_limit, only
+ * vertices with -z > near_clip), depth min/max (-z, or Euclidean for perspective). Returns
+ * MDI_ERR_ARGUMENT when no vertex qualifies (out untouched). */
+mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *view,
+                           double screen_limit, double out[6], int nthreads);
+
 /* Count the depth pixels of every layered depth pixel: for each triangle (tris[T][3][3], world
  * space) and each pixel whose centre it covers (edges inclusive), count[py * P + px] += 1. Also
  * returns the nearest and farthest depth written (+inf / -inf when nothing was). */
