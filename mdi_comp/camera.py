@@ -2,7 +2,8 @@
 
 One place decides how a pixel maps to a ray, so the C camera pass, the ground truth and the EXR
 headers agree: pixel centres at +0.5, row 0 at the top, the aperture conformed to the image aspect
-by expanding it (UsdRender's default ``expandAperture``).
+by UsdRender's ``aspectRatioConformPolicy`` (default ``expandAperture``), done by hand because
+usd-core has no CameraUtil.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import MdiCompError
 from .scene import Camera
 
 # OpenEXR NDC: (0, 0) top-left, (1, 1) bottom-right, applied after the GL projection.
@@ -97,10 +99,37 @@ class View:
 
 
 def conform_window(window, image_aspect: float, policy: str = "expandAperture"):
-    """Fit a (left, right, bottom, top) window to ``image_aspect`` = width / height (square pixels).
+    """Fit a (left, right, bottom, top) window to the image's display aspect.
 
-    Implements UsdRender's ``aspectRatioConformPolicy`` by hand (CameraUtil is not in usd-core).
+    Implements UsdRender's ``aspectRatioConformPolicy`` as CameraUtilConformWindow does
+    (CameraUtil is not in usd-core). The window keeps its centre (the aperture offset).
+
+    Parameters
+    ----------
+    window : tuple of float
+        (left, right, bottom, top) of the camera's aperture.
+    image_aspect : float
+        Display aspect of the image: width * pixelAspectRatio / height.
+    policy : str
+        ``expandAperture`` (grow the aperture to show more), ``cropAperture`` (shrink it),
+        ``adjustApertureWidth``, ``adjustApertureHeight`` (change only that side), or
+        ``adjustPixelAspectRatio`` (keep the aperture; the pixels stretch).
+
+    Returns
+    -------
+    tuple of float
+        The conformed (left, right, bottom, top).
+
+    Raises
+    ------
+    MdiCompError
+        Unknown policy, or a non-positive aspect.
     """
+    if policy not in CONFORM_POLICIES:
+        raise MdiCompError(f"aspectRatioConformPolicy {policy!r}: expected one of "
+                           f"{', '.join(CONFORM_POLICIES)}")
+    if not image_aspect > 0 or not np.isfinite(image_aspect):
+        raise MdiCompError(f"image aspect {image_aspect}: must be positive")
     left, right, bottom, top = window
     w, h = right - left, top - bottom
     cx, cy = 0.5 * (left + right), 0.5 * (bottom + top)
@@ -119,7 +148,27 @@ def conform_window(window, image_aspect: float, policy: str = "expandAperture"):
 
 def make_view(camera: Camera, width: int, height: int, policy: str = "expandAperture",
               pixel_aspect: float = 1.0) -> View:
-    """Bind ``camera`` to a ``width`` x ``height`` image."""
+    """Bind ``camera`` to a ``width`` x ``height`` image.
+
+    Parameters
+    ----------
+    camera : Camera
+    width, height : int
+        Image size in pixels.
+    policy : str
+        UsdRender ``aspectRatioConformPolicy``, see :func:`conform_window`.
+    pixel_aspect : float
+        UsdRender ``pixelAspectRatio`` (pixel width / height); ignored by
+        ``adjustPixelAspectRatio``, which keeps the aperture.
+
+    Returns
+    -------
+    View
+        Window on the plane at unit distance (perspective) or in scene units (orthographic, the
+        apertures being tenths of a unit), offsets included, conformed to the image.
+    """
+    if not pixel_aspect > 0 or not np.isfinite(pixel_aspect):
+        raise MdiCompError(f"pixelAspectRatio {pixel_aspect}: must be positive")
     if camera.projection == "orthographic":
         scale = 0.1  # orthographic apertures are in tenths of a scene unit
         ortho = True

@@ -1,6 +1,7 @@
 """Light models: the MDI projection of each UsdLux light, its shape and its filter.
 
-- DistantLight: a parallel MDI along the light's -Z; a cone of half-angle ``angle / 2``; disk filter.
+- DistantLight: a parallel MDI along the light's -Z; a cone of half-angle ``angle / 2``; a disk
+  filter.
 - RectLight: a perspective MDI from its centre looking down its -Z (its emitting side); a
   ``width`` x ``height`` rectangle in its local XY; box filter.
 - DiskLight: as RectLight, a disk of ``radius``; disk filter.

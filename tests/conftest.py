@@ -11,7 +11,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))  # tests/scenes.py, tests/usd_builders.py
 
 from mdi_comp.metrics import compare, interior_pixels  # noqa: E402
-from mdi_comp.render import RenderOptions, render_scene  # noqa: E402
+from mdi_comp.pipeline import RenderOptions, render_scene  # noqa: E402
 
 # Small images keep the default suite fast; the figures are per interior pixel.
 TEST_RESOLUTION = (160, 96)

@@ -136,7 +136,7 @@ def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
     b /= np.linalg.norm(b, axis=1, keepdims=True)
     h = 0.35
     tris = ground(40) + box((0, 2, 0), (0.6, 4, 0.6))
-    for p, x, y in zip(pos, a, b):
+    for p, x, y in zip(pos, a, b, strict=True):
         tris += [[p - h * x - h * y, p + h * x - h * y, p + h * x + h * y]]
     el = np.radians(58.0)
     sun = distant("sun", (np.cos(el) * 0.6, np.sin(el), np.cos(el) * 0.8), angle)

@@ -14,7 +14,7 @@ import pytest
 import scenes
 
 from mdi_comp.camera import make_view
-from mdi_comp.render import RenderOptions, render_scene
+from mdi_comp.pipeline import RenderOptions, render_scene
 from mdi_comp.scene import Camera
 
 

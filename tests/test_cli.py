@@ -15,8 +15,9 @@ from mdi_comp.cli.main import main
 from mdi_comp.exr import read_flat
 
 
-def run_cli(*args, cwd=None):
-    """Run the console entry point in a subprocess (as a user would)."""
+def run_cli(*args, cwd):
+    """Run the console entry point in a subprocess (as a user would), from ``cwd`` (never the
+    source tree, whose ``mdi_comp`` has no built extension)."""
     import mdi_comp
 
     cmd = [sys.executable, "-m", "mdi_comp", *map(str, args)]
@@ -130,7 +131,7 @@ def _empty(tmp_path):
 def test_bad_stage_one_line_no_output(tmp_path, make, needle):
     stage = make(tmp_path)
     out = tmp_path / "out.exr"
-    r = run_cli(stage, "--output", out)
+    r = run_cli(stage, "--output", out, cwd=tmp_path)
     assert r.returncode != 0
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
@@ -151,7 +152,7 @@ def test_bad_stage_one_line_no_output(tmp_path, make, needle):
 ])
 def test_bad_flags_one_line_no_output(tmp_path, stage, flags, needle):
     out = tmp_path / "out.exr"
-    r = run_cli(stage, "--output", out, *flags)
+    r = run_cli(stage, "--output", out, *flags, cwd=tmp_path)
     assert r.returncode != 0
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr

@@ -12,7 +12,7 @@ from mdi_comp.errors import MdiCompError
 from mdi_comp.mdi import mdi_bytes
 from mdi_comp.native import RECEIVER_DTYPE, filter_weights, make_view
 from mdi_comp.node import samples_per_axis
-from mdi_comp.render import RenderOptions, render_scene
+from mdi_comp.pipeline import RenderOptions, render_scene
 
 RES = (96, 64)
 

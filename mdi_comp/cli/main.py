@@ -40,7 +40,7 @@ cli.add_command(render_cmd.render)
 def main(argv=None) -> int:
     """Console entry point: one error line and a non-zero status for bad input."""
     try:
-        cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except click.ClickException as exc:  # usage errors: one line, like every other error
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     except MdiCompError as exc:
         click.echo(f"mdi-comp: error: {exc}", err=True)
         return exc.exit_code
-    return 0
+    return rv if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,4 +1,4 @@
-"""``mdi-comp [render] STAGE``: a stage's soft-shadow AOVs."""
+"""``mdi-comp [render] STAGE``: a stage's soft-shadow AOVs, and its deep files, over frames."""
 
 from __future__ import annotations
 
@@ -9,18 +9,45 @@ import click
 
 from ..errors import UsageError
 from ..examples import example_path
-from ..exr import atomic_path, write_flat_aov
-from ..render import RenderOptions, render_frame
+from ..exr import atomic_path
+from ..frames import parse_frames
+from ..job import Job, Outputs, run_job
+from ..pipeline import RenderOptions
+from ..progress import Reporter
 from .options import node_options, parse_resolution
 
 
-def default_output(stage: str) -> str:
-    return os.path.splitext(os.path.basename(stage))[0] + ".shadow.exr"
+def default_outputs(stage: str, folder: str | None, frames: list, deep: bool) -> Outputs:
+    """The main job's files: one folder per shot holding the AOV, the camera deep EXR, the deep
+    AOV and one MDI per light."""
+    stem = os.path.splitext(os.path.basename(stage))[0]
+    folder = folder or f"{stem}_mdi"
+    tok = ".####" if frames != [None] else ""
+
+    def name(kind: str) -> str:
+        return os.path.join(folder, f"{stem}.{kind}{tok}.exr")
+
+    if not deep:
+        return Outputs(name("shadow"))
+    return Outputs(name("shadow"), mdi=name("mdi.{light}"), deep=name("camera_deep"),
+                   deep_aov=name("deep_shadow"))
 
 
-def write_stats(path: str, frames: list[dict]) -> None:
+def choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output, no_deep,
+                   frames) -> Outputs:
+    if output is None:
+        base = default_outputs(stage, output_dir, frames, deep=not no_deep)
+    else:
+        folder = output_dir or ""
+        base = Outputs(os.path.join(folder, output) if folder and not os.path.isabs(output)
+                       else output)
+    return Outputs(base.aov, mdi=write_mdi or base.mdi, deep=write_deep or base.deep,
+                   deep_aov=deep_output or base.deep_aov)
+
+
+def write_stats(path: str, doc: dict) -> None:
     with atomic_path(path) as tmp, open(tmp, "w") as f:
-        json.dump({"frames": frames}, f, indent=2)
+        json.dump(doc, f, indent=2)
 
 
 @click.command("render")
@@ -29,37 +56,58 @@ def write_stats(path: str, frames: list[dict]) -> None:
               help="Render a bundled example stage instead of STAGE.")
 @click.option("--camera", default=None, help="Camera prim [render settings' camera, else first].")
 @click.option("--light", "lights", multiple=True, help="Light prim path or name (repeatable).")
-@click.option("--resolution", default=None, help="Image size WxH [render settings, else "
-              "1920x1080].")
-@click.option("--output", "-o", default=None, help="Shadow AOV EXR [<stage>.shadow.exr].")
+@click.option("--resolution", default=None,
+              help="Image size WxH [render settings, else 1920x1080].")
+@click.option("--frames", default=None, help="Frames: 1001-1100, 1-10x2, 5 or 1,3,7 "
+              "[the stage's default time].")
+@click.option("--output", "-o", default=None,
+              help="Shadow AOV EXR (#### or %04d for the frame) [DIR/<stage>.shadow.exr].")
+@click.option("--output-dir", default=None,
+              help="Folder of the default outputs [<stage>_mdi].")
+@click.option("--write-mdi", default=None, help="Light MDI deep EXRs ({light} = light name).")
+@click.option("--write-deep", default=None, help="Camera deep EXR.")
+@click.option("--deep-output", default=None, help="Deep shadow AOV EXR.")
+@click.option("--no-deep", is_flag=True, help="Write no deep files in the default folder.")
 @click.option("--mdi-resolution", type=int, default=None, help="MDI size N (N x N) [1024].")
 @click.option("--buckets", type=click.Choice(["32", "64"]), default=None,
               help="Depth buckets [32].")
+@click.option("--skip-existing", is_flag=True, help="Leave frames whose outputs exist.")
+@click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", default=None,
+              help="Dask scheduler address: frames run as tasks on that cluster.")
+@click.option("--log-format", type=click.Choice(["text", "json"]), default="text",
+              show_default=True, help="json: one JSON object per event.")
+@click.option("-q", "--quiet", is_flag=True, help="Errors only.")
+@click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
-def render(stage, example, camera, lights, resolution, output, mdi_resolution, buckets, samples,
-           seed, threads, stats_path):
-    """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A."""
+def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
+           write_deep, deep_output, no_deep, mdi_resolution, buckets, skip_existing, scheduler,
+           log_format, quiet, verbose, samples, seed, threads, stats_path):
+    """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
+
+    Without --output, writes one folder per shot (<stage>_mdi/) holding the AOV, the camera deep
+    EXR, the deep shadow AOV and each light's MDI; --no-deep leaves the deep files out.
+    """
     if example:
         stage = example_path(example)
     if not stage:
         raise UsageError("missing STAGE (or --example NAME)")
+    frame_list = parse_frames(frames) if frames is not None else [None]
     opts = RenderOptions(camera=camera, lights=list(lights) or None,
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads)
-    output = output or default_output(stage)
-    result = render_frame(stage, None, opts)
-    import time
-
-    t0 = time.perf_counter()
-    attrs = {"mdi:stage": os.path.abspath(stage), "mdi:camera": result.scene.camera.path,
-             "mdi:seed": int(seed)}
-    write_flat_aov(output, result.channels(), result.view.exr_world_to_camera(),
-                   result.view.exr_world_to_ndc(), attrs)
-    sec = result.seconds
-    sec["write"] = time.perf_counter() - t0
-    sec["total"] = sum(sec[k] for k in ("load", "mdi", "camera", "shadow", "write"))
+    outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
+                             no_deep, frame_list)
+    job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)
+    reporter = Reporter(len(frame_list), log_format, -1 if quiet else (1 if verbose else 0))
+    try:
+        result = run_job(job, reporter, scheduler)
+    finally:
+        reporter.close()
     if stats_path:
-        write_stats(stats_path, [{"frame": None, "seconds": sec,
-                                  "lights": [lr.stats for lr in result.lights]}])
-    click.echo(output)
+        write_stats(stats_path, result.stats())
+    if log_format == "text" and not quiet:
+        for p in result.paths:
+            click.echo(p)
+    if result.failures:
+        raise click.exceptions.Exit(1)

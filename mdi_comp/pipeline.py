@@ -56,12 +56,14 @@ class RenderOptions:
 
 @dataclass
 class LightResult:
-    """One light's AOV and what ``--stats`` reports of it."""
+    """One light's AOV, its MDI and what ``--stats`` reports of it."""
 
     light: Light
     flat: np.ndarray
     per_fragment: np.ndarray
     stats: dict
+    mdi: object = None
+    model: object = None
 
 
 @dataclass
@@ -172,7 +174,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
              "samples": samples, **st, "bucket_base": mdi.bucket_base,
              "bucket_size": mdi.bucket_size}
-    return LightResult(light, flat, per_fragment, stats)
+    return LightResult(light, flat, per_fragment, stats, mdi, model)
 
 
 def render_scene(scene: Scene, opts: RenderOptions) -> FrameResult:

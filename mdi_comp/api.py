@@ -1,0 +1,63 @@
+"""The Python API for pipeline hooks: ``mdi_comp.render(stage, frames=..., output=..., ...)``.
+
+Nothing happens at import; every call is self-contained (no global state), so it is safe inside
+a DCC's Python and from several threads.
+"""
+
+from __future__ import annotations
+
+from .frames import parse_frames
+from .job import Job, Outputs, run_job
+from .pipeline import RenderOptions
+from .progress import Reporter
+
+
+def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: str | None = None,
+           write_deep: str | None = None, deep_output: str | None = None,
+           skip_existing: bool = False, scheduler: str | None = None, quiet: bool = True,
+           **options) -> dict:
+    """Render ``stage``'s shadow AOVs.
+
+    Parameters
+    ----------
+    stage : str
+        Path of the USD stage.
+    frames : str, int, float, sequence or None
+        A frame spec (``"1001-1100"``, ``"1-10x2"``, ``"1,3,7"``), one frame, a list of frames,
+        or None for the stage's default time.
+    output : str
+        AOV path; frame tokens ``####`` / ``%04d`` for several frames.
+    write_mdi, write_deep, deep_output : str, optional
+        Patterns of the light MDIs (with ``{light}``), the camera deep EXR and the deep AOV.
+    skip_existing : bool
+        Leave frames whose files exist.
+    scheduler : str, optional
+        A Dask scheduler address to run the frames on.
+    quiet : bool
+        No progress lines on stderr.
+    **options
+        :class:`~mdi_comp.render.RenderOptions` fields: ``camera``, ``lights``, ``resolution``
+        ((w, h)), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``.
+
+    Returns
+    -------
+    dict
+        ``{"paths": [...], "stats": {"frames": [...]}, "failures": {frame: message}}``.
+    """
+    if frames is None:
+        frame_list = [None]
+    elif isinstance(frames, str):
+        frame_list = parse_frames(frames)
+    elif isinstance(frames, (int, float)):
+        frame_list = [frames]
+    else:
+        frame_list = list(frames)
+    job = Job(str(stage), tuple(frame_list),
+              Outputs(str(output), write_mdi, write_deep, deep_output),
+              RenderOptions(**options), skip_existing)
+    reporter = Reporter(len(frame_list), verbosity=-1 if quiet else 0)
+    try:
+        result = run_job(job, reporter, scheduler)
+    finally:
+        reporter.close()
+    return {"paths": result.paths, "stats": result.stats(), "failures": dict(result.failures)}

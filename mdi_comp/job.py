@@ -1,0 +1,171 @@
+"""A job: one stage over a list of frames, each frame rendered and its files written.
+
+``run_frame`` is a pure function of (job, frame): it reads the stage at that frame, renders, and
+writes every output atomically, so it can run in this process, in a pool, or as a task on a Dask
+worker, with identical files. ``run_job`` runs the frames (locally or on a cluster), reports
+progress and collects what was written and what failed.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field, replace
+
+from .errors import MdiCompError
+from .frames import check_pattern, expand
+from .pipeline import RenderOptions, render_frame
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Path patterns of a job's files (frame tokens allowed; ``{light}`` in ``mdi``).
+
+    ``aov`` is the flat shadow AOV; ``mdi`` the light MDI deep EXRs, ``deep`` the camera deep
+    EXR and ``deep_aov`` the deep shadow AOV, each None when not written.
+    """
+
+    aov: str
+    mdi: str | None = None
+    deep: str | None = None
+    deep_aov: str | None = None
+
+    def check(self, frames: list) -> None:
+        for flag, pattern in (("--output", self.aov), ("--write-mdi", self.mdi),
+                              ("--write-deep", self.deep), ("--deep-output", self.deep_aov)):
+            if pattern:
+                check_pattern(flag, pattern, frames)
+        if self.mdi and "{light}" not in self.mdi:
+            raise MdiCompError(f"--write-mdi {self.mdi}: needs {{light}} in the path")
+
+
+@dataclass(frozen=True)
+class Job:
+    """What to render: a stage, its frames (None: the stage's default time), outputs, options."""
+
+    stage: str
+    frames: tuple = (None,)
+    outputs: Outputs = field(default_factory=lambda: Outputs("shadow.exr"))
+    options: RenderOptions = field(default_factory=RenderOptions)
+    skip_existing: bool = False
+
+    def absolute(self) -> Job:
+        """The same job with absolute paths, so that workers in other folders agree."""
+        o = self.outputs
+
+        def ab(p):
+            return os.path.abspath(p) if p else p
+
+        return replace(self, stage=ab(self.stage),
+                       outputs=Outputs(ab(o.aov), ab(o.mdi), ab(o.deep), ab(o.deep_aov)))
+
+    def frame_paths(self, frame) -> list[str]:
+        """The files of ``frame`` that do not depend on the lights (for --skip-existing)."""
+        return [expand(p, frame) for p in (self.outputs.aov, self.outputs.deep,
+                                           self.outputs.deep_aov) if p]
+
+
+def frame_done(job: Job, frame) -> bool:
+    """All of ``frame``'s fixed-name files exist (MDIs are named per light, known after reading)."""
+    return all(os.path.exists(p) for p in job.frame_paths(frame))
+
+
+def _attributes(job: Job, result, frame) -> dict:
+    return {"mdi:stage": os.path.abspath(job.stage), "mdi:camera": result.scene.camera.path,
+            "mdi:seed": int(job.options.seed),
+            "mdi:frame": "default" if frame is None else float(frame)}
+
+
+def write_outputs(job: Job, result, frame) -> list[str]:
+    """Write every requested file of one rendered frame; returns their paths."""
+    from . import exr
+
+    attrs = _attributes(job, result, frame)
+    view = result.view
+    paths = []
+    aov = expand(job.outputs.aov, frame)
+    exr.write_flat_aov(aov, result.channels(), view.exr_world_to_camera(),
+                       view.exr_world_to_ndc(), attrs)
+    paths.append(aov)
+    if job.outputs.mdi or job.outputs.deep or job.outputs.deep_aov:
+        from . import deep
+
+        for lr in result.lights if job.outputs.mdi else ():
+            path = expand(job.outputs.mdi, frame, light=lr.light.name)
+            deep.write_mdi_exr(path, lr.mdi, lr.model, attrs)
+            paths.append(path)
+        if job.outputs.deep:
+            path = expand(job.outputs.deep, frame)
+            deep.write_camera_deep(path, result.fragments, view, attrs)
+            paths.append(path)
+        if job.outputs.deep_aov:
+            path = expand(job.outputs.deep_aov, frame)
+            shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
+            deep.write_deep_aov(path, result.fragments, view, shadows)
+            paths.append(path)
+    return paths
+
+
+def run_frame(job: Job, frame) -> dict:
+    """Render and write one frame. Returns its report: frame, paths, seconds, lights, warnings."""
+    t0 = time.perf_counter()
+    if job.skip_existing and frame_done(job, frame):
+        return {"frame": frame, "paths": job.frame_paths(frame), "skipped": True,
+                "seconds": {}, "lights": [], "warnings": []}
+    result = render_frame(job.stage, frame, job.options)
+    t1 = time.perf_counter()
+    paths = write_outputs(job, result, frame)
+    sec = dict(result.seconds)
+    sec["write"] = time.perf_counter() - t1
+    sec["total"] = time.perf_counter() - t0
+    return {"frame": frame, "paths": paths, "skipped": False, "seconds": sec,
+            "lights": [lr.stats for lr in result.lights], "warnings": list(result.scene.warnings)}
+
+
+@dataclass
+class JobResult:
+    """What a job wrote and what failed."""
+
+    reports: list = field(default_factory=list)
+    failures: dict = field(default_factory=dict)  # frame -> message
+
+    @property
+    def paths(self) -> list[str]:
+        return [p for r in self.reports for p in r["paths"]]
+
+    def stats(self) -> dict:
+        """The ``--stats`` document."""
+        return {"frames": [{k: r[k] for k in ("frame", "seconds", "lights")}
+                           for r in self.reports if not r["skipped"]]}
+
+
+def _report(reporter, report: dict, seen_warnings: set) -> None:
+    for w in report["warnings"]:
+        if w not in seen_warnings:  # once per cause, over the whole job
+            seen_warnings.add(w)
+            reporter.warning(w, frame=report["frame"])
+    reporter.frame_end(report["frame"], report["seconds"], report["paths"], report["skipped"])
+
+
+def run_job(job: Job, reporter, scheduler: str | None = None) -> JobResult:
+    """Run every frame of ``job``, locally or on the Dask scheduler at ``scheduler``."""
+    job.outputs.check(list(job.frames))
+    job = job.absolute()
+    if scheduler:
+        from .farm import run_frames_on_dask
+
+        return run_frames_on_dask(job, reporter, scheduler)
+    result, seen = JobResult(), set()
+    for frame in job.frames:
+        reporter.frame_start(frame)
+        try:
+            report = run_frame(job, frame)
+        except MdiCompError as exc:
+            if len(job.frames) == 1:
+                raise  # a single frame: its error is the run's error
+            result.failures[frame] = str(exc)
+            reporter.frame_failed(frame, str(exc))
+            continue
+        result.reports.append(report)
+        _report(reporter, report, seen)
+    return result

@@ -1,0 +1,213 @@
+"""Frames, progress, atomic outputs, resume, the Python API and Dask distributed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from pxr import Gf, Usd, UsdGeom, UsdLux
+
+from mdi_comp.exr import read_flat
+
+
+def animated_stage(path, frames=4):
+    """A box sliding over the ground under a sun: its shadow moves every frame."""
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    stage.SetStartTimeCode(1)
+    stage.SetEndTimeCode(frames)
+    g = UsdGeom.Mesh.Define(stage, "/World/ground")
+    g.CreatePointsAttr([(-10, 0, -10), (10, 0, -10), (10, 0, 10), (-10, 0, 10)])
+    g.CreateFaceVertexCountsAttr([4])
+    g.CreateFaceVertexIndicesAttr([0, 3, 2, 1])
+    box = UsdGeom.Cube.Define(stage, "/World/box")
+    box.CreateSizeAttr(2.0)
+    op = box.AddTranslateOp()
+    for f in range(1, frames + 1):
+        op.Set(Gf.Vec3d(-3.0 + 2.0 * f, 2.5, 0.0), f)
+    sun = UsdLux.DistantLight.Define(stage, "/World/sun")
+    sun.CreateAngleAttr(2.0)
+    sun.AddRotateXOp().Set(-70.0)
+    cam = UsdGeom.Camera.Define(stage, "/World/cam")
+    cam.CreateFocalLengthAttr(24.0)
+    cam.AddTranslateOp().Set(Gf.Vec3d(0, 18, 14))
+    cam.AddRotateXOp().Set(-52.0)
+    stage.GetRootLayer().Save()
+    return str(path)
+
+
+def cli(*args, cwd, env=None, **kw):
+    import mdi_comp
+
+    env = {**os.environ, **(env or {}),
+           "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    return subprocess.run([sys.executable, "-m", "mdi_comp", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600, **kw)
+
+
+FAST = ["--resolution", "64x48", "--mdi-resolution", "128", "--samples", "9"]
+
+
+@pytest.fixture
+def anim(tmp_path):
+    return animated_stage(tmp_path / "anim.usda")
+
+
+def shadow(path):
+    return read_flat(str(path))[0]["shadow.sun"]
+
+
+def test_frames_write_one_file_each_and_move(tmp_path, anim):
+    r = cli(anim, "--frames", "1-4", "--output", "s.####.exr", *FAST, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    files = [tmp_path / f"s.{f:04d}.exr" for f in range(1, 5)]
+    assert all(f.exists() for f in files)
+    images = [shadow(f) for f in files]
+    for a, b in zip(images, images[1:], strict=False):
+        assert np.abs(a - b).mean() > 1e-3  # the shadow moved
+    assert "Progress: 100%" in r.stderr and "ALF_PROGRESS 100%" in r.stderr
+    assert "Progress: 25%" in r.stderr
+
+
+def test_printf_token_and_step(tmp_path, anim):
+    r = cli(anim, "--frames", "1-4x2", "--output", "s.%04d.exr", *FAST, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["anim.usda", "s.0001.exr", "s.0003.exr"]
+
+
+def test_json_log(tmp_path, anim):
+    r = cli(anim, "--frames", "1,2", "-o", "s.####.exr", "--log-format", "json", *FAST,
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    events = [json.loads(ln) for ln in r.stderr.splitlines() if ln.startswith("{")]
+    kinds = [e["event"] for e in events]
+    assert kinds.count("frame_start") == 2 and kinds.count("frame_end") == 2
+    ends = [e for e in events if e["event"] == "frame_end"]
+    assert ends[0]["seconds"]["total"] > 0 and ends[0]["paths"]
+
+
+def test_quiet(tmp_path, anim):
+    r = cli(anim, "--frames", "1", "-o", "q.####.exr", "-q", *FAST, cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == "" and r.stdout == ""
+
+
+def test_skip_existing_rewrites_only_the_missing_frame(tmp_path, anim):
+    assert cli(anim, "--frames", "1-3", "-o", "s.####.exr", *FAST, cwd=tmp_path).returncode == 0
+    before = {f: os.stat(tmp_path / f"s.{f:04d}.exr").st_mtime_ns for f in (1, 3)}
+    os.unlink(tmp_path / "s.0002.exr")
+    time.sleep(0.05)
+    r = cli(anim, "--frames", "1-3", "-o", "s.####.exr", "--skip-existing", *FAST, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "s.0002.exr").exists()
+    for f, mtime in before.items():
+        assert os.stat(tmp_path / f"s.{f:04d}.exr").st_mtime_ns == mtime
+
+
+def test_several_frames_need_a_token(tmp_path, anim):
+    r = cli(anim, "--frames", "1-2", "-o", "plain.exr", *FAST, cwd=tmp_path)
+    assert r.returncode == 2 and "--output" in r.stderr
+    assert not (tmp_path / "plain.exr").exists()
+
+
+def test_a_failed_frame_exits_1_and_the_others_are_written(tmp_path, anim):
+    # Frame 3 hides the camera: that frame fails, 1 and 2 still arrive.
+    stage = Usd.Stage.Open(anim)
+    UsdGeom.Imageable(stage.GetPrimAtPath("/World/cam")).GetVisibilityAttr().Set("inherited")
+    stage.GetPrimAtPath("/World/cam").SetActive(True)
+    sun = stage.GetPrimAtPath("/World/sun")
+    UsdGeom.Imageable(sun).GetVisibilityAttr().Set("inherited", 1)
+    UsdGeom.Imageable(sun).GetVisibilityAttr().Set("invisible", 3)
+    stage.GetRootLayer().Save()
+    r = cli(anim, "--frames", "1-3", "-o", "s.####.exr", *FAST, cwd=tmp_path)
+    assert r.returncode == 1
+    assert "frame 3" in r.stderr and "no light" in r.stderr
+    assert (tmp_path / "s.0001.exr").exists() and (tmp_path / "s.0002.exr").exists()
+    assert not (tmp_path / "s.0003.exr").exists()
+
+
+def test_sigkill_leaves_only_complete_exrs(tmp_path, anim):
+    import mdi_comp
+
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    args = [sys.executable, "-m", "mdi_comp", anim, "--frames", "1-4", "-o", "k.####.exr",
+            "--resolution", "320x240", "--mdi-resolution", "512", "--samples", "36"]
+    for delay in (0.8, 1.6, 2.4):
+        p = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        for name in os.listdir(tmp_path):
+            if name.endswith(".exr"):
+                read_flat(str(tmp_path / name))  # every .exr there is whole
+
+
+def test_python_api(tmp_path, anim):
+    import mdi_comp
+
+    out = mdi_comp.render(anim, frames="1-2", output=str(tmp_path / "api.####.exr"),
+                          resolution=(64, 48), mdi_resolution=128, samples=9)
+    assert out["paths"] == [str(tmp_path / "api.0001.exr"), str(tmp_path / "api.0002.exr")]
+    assert [f["frame"] for f in out["stats"]["frames"]] == [1, 2]
+    assert out["failures"] == {}
+
+
+def test_import_does_no_work():
+    code = ("import sys, mdi_comp; "
+            "assert 'pxr' not in sys.modules and 'mdi_comp.pipeline' not in sys.modules")
+    import mdi_comp
+
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env)
+
+
+@pytest.fixture
+def dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None)
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+def test_dask_gives_identical_pixels(tmp_path, anim, dask_cluster):
+    local = cli(anim, "--frames", "1-3", "-o", "l.####.exr", "--threads", "1", *FAST,
+                cwd=tmp_path)
+    assert local.returncode == 0, local.stderr
+    dist = cli(anim, "--frames", "1-3", "-o", "d.####.exr", "--scheduler",
+               dask_cluster.scheduler_address, *FAST, cwd=tmp_path)
+    assert dist.returncode == 0, dist.stderr
+    for f in range(1, 4):
+        a = read_flat(str(tmp_path / f"l.{f:04d}.exr"))[0]
+        b = read_flat(str(tmp_path / f"d.{f:04d}.exr"))[0]
+        assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+    from distributed import Client
+
+    with Client(dask_cluster.scheduler_address) as c:
+        keys = c.run_on_scheduler(
+            lambda dask_scheduler: [str(k) for k in dask_scheduler.tasks]
+            + [str(t[0]) for t in getattr(dask_scheduler, "transition_log", [])])
+    assert any("mdi-comp-frame" in k for k in keys)
+
+
+def test_scheduler_from_environment(tmp_path, anim, dask_cluster):
+    r = cli(anim, "--frames", "1", "-o", "e.####.exr", *FAST, cwd=tmp_path,
+            env={"DASK_SCHEDULER_ADDRESS": dask_cluster.scheduler_address})
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "e.0001.exr").exists()
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path, anim):
+    r = cli(anim, "--frames", "1", "-o", "u.####.exr", "--scheduler", "tcp://127.0.0.1:9",
+            *FAST, cwd=tmp_path)
+    assert r.returncode != 0
+    assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1
+    assert "--scheduler" in r.stderr
