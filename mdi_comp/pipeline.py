@@ -6,6 +6,7 @@ other processes or machines, and outputs identical across thread counts.
 
 from __future__ import annotations
 
+import os
 import time as _time
 from dataclasses import dataclass, field
 
@@ -132,11 +133,47 @@ def validate_scene(scene: Scene) -> None:
         raise MdiCompError(f"{where}: no geometry to cast or receive shadows")
 
 
+def available_memory() -> int:
+    """Bytes this process may still allocate (MemAvailable, else physical memory)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 1 << 62
+
+
+def check_memory(flag: str, value: str, nbytes: int) -> None:
+    """Refuse, before allocating, a buffer that would not fit in memory."""
+    avail = available_memory()
+    if nbytes > avail:
+        raise MdiCompError(f"{flag} {value}: needs about {nbytes / 2**30:.1f} GiB, "
+                           f"{avail / 2**30:.1f} GiB available")
+
+
+def camera_bytes(w: int, h: int, opts: RenderOptions) -> int:
+    """Peak memory of the camera pass and the node's per-fragment arrays."""
+    sub = opts.subpixel * opts.subpixel
+    per_frag = 4 * (3 + 3 + 1 + 1 + 3 + 1) + 112 + 8 + 4 + 4  # fragments, receiver, id, out
+    return w * h * (8 * sub + opts.max_fragments * per_frag + 4 + 8)
+
+
+def mdi_bytes_before_depths(n: int, buckets: int) -> int:
+    """The MDI's fixed part, the fill's cursor and the OR pyramid (about 4/3 of level 0)."""
+    return n * n * (4 + 4 + buckets // 8 + 4 + 11)
+
+
 def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
     w, h = opts.resolution or scene.resolution or DEFAULT_RESOLUTION
     if w < 1 or h < 1 or w * h > MAX_PIXELS:
         raise MdiCompError(f"--resolution {w}x{h}: must be at least 1x1 and at most "
                            f"{MAX_PIXELS} pixels")
+    check_memory("--resolution", f"{w}x{h}", camera_bytes(int(w), int(h), opts))
     return int(w), int(h)
 
 
@@ -144,10 +181,11 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                 seconds: dict) -> LightResult:
     """Build one light's MDI and run the node over the camera fragments."""
     res = _check_int(_setting(opts.mdi_resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
-                     "--mdi-resolution", 8, 16384)
+                     "--mdi-resolution", 8, 65536)
     buckets = _setting(opts.buckets, light, "buckets", DEFAULT_BUCKETS)
     if buckets not in (32, 64):
         raise MdiCompError(f"--buckets {buckets}: must be 32 or 64 ({light.path})")
+    check_memory("--mdi-resolution", str(res), mdi_bytes_before_depths(res, buckets))
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
     samples_per_axis(samples)
     center = 0.5 * (scene.bounds[0] + scene.bounds[1])

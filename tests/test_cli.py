@@ -147,6 +147,8 @@ def test_bad_stage_one_line_no_output(tmp_path, make, needle):
     (["--buckets", "16"], "--buckets"),
     (["--mdi-resolution", "2"], "--mdi-resolution"),
     (["--resolution", "100000x100000"], "--resolution"),
+    (["--resolution", "16000x16000"], "--resolution"),
+    (["--mdi-resolution", "65536"], "--mdi-resolution"),
     (["--camera", "/World/nothing"], "--camera"),
     (["--light", "nolight"], "--light"),
 ])
@@ -157,3 +159,38 @@ def test_bad_flags_one_line_no_output(tmp_path, stage, flags, needle):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_unreadable_asset_warns_once_and_renders(tmp_path):
+    from pxr import Usd
+
+    path = ub.plane_box_distant(tmp_path / "look.usda", resolution=(32, 24))
+    (tmp_path / "look.mtlx").write_text('<?xml version="1.0"?><materialx version="1.38"/>')
+    stage = Usd.Stage.Open(str(path))
+    for name in ("lookA", "lookB"):
+        stage.DefinePrim(f"/World/{name}").GetReferences().AddReference("./look.mtlx")
+    stage.GetRootLayer().Save()
+    r = run_cli(path, "-o", tmp_path / "o.exr", "--samples", "4", "--mdi-resolution", "64",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    warnings = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and "look.mtlx" in warnings[0]
+    assert (tmp_path / "o.exr").exists()
+
+
+def test_nan_points_are_skipped_with_one_warning(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    path = ub.plane_box_distant(tmp_path / "nan.usda", resolution=(32, 24))
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/ground"))
+    pts = list(mesh.GetPointsAttr().Get())
+    pts[0] = (float("nan"), 0.0, 0.0)
+    mesh.GetPointsAttr().Set(pts)
+    stage.GetRootLayer().Save()
+    out = tmp_path / "o.exr"
+    r = run_cli(path, "-o", out, "--samples", "4", "--mdi-resolution", "64", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "/World/ground" in r.stderr and "warning" in r.stderr
+    channels, _ = read_flat(str(out))
+    assert all(np.isfinite(v).all() for v in channels.values())
