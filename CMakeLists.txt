@@ -18,7 +18,8 @@ add_library(mdi_core STATIC
   nodes/src/footprint.c
   nodes/src/weights.c
   nodes/src/cull.c
-  nodes/src/shadow.c)
+  nodes/src/shadow.c
+  nodes/src/baselines.c)
 target_include_directories(mdi_core PUBLIC nodes/include)
 set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
@@ -37,6 +38,10 @@ endif()
 python_add_library(_core MODULE nodes/python/_core.c WITH_SOABI)
 target_link_libraries(_core PRIVATE mdi_core)
 install(TARGETS _core DESTINATION mdi_comp)
+
+# The MdiShadowAPI USD schema plugin, inside the package (mdi_comp.schema.schema_path()).
+install(DIRECTORY usd_schemas/mdiShadow DESTINATION mdi_comp/usd_schemas
+        FILES_MATCHING PATTERN "*.usda" PATTERN "*.json")
 
 # C unit tests of the core (ctest), built on request: cmake -DMDI_BUILD_TESTS=ON
 option(MDI_BUILD_TESTS "Build the C unit tests" OFF)

@@ -20,6 +20,7 @@ from .lights import LightModel
 from .mdi import MDI
 from .native import (
     FILTERS,
+    METHODS,
     RECEIVER_DTYPE,
     SHADOW_PARAMS_DTYPE,
     camera_view_struct,
@@ -44,6 +45,10 @@ class NodeSettings:
     seed : int
     weights : numpy.ndarray or None
         Explicit (n, n) filter weights (the ``image`` filter); overrides ``filter``.
+    method : str
+        ``mdi`` (the paper), or a baseline: ``nobuckets``, ``pcf``, ``pcss``.
+    pcf_radius : float
+        ``pcf``: filter half size added to the footprint, in MDI pixels.
     """
 
     samples: int = 36
@@ -52,6 +57,8 @@ class NodeSettings:
     bias_max: float | None = None
     seed: int = 0
     weights: np.ndarray | None = None
+    method: str = "mdi"
+    pcf_radius: float = 1.5
 
 
 def samples_per_axis(samples: int) -> int:
@@ -100,6 +107,10 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     prm["half_x"], prm["half_y"] = model.half_x, model.half_y
     prm["bias_min"], prm["bias_max"] = bmin, bmax
     prm["seed"] = np.uint64(settings.seed % 2**64)
+    if settings.method not in METHODS:
+        raise MdiCompError(f"--method {settings.method}: expected one of {', '.join(METHODS)}")
+    prm["method"] = METHODS[settings.method]
+    prm["pcf_radius"] = float(settings.pcf_radius)
     out = np.zeros(rcv.shape[0], np.float32)
     _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
                  mdi.bucket_size, mdi.view, prm, weights, np.ascontiguousarray(rcv),

@@ -47,6 +47,8 @@ class RenderOptions:
     threads: int | None = None
     extend: bool = False
     fit_depth: bool = True
+    method: str = "mdi"
+    refine: int = 0
     subpixel: int = SUBPIXEL
     max_fragments: int = MAX_FRAGMENTS
 
@@ -202,7 +204,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
-                            weights=_image_weights(light, samples))
+                            weights=_image_weights(light, samples), method=opts.method)
     flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
     t2 = _time.perf_counter()
     seconds["mdi"] = seconds.get("mdi", 0.0) + (t1 - t0)
@@ -238,7 +240,8 @@ def render_frame(stage_path: str, time: float | None, opts: RenderOptions) -> Fr
     from .stage import read_scene  # the only pxr user; imported when work starts
 
     t0 = _time.perf_counter()
-    scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights)
+    scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights,
+                       refine=opts.refine)
     load = _time.perf_counter() - t0
     result = render_scene(scene, opts)
     result.seconds = {"load": load, "mdi": 0.0, "camera": 0.0, "shadow": 0.0, **result.seconds}

@@ -1,11 +1,17 @@
-"""Read a USD stage into a :class:`~mdi_comp.scene.Scene`: the only module that imports ``pxr``.
+"""Read a USD stage into a :class:`~mdi_comp.scene.Scene` (with :mod:`mdi_comp.schema`, the only
+modules that import ``pxr``).
 
 :func:`open_stage` opens a stage with its payloads loaded and turns failures into one-line
 :class:`~mdi_comp.errors.MdiCompError` messages; assets the stage refers to but this USD build
 cannot open (MaterialX files, missing sublayers or references) become warnings instead.
 :func:`read_scene` flattens the stage at one time code: world-space triangles of every visible,
 shadow-casting gprim (meshes, implicit shapes, native instances, PointInstancers), the camera and
-the UsdLux lights.
+the UsdLux lights. Subdivision meshes are read as their control cage unless ``refine`` asks for
+levels of Catmull-Clark (or Loop, or bilinear) refinement.
+
+Importing this module registers the ``MdiShadowAPI`` schema (:mod:`mdi_comp.schema`) before any
+stage is opened; ``mdi:*`` light settings are read through the attributes, so stages authored with
+or without the schema read the same.
 
 Matrices follow Gf's row-vector convention (``p_world = [p, 1] @ M``), as in :mod:`mdi_comp.scene`.
 """
@@ -21,8 +27,12 @@ from collections.abc import Iterator
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender
 
+from . import schema as _schema
+from .camera import CONFORM_POLICIES
 from .errors import MdiCompError
 from .scene import Camera, Light, Scene
+
+_schema.register()  # before the first stage of the process: USD reads its schemas once
 
 DEFAULT_COLOR = (0.18, 0.18, 0.18)
 SPHERE_SEGMENTS = (48, 24)  # around the axis, pole to pole
@@ -157,6 +167,7 @@ def open_stage(path: str | os.PathLike, warnings: list | None = None) -> Usd.Sta
     MdiCompError
         ``stage not found: PATH`` or ``cannot read stage PATH: REASON``.
     """
+    _schema.register()  # a no-op after the first call (and at import of this module)
     path = os.fspath(path)
     if not os.path.exists(path):
         raise MdiCompError(f"stage not found: {path}")
@@ -391,6 +402,219 @@ def _implicit_geometry(prim: Usd.Prim, tc: Usd.TimeCode):
 
 
 # --------------------------------------------------------------------------------------------
+# Subdivision of a control cage, one level at a time in numpy. A cage is (points (V, 3),
+# counts (F,), indices (C,)); each level also returns the cage face each new face comes from,
+# so holes and face colours follow their faces. Creases and corner sharpness are not read.
+
+SUBDIVISION_SCHEMES = ("catmullClark", "loop", "bilinear")
+
+
+class _Topology:
+    """Edges and incidences of a polygon cage whose faces all have 3 or more corners."""
+
+    def __init__(self, n_points: int, counts: np.ndarray, indices: np.ndarray) -> None:
+        starts = np.cumsum(counts) - counts
+        self.indices = indices
+        self.face_of = np.repeat(np.arange(len(counts)), counts)  # face of each corner
+        first, size = starts[self.face_of], counts[self.face_of]
+        pos = np.arange(len(indices)) - first
+        self.next = first + (pos + 1) % size  # the following corner of the same face
+        self.prev = first + (pos - 1) % size
+        a, b = indices, indices[self.next]
+        unique, inverse = np.unique(np.minimum(a, b) * n_points + np.maximum(a, b),
+                                    return_inverse=True)
+        self.corner_edge = inverse.reshape(-1)  # edge from each corner to the next
+        self.edges = np.stack([unique // n_points, unique % n_points], axis=1)
+        self.edge_uses = np.bincount(self.corner_edge, minlength=len(unique))
+        self.valence = np.bincount(self.edges.reshape(-1), minlength=n_points)
+        self.face_uses = np.bincount(indices, minlength=n_points)
+        self.n_boundary = self._per_point(self.edge_uses == 1, n_points)
+        self.n_nonmanifold = self._per_point(self.edge_uses > 2, n_points)
+
+    def _per_point(self, edge_mask: np.ndarray, n_points: int) -> np.ndarray:
+        return np.bincount(self.edges[edge_mask].reshape(-1), minlength=n_points)
+
+    def edge_sum(self, values: np.ndarray, n_points: int, edge_mask=None) -> np.ndarray:
+        """Per point: the sum of ``values`` (one per edge) over its edges in ``edge_mask``."""
+        keep = slice(None) if edge_mask is None else edge_mask
+        out = np.zeros((n_points, 3))
+        np.add.at(out, self.edges[keep, 0], values[keep])
+        np.add.at(out, self.edges[keep, 1], values[keep])
+        return out
+
+    def neighbour_sum(self, points: np.ndarray, edge_mask=None) -> np.ndarray:
+        """Per point: the sum of the other ends of its edges (those in ``edge_mask``)."""
+        keep = slice(None) if edge_mask is None else edge_mask
+        edges = self.edges[keep]
+        out = np.zeros_like(points)
+        np.add.at(out, edges[:, 0], points[edges[:, 1]])
+        np.add.at(out, edges[:, 1], points[edges[:, 0]])
+        return out
+
+    def interior(self) -> np.ndarray:
+        """Points in a closed fan of faces: each of their edges is shared by two faces."""
+        return ((self.n_boundary == 0) & (self.n_nonmanifold == 0) & (self.valence >= 3)
+                & (self.face_uses == self.valence))
+
+    def boundary_rule(self, points: np.ndarray, new: np.ndarray, corners_sharp: bool) -> None:
+        """Boundary points of ``new`` in place: the cubic B-spline rule along the boundary.
+
+        With ``corners_sharp`` (``interpolateBoundary = edgeAndCorner``, USD's default) points
+        of a single face stay fixed.
+        """
+        smooth = (self.n_boundary == 2) & (self.n_nonmanifold == 0)
+        if corners_sharp:
+            smooth &= self.face_uses > 1
+        nsum = self.neighbour_sum(points, self.edge_uses == 1)
+        new[smooth] = 0.75 * points[smooth] + 0.125 * nsum[smooth]
+
+
+def catmull_clark(points, counts, indices, bilinear: bool = False, corners_sharp: bool = True):
+    """One level of Catmull-Clark (or bilinear) subdivision of a polygon cage.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (V, 3) float64 cage points.
+    counts, indices : numpy.ndarray
+        ``faceVertexCounts`` (all >= 3) and ``faceVertexIndices`` (int64).
+    bilinear : bool
+        Split the faces without smoothing (the ``bilinear`` scheme).
+    corners_sharp : bool
+        Keep boundary points of a single face fixed (``edgeAndCorner``); smooth them otherwise.
+
+    Returns
+    -------
+    points : numpy.ndarray
+        (V + E + F, 3): the moved cage points, then one point per edge, then one per face.
+    counts, indices : numpy.ndarray
+        One quad per cage corner, wound as its face.
+    parents : numpy.ndarray
+        (C,) the cage face of each quad.
+    """
+    n_points = len(points)
+    topo = _Topology(n_points, counts, indices)
+    face_pts = np.zeros((len(counts), 3))
+    np.add.at(face_pts, topo.face_of, points[indices])
+    face_pts /= counts[:, None]
+    mid = 0.5 * (points[topo.edges[:, 0]] + points[topo.edges[:, 1]])
+    if bilinear:
+        edge_pts, vert_pts = mid, points.copy()
+    else:
+        face_sum = np.zeros_like(mid)
+        np.add.at(face_sum, topo.corner_edge, face_pts[topo.face_of])
+        edge_pts = np.where((topo.edge_uses == 2)[:, None], 0.5 * mid + 0.25 * face_sum, mid)
+        vert_pts = _catmull_clark_points(points, topo, face_pts, mid, corners_sharp)
+    n_edges = len(topo.edges)
+    quads = np.stack([indices, n_points + topo.corner_edge, n_points + n_edges + topo.face_of,
+                      n_points + topo.corner_edge[topo.prev]], axis=1)
+    return (np.concatenate([vert_pts, edge_pts, face_pts]), np.full(len(quads), 4, np.int64),
+            quads.reshape(-1), topo.face_of)
+
+
+def _catmull_clark_points(points, topo: _Topology, face_pts, mid, corners_sharp) -> np.ndarray:
+    """Moved cage points: (Q + 2R + (n - 3)P) / n inside, the B-spline rule on boundaries.
+
+    Q is the mean of the adjacent face points, R the mean of the adjacent edge midpoints.
+    Non-manifold and isolated points stay where they are.
+    """
+    new = points.copy()
+    inside = topo.interior()
+    n = topo.valence[inside, None].astype(np.float64)
+    q_sum = np.zeros_like(points)
+    np.add.at(q_sum, topo.indices, face_pts[topo.face_of])
+    r_sum = topo.edge_sum(mid, len(points))
+    new[inside] = (q_sum[inside] / n + 2.0 * r_sum[inside] / n + (n - 3.0) * points[inside]) / n
+    topo.boundary_rule(points, new, corners_sharp)
+    return new
+
+
+def loop_subdivide(points, indices, corners_sharp: bool = True):
+    """One level of Loop subdivision of a triangle cage.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (V, 3) float64 cage points.
+    indices : numpy.ndarray
+        (3T,) corners of the triangles.
+    corners_sharp : bool
+        As :func:`catmull_clark`.
+
+    Returns
+    -------
+    points : numpy.ndarray
+        (V + E, 3): the moved cage points, then one point per edge.
+    counts, indices : numpy.ndarray
+        Four triangles per cage triangle, wound as it.
+    parents : numpy.ndarray
+        (4T,) the cage triangle of each new triangle.
+    """
+    n_points, n_tris = len(points), len(indices) // 3
+    topo = _Topology(n_points, np.full(n_tris, 3, np.int64), indices)
+    a, b = points[topo.edges[:, 0]], points[topo.edges[:, 1]]
+    opposite = np.zeros_like(a)
+    np.add.at(opposite, topo.corner_edge, points[indices[topo.prev]])
+    inner = (topo.edge_uses == 2)[:, None]
+    edge_pts = np.where(inner, 0.375 * (a + b) + 0.125 * opposite, 0.5 * (a + b))
+    new = points.copy()
+    inside = topo.interior()
+    n = topo.valence[inside, None].astype(np.float64)
+    beta = (0.625 - (0.375 + 0.25 * np.cos(2.0 * np.pi / n)) ** 2) / n
+    new[inside] = (1.0 - n * beta) * points[inside] + beta * topo.neighbour_sum(points)[inside]
+    topo.boundary_rule(points, new, corners_sharp)
+    v = indices.reshape(-1, 3)
+    e = n_points + topo.corner_edge.reshape(-1, 3)  # edges (v0 v1), (v1 v2), (v2 v0)
+    tris = np.stack([np.stack([v[:, 0], e[:, 0], e[:, 2]], 1),
+                     np.stack([e[:, 0], v[:, 1], e[:, 1]], 1),
+                     np.stack([e[:, 2], e[:, 1], v[:, 2]], 1),
+                     np.stack([e[:, 0], e[:, 1], e[:, 2]], 1)], axis=1)
+    return (np.concatenate([new, edge_pts]), np.full(4 * n_tris, 3, np.int64),
+            tris.reshape(-1), np.repeat(np.arange(n_tris), 4))
+
+
+def subdivide(points, counts, indices, levels: int, scheme: str = "catmullClark",
+              corners_sharp: bool = True):
+    """``levels`` levels of subdivision of a cage.
+
+    Parameters
+    ----------
+    points, counts, indices : array_like
+        The cage; faces with fewer than 3 corners are dropped first.
+    levels : int
+    scheme : str
+        ``catmullClark``, ``loop`` (triangle cages only) or ``bilinear``.
+    corners_sharp : bool
+        As :func:`catmull_clark`.
+
+    Returns
+    -------
+    points, counts, indices : numpy.ndarray
+        The refined cage.
+    parents : numpy.ndarray
+        (F',) the index in the *given* ``counts`` of each refined face's cage face.
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    counts = np.asarray(counts, np.int64).reshape(-1)
+    indices = np.asarray(indices, np.int64).reshape(-1)
+    keep = counts >= 3
+    parents = np.flatnonzero(keep)
+    indices = indices[np.repeat(keep, counts)]
+    counts = counts[keep]
+    if scheme == "loop" and (counts != 3).any():
+        raise ValueError("loop subdivision needs a triangle cage")
+    for _ in range(int(levels)):
+        if scheme == "loop":
+            points, counts, indices, parent = loop_subdivide(points, indices, corners_sharp)
+        else:
+            points, counts, indices, parent = catmull_clark(
+                points, counts, indices, bilinear=scheme == "bilinear",
+                corners_sharp=corners_sharp)
+        parents = parents[parent]
+    return points, counts, indices, parents
+
+
+# --------------------------------------------------------------------------------------------
 # Meshes
 
 
@@ -434,6 +658,16 @@ def _display_color(prim: Usd.Prim, tc: Usd.TimeCode):
     return (values, str(primvar.GetInterpolation())) if len(values) else None
 
 
+def _color_count_ok(prim, values, interp, sizes: dict, warn) -> bool:
+    """Whether ``values`` are enough for ``interp``; warns (grey is used) when not."""
+    needed = sizes.get(interp)
+    if needed is None or len(values) < needed:
+        warn(f"{prim.GetPath()}: displayColor has {len(values)} values, {interp} needs "
+             f"{needed}; using grey")
+        return False
+    return True
+
+
 def _mesh_colors(prim, tc, n_points, n_faces, n_corners, corners, tri, faces, warn):
     """Per-triangle displayColor of a mesh (mean of the corners for vertex/faceVarying)."""
     grey = np.broadcast_to(np.float32(DEFAULT_COLOR), (len(tri), 3))
@@ -441,11 +675,9 @@ def _mesh_colors(prim, tc, n_points, n_faces, n_corners, corners, tri, faces, wa
     if found is None:
         return grey
     values, interp = found
-    needed = {"constant": 1, "uniform": n_faces, "vertex": n_points, "varying": n_points,
-              "faceVarying": n_corners}.get(interp)
-    if needed is None or len(values) < needed:
-        warn(f"{prim.GetPath()}: displayColor has {len(values)} values, {interp} needs "
-             f"{needed}; using grey")
+    sizes = {"constant": 1, "uniform": n_faces, "vertex": n_points, "varying": n_points,
+             "faceVarying": n_corners}
+    if not _color_count_ok(prim, values, interp, sizes, warn):
         return grey
     if interp == "constant":
         return np.broadcast_to(values[0], (len(tri), 3))
@@ -456,9 +688,30 @@ def _mesh_colors(prim, tc, n_points, n_faces, n_corners, corners, tri, faces, wa
     return values[tri].mean(axis=1)
 
 
-def _mesh_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn):
-    """(points, triangles, colours) of a UsdGeom.Mesh, or None if it has no usable faces."""
-    mesh = UsdGeom.Mesh(prim)
+def _face_colors(prim, tc, n_points: int, counts: np.ndarray, indices: np.ndarray, warn):
+    """(F, 3) displayColor per cage face (the mean of its corners for vertex/faceVarying)."""
+    n_faces = len(counts)
+    grey = np.broadcast_to(np.float32(DEFAULT_COLOR), (n_faces, 3))
+    found = _display_color(prim, tc)
+    if found is None:
+        return grey
+    values, interp = found
+    sizes = {"constant": 1, "uniform": n_faces, "vertex": n_points, "varying": n_points,
+             "faceVarying": len(indices)}
+    if not _color_count_ok(prim, values, interp, sizes, warn):
+        return grey
+    if interp == "constant":
+        return np.broadcast_to(values[0], (n_faces, 3))
+    if interp == "uniform":
+        return values[:n_faces]
+    per_corner = values[:len(indices)] if interp == "faceVarying" else values[indices]
+    sums = np.zeros((n_faces, 3))
+    np.add.at(sums, np.repeat(np.arange(n_faces), counts), per_corner)
+    return (sums / np.maximum(counts, 1)[:, None]).astype(np.float32)
+
+
+def _mesh_cage(prim: Usd.Prim, mesh: UsdGeom.Mesh, tc: Usd.TimeCode, warn):
+    """(points, counts, indices) of a mesh with consistent counts, or None (warned)."""
     points = _array(mesh.GetPointsAttr().Get(tc), np.float64, 3)
     counts = _array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int64)
     indices = _array(mesh.GetFaceVertexIndicesAttr().Get(tc), np.int64)
@@ -468,6 +721,29 @@ def _mesh_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn):
         warn(f"{prim.GetPath()}: faceVertexCounts sum to {counts.sum()} but there are "
              f"{len(indices)} faceVertexIndices; mesh skipped")
         return None
+    return points, counts, indices
+
+
+def _refine_scheme(prim: Usd.Prim, mesh: UsdGeom.Mesh, cage, refine: int, warn) -> str | None:
+    """The scheme to refine the mesh with, or None to read its cage as the surface."""
+    scheme = str(mesh.GetSubdivisionSchemeAttr().Get())
+    if refine <= 0 or scheme == "none":
+        return None
+    points, counts, indices = cage
+    if ((indices < 0) | (indices >= len(points))).any():
+        return None  # the cage path skips (and reports) the broken faces
+    if scheme not in SUBDIVISION_SCHEMES:
+        warn(f"{prim.GetPath()}: unknown subdivisionScheme {scheme!r}; refined as catmullClark")
+        scheme = "catmullClark"
+    if scheme == "loop" and (counts[counts >= 3] != 3).any():
+        warn(f"{prim.GetPath()}: loop subdivision needs triangles; refined as catmullClark")
+        scheme = "catmullClark"
+    return scheme
+
+
+def _cage_triangles(prim, mesh, tc, cage, warn):
+    """(points, triangles, colours) of the cage itself, fan-triangulated."""
+    points, counts, indices = cage
     corners, faces = fan_triangulate(counts, mesh.GetHoleIndicesAttr().Get(tc))
     tri = indices[corners]
     bad = ((tri < 0) | (tri >= len(points))).any(axis=1)
@@ -480,10 +756,40 @@ def _mesh_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn):
     return points, tri, colors
 
 
-def _gprim_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn):
+def _refined_triangles(prim, mesh, tc, cage, scheme: str, refine: int, warn):
+    """(points, triangles, colours) after ``refine`` levels of ``scheme``; holes stay holes."""
+    points, counts, indices = cage
+    colors = _face_colors(prim, tc, len(points), counts, indices, warn)
+    boundary = str(mesh.GetInterpolateBoundaryAttr().Get(tc))
+    points, counts, indices, parents = subdivide(points, counts, indices, refine, scheme,
+                                                 corners_sharp=boundary != "edgeOnly")
+    holes = _array(mesh.GetHoleIndicesAttr().Get(tc), np.int64)
+    is_hole = np.zeros(len(cage[1]), bool)
+    is_hole[holes[(holes >= 0) & (holes < len(is_hole))]] = True
+    corners, faces = fan_triangulate(counts, np.flatnonzero(is_hole[parents]))
+    return points, indices[corners], colors[parents[faces]]
+
+
+def _mesh_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn, refine: int = 0):
+    """(points, triangles, colours) of a UsdGeom.Mesh, or None if it has no usable faces.
+
+    Meshes whose ``subdivisionScheme`` is not ``none`` are refined ``refine`` levels; with
+    ``refine = 0`` the control cage is the surface.
+    """
+    mesh = UsdGeom.Mesh(prim)
+    cage = _mesh_cage(prim, mesh, tc, warn)
+    if cage is None:
+        return None
+    scheme = _refine_scheme(prim, mesh, cage, refine, warn)
+    if scheme is None:
+        return _cage_triangles(prim, mesh, tc, cage, warn)
+    return _refined_triangles(prim, mesh, tc, cage, scheme, refine, warn)
+
+
+def _gprim_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn, refine: int = 0):
     """(points (V, 3), triangles (T, 3), colours (T, 3), left_handed) in local space, or None."""
     if prim.IsA(UsdGeom.Mesh):
-        geo = _mesh_geometry(prim, tc, warn)
+        geo = _mesh_geometry(prim, tc, warn, refine)
     else:
         shape = _implicit_geometry(prim, tc)
         if shape is None:
@@ -508,8 +814,8 @@ def _is_tessellated(prim: Usd.Prim) -> bool:
 class _Geometry:
     """Accumulates world-space triangles of gprims and PointInstancer prototypes."""
 
-    def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn) -> None:
-        self.stage, self.tc, self.warn = stage, tc, warn
+    def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn, refine: int = 0) -> None:
+        self.stage, self.tc, self.warn, self.refine = stage, tc, warn, int(refine)
         self.xforms = UsdGeom.XformCache(tc)
         self.triangles: list[np.ndarray] = []
         self.colors: list[np.ndarray] = []
@@ -530,7 +836,7 @@ class _Geometry:
         if prim.IsA(UsdGeom.PointInstancer):
             self._add_instancer(prim, root, base, stack)
         elif _is_tessellated(prim):
-            geo = _gprim_geometry(prim, self.tc, self.warn)
+            geo = _gprim_geometry(prim, self.tc, self.warn, self.refine)
             if geo is not None:
                 self._emit(str(prim.GetPath()), geo, self._relative(prim, root) @ base)
         elif prim.IsA(UsdGeom.Gprim):
@@ -640,28 +946,100 @@ def _find_render_settings(stage: Usd.Stage, settings_prims: list):
     return UsdRender.Settings(settings_prims[0]) if settings_prims else None
 
 
+def _first_product(stage: Usd.Stage, settings):
+    """The first RenderProduct of ``settings``, or None."""
+    path = _first_target(settings.GetProductsRel())
+    prim = stage.GetPrimAtPath(path) if path is not None else None
+    return UsdRender.Product(prim) if prim and prim.IsA(UsdRender.Product) else None
+
+
+def _settings_layers(stage: Usd.Stage, settings) -> list:
+    """The first product, then the settings: a product's authored value overrides the settings'
+    (UsdRenderProduct carries UsdRenderSettingsBase as overrides)."""
+    product = _first_product(stage, settings)
+    return [product, settings] if product is not None else [settings]
+
+
+def _authored(schemas, getter: str, tc):
+    """The first authored value of attribute ``getter`` over ``schemas``, or None."""
+    for schema in schemas:
+        attr = getattr(schema, getter)()
+        if attr and attr.HasAuthoredValue():
+            value = attr.Get(tc)
+            if value is not None:
+                return value
+    return None
+
+
 def _settings_camera(stage: Usd.Stage, settings) -> Sdf.Path | None:
-    """The ``camera`` of the render settings, else that of its first product."""
-    path = _first_target(settings.GetCameraRel())
-    if path is None:
-        product = _first_target(settings.GetProductsRel())
-        if product is not None and stage.GetPrimAtPath(product):
-            path = _first_target(UsdRender.Product(stage.GetPrimAtPath(product)).GetCameraRel())
-    return path
+    """The ``camera`` of the first product, else that of the render settings."""
+    for schema in _settings_layers(stage, settings):
+        path = _first_target(schema.GetCameraRel())
+        if path is not None:
+            return path
+    return None
 
 
 def _resolution(stage: Usd.Stage, settings, tc) -> tuple[int, int] | None:
-    """Authored ``resolution`` of the settings, else of its first product."""
-    candidates = [settings]
-    product = _first_target(settings.GetProductsRel())
-    if product is not None and stage.GetPrimAtPath(product):
-        candidates.append(UsdRender.Product(stage.GetPrimAtPath(product)))
-    for schema in candidates:
-        attr = schema.GetResolutionAttr()
-        if attr and attr.HasAuthoredValue():
-            value = attr.Get(tc)
-            return (int(value[0]), int(value[1]))
-    return None
+    """Authored ``resolution`` of the first product, else of the settings."""
+    value = _authored(_settings_layers(stage, settings), "GetResolutionAttr", tc)
+    return None if value is None else (int(value[0]), int(value[1]))
+
+
+def _settings_dict(stage: Usd.Stage, settings, tc, warn) -> dict:
+    """Authored ``resolution``, ``pixelAspectRatio``, ``aspectRatioConformPolicy``, ``camera``."""
+    if settings is None:
+        return {}
+    where = settings.GetPath()
+    layers = _settings_layers(stage, settings)
+    out: dict = {}
+    resolution = _resolution(stage, settings, tc)
+    if resolution is not None:
+        out["resolution"] = resolution
+    aspect = _authored(layers, "GetPixelAspectRatioAttr", tc)
+    if aspect is not None:
+        if aspect > 0 and np.isfinite(aspect):
+            out["pixelAspectRatio"] = float(aspect)
+        else:
+            warn(f"{where}: pixelAspectRatio {aspect} ignored: must be positive")
+    policy = _authored(layers, "GetAspectRatioConformPolicyAttr", tc)
+    if policy is not None:
+        if str(policy) in CONFORM_POLICIES:
+            out["aspectRatioConformPolicy"] = str(policy)
+        else:
+            warn(f"{where}: unknown aspectRatioConformPolicy {policy!r}; using expandAperture")
+    window = _authored(layers, "GetDataWindowNDCAttr", tc)
+    if window is not None and tuple(window) != (0.0, 0.0, 1.0, 1.0):
+        warn(f"{where}: dataWindowNDC {tuple(window)} is not honoured: the whole image is "
+             "rendered")
+    camera = _settings_camera(stage, settings)
+    if camera is not None:
+        out["camera"] = str(camera)
+    return out
+
+
+def read_render_settings(stage: Usd.Stage, time: float | None = None) -> dict:
+    """What a stage's UsdRender settings ask of the image.
+
+    Parameters
+    ----------
+    stage : Usd.Stage
+    time : float, optional
+        Time code; None for the earliest time, as :func:`read_scene`.
+
+    Returns
+    -------
+    dict
+        Only what is authored, on the first RenderProduct of the settings (which overrides) or on
+        the settings: ``resolution`` (width, height), ``pixelAspectRatio`` (pixel width / pixel
+        height, > 0), ``aspectRatioConformPolicy`` (one of
+        :data:`mdi_comp.camera.CONFORM_POLICIES`) and ``camera`` (the prim path the
+        relationship targets). Empty when the stage has no UsdRender.Settings: the stage's
+        ``renderSettingsPrimPath`` metadata, else the first one in traversal order.
+    """
+    prims = [p for p in stage.Traverse() if p.IsA(UsdRender.Settings)]
+    settings = _find_render_settings(stage, prims)
+    return _settings_dict(stage, settings, _time_code(time), lambda line: None)
 
 
 def _read_camera(prim: Usd.Prim, tc: Usd.TimeCode, xforms: UsdGeom.XformCache) -> Camera:
@@ -721,14 +1099,62 @@ def _light_input(prim: Usd.Prim, name: str, tc: Usd.TimeCode, default):
     return default if value is None else value
 
 
+def _asset_path(attr: Usd.Attribute, value: Sdf.AssetPath, tc) -> str | None:
+    """An asset value as an absolute path: USD's resolved path, else the authored path anchored
+    to the layer that authors it (so a missing file is still named where it was expected)."""
+    if value.resolvedPath:
+        return os.path.abspath(value.resolvedPath)
+    if not value.path:
+        return None
+    for spec in attr.GetPropertyStack(tc):
+        path = spec.layer.ComputeAbsolutePath(value.path)  # leaves search paths ("a.exr") alone
+        if not os.path.isabs(path) and spec.layer.realPath:
+            path = os.path.join(os.path.dirname(spec.layer.realPath), value.path)
+        return os.path.abspath(path)
+    return os.path.abspath(value.path)
+
+
 def _mdi_settings(prim: Usd.Prim, tc: Usd.TimeCode) -> dict:
-    """Authored ``mdi:*`` attributes, keyed without the ``mdi:`` prefix."""
+    """Authored ``mdi:*`` attributes, keyed without the ``mdi:`` prefix.
+
+    Read through the attributes, so the result is the same whether or not ``MdiShadowAPI`` is
+    applied or even registered. Schema fallbacks are left out (the renderer's defaults decide);
+    asset values (``mdi:filterImage``) become absolute paths.
+    """
     out = {}
     for attr in prim.GetAuthoredAttributes():
         name = attr.GetName()
-        if name.startswith("mdi:") and attr.HasAuthoredValue():
-            out[name[len("mdi:"):]] = _to_python(attr.Get(tc))
+        if not name.startswith("mdi:") or not attr.HasAuthoredValue():
+            continue
+        value = attr.Get(tc)
+        if isinstance(value, Sdf.AssetPath):
+            value = _asset_path(attr, value, tc)
+        if value is not None:
+            out[name[len("mdi:"):]] = _to_python(value)
     return out
+
+
+def _warn_shadow_limits(prim: Usd.Prim, tc, warn) -> None:
+    """One warning when ShadowAPI's distance or falloff is set (>= 0; -1 is UsdLux's "none")."""
+    distance = _light_input(prim, "shadow:distance", tc, -1.0)
+    falloff = _light_input(prim, "shadow:falloff", tc, -1.0)
+    if float(distance) >= 0.0 or float(falloff) >= 0.0:
+        warn(f"{prim.GetPath()}: inputs:shadow:distance/falloff are not honoured by the MDI node "
+             f"(distance {float(distance):g}, falloff {float(falloff):g}); shadows are cast at "
+             "any distance")
+
+
+def _shadow_excluded(prim: Usd.Prim, paths: list[str]) -> tuple[int, ...]:
+    """Indices into ``paths`` of the gprims outside the light's ``collection:shadowLink``.
+
+    A light with nothing authored on the collection includes everything (``includeRoot``
+    defaults to true), and the query is skipped.
+    """
+    if not paths or not any(p.GetName().startswith("collection:shadowLink")
+                            for p in prim.GetAuthoredProperties()):
+        return ()
+    query = UsdLux.LightAPI(prim).GetShadowLinkCollectionAPI().ComputeMembershipQuery()
+    return tuple(i for i, path in enumerate(paths) if not query.IsPathIncluded(Sdf.Path(path)))
 
 
 def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache) -> Light:
@@ -773,7 +1199,7 @@ def _select_lights(lights: list[Light], hidden: list[Light], wanted, warn) -> li
 
 
 def read_scene(stage_or_path, time: float | None = None, camera: str | None = None,
-               lights: list[str] | None = None) -> Scene:
+               lights: list[str] | None = None, refine: int = 0) -> Scene:
     """Flatten a stage at one time code.
 
     Parameters
@@ -781,17 +1207,23 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     stage_or_path : Usd.Stage or str or os.PathLike
         An open stage, or a path for :func:`open_stage`.
     time : float, optional
-        Time code (frame); None reads default values (``Usd.TimeCode.Default()``).
+        Time code (frame). None reads the stage at its earliest time: default values where
+        nothing is animated, the first sample where something is.
     camera : str, optional
-        Camera prim path. Without it: the camera of the stage's render settings, else the first
-        UsdGeom.Camera in traversal order, else None.
+        Camera prim path. Without it: the camera of the stage's render settings (its first
+        product's, else its own), else the first UsdGeom.Camera in traversal order, else None.
     lights : list of str, optional
         Prim paths or names of the lights to keep (all visible lights when None).
+    refine : int
+        Levels of subdivision for meshes whose ``subdivisionScheme`` is not ``none``
+        (Catmull-Clark, Loop or bilinear as authored). 0 reads the control cage.
 
     Returns
     -------
     Scene
-        ``time`` is the time code read (0.0 for the default time code).
+        ``time`` is the time code read (0.0 when ``time`` is None). ``render_settings`` holds
+        :func:`read_render_settings`. Each light's ``shadow_excluded`` lists the prims outside
+        its ``collection:shadowLink``.
 
     Raises
     ------
@@ -799,6 +1231,8 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
         The stage cannot be opened, ``camera`` is not a camera, or a ``lights`` entry matches no
         visible light.
     """
+    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
+        raise MdiCompError(f"--refine {refine}: must be a non-negative integer")
     warnings = _Warnings()
     if isinstance(stage_or_path, (str, os.PathLike)):
         open_lines: list[str] = []
@@ -810,57 +1244,83 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     tc = _time_code(time)
     diagnostics: list[str] = []
     with _captured_diagnostics(diagnostics):
-        scene = _read(stage, tc, camera, lights, warnings.add)
+        scene = _read(stage, tc, camera, lights, warnings.add, int(refine))
     warnings.extend(_first_line(d) for d in diagnostics)
-    scene.time = 0.0 if tc.IsDefault() else float(tc.GetValue())
+    scene.time = 0.0 if time is None or tc.IsDefault() else float(tc.GetValue())
     scene.warnings = warnings.lines()
     return scene
 
 
-def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn) -> Scene:
-    geometry = _Geometry(stage, tc, warn)
-    drawn, instancers, cameras, settings_prims = [], [], [], []
-    lights, hidden_lights = [], []
+def _collect(stage: Usd.Stage, tc: Usd.TimeCode, warn) -> dict:
+    """The prims :func:`read_scene` uses, by role, in traversal order."""
+    found: dict = {key: [] for key in ("drawn", "instancers", "cameras", "settings", "lights",
+                                       "hidden_lights")}
+    unknown: Counter = Counter()
     for prim, visible, purpose in _walk(stage.GetPseudoRoot(), tc, _STAGE_PREDICATE):
-        if prim.IsA(UsdGeom.Camera):
-            cameras.append(prim)
+        rendered = visible and purpose in RENDERED_PURPOSES
+        if prim.GetTypeName() and prim.GetPrimTypeInfo().GetSchemaType().isUnknown:
+            unknown[str(prim.GetTypeName())] += 1
+        elif prim.IsA(UsdGeom.Camera):
+            found["cameras"].append(prim)
         elif prim.IsA(UsdRender.Settings):
-            settings_prims.append(prim)
+            found["settings"].append(prim)
         elif _light_kind(prim):
-            (lights if visible else hidden_lights).append(prim)
-        elif visible and purpose in RENDERED_PURPOSES and prim.IsA(UsdGeom.Gprim):
-            drawn.append(prim)
-        elif visible and purpose in RENDERED_PURPOSES and prim.IsA(UsdGeom.PointInstancer):
-            instancers.append(prim)
+            found["lights" if visible else "hidden_lights"].append(prim)
+        elif rendered and prim.IsA(UsdGeom.Gprim):
+            found["drawn"].append(prim)
+        elif rendered and prim.IsA(UsdGeom.PointInstancer):
+            found["instancers"].append(prim)
+    for type_name, n in unknown.items():
+        warn(f"{n} prim(s) of unknown type {type_name!r} (no such schema in this USD build): "
+             "their own transforms and shapes are ignored")
     # Prototypes that live outside their instancer are drawn only through it.
-    protos = {t for p in instancers
+    protos = {t for p in found["instancers"]
               for t in UsdGeom.PointInstancer(p).GetPrototypesRel().GetForwardedTargets()}
     if protos:
-        drawn = [p for p in drawn if not _under_any(p.GetPath(), protos)]
-        instancers = [p for p in instancers if not _under_any(p.GetPath(), protos)]
-        lights = [p for p in lights if not _under_any(p.GetPath(), protos)]
-    for prim in drawn + instancers:
+        for key in ("drawn", "instancers", "lights"):
+            found[key] = [p for p in found[key] if not _under_any(p.GetPath(), protos)]
+    return found
+
+
+def _finish_lights(stage: Usd.Stage, lights: list[Light], paths: list[str], tc, named: bool,
+                   warn) -> None:
+    """Light linking and the ShadowAPI warnings of the lights that are kept."""
+    for light in lights:
+        prim = stage.GetPrimAtPath(light.path)
+        light.shadow_excluded = _shadow_excluded(prim, paths)
+        if light.shadow_enable or named:
+            _warn_shadow_limits(prim, tc, warn)
+
+
+def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
+          refine: int = 0) -> Scene:
+    found = _collect(stage, tc, warn)
+    geometry = _Geometry(stage, tc, warn, refine)
+    for prim in found["drawn"] + found["instancers"]:
         geometry.add(prim)
     geometry.warn_skipped()
     triangles, colors, ids, paths = geometry.arrays()
 
-    settings = _find_render_settings(stage, settings_prims)
-    cam_prim = _select_camera(stage, camera, cameras, settings, warn)
+    settings = _find_render_settings(stage, found["settings"])
+    cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
     xforms = geometry.xforms
 
     def read_lights(prims):
         return [_read_light(p, _light_kind(p), tc, xforms) for p in prims]
 
+    lights = _select_lights(read_lights(found["lights"]), read_lights(found["hidden_lights"]),
+                            wanted_lights, warn)
+    _finish_lights(stage, lights, paths, tc, wanted_lights is not None, warn)
+    render_settings = _settings_dict(stage, settings, tc, warn)
     return Scene(
         triangles=triangles, colors=colors, prim_ids=ids, prim_paths=paths,
         camera=_read_camera(cam_prim, tc, xforms) if cam_prim is not None else None,
-        lights=_select_lights(read_lights(lights), read_lights(hidden_lights), wanted_lights,
-                              warn),
-        stage_path=stage.GetRootLayer().realPath,
-        resolution=_resolution(stage, settings, tc) if settings is not None else None,
+        lights=lights, stage_path=stage.GetRootLayer().realPath,
+        resolution=render_settings.get("resolution"), render_settings=render_settings,
     )
 
 
-__all__ = ["open_stage", "read_scene", "composition_warnings", "fan_triangulate",
+__all__ = ["open_stage", "read_scene", "read_render_settings", "composition_warnings",
+           "fan_triangulate", "subdivide", "catmull_clark", "loop_subdivide",
            "tessellate_cube", "tessellate_sphere", "tessellate_cylinder", "tessellate_cone",
            "tessellate_capsule", "tessellate_plane", "DEFAULT_COLOR"]

@@ -244,24 +244,70 @@ def _sdf_value(value):
 
 def add_render_settings(stage: Usd.Stage, camera_path: str, resolution=(64, 48),
                         path: str = "/Render/Settings", set_stage_metadata: bool = True,
-                        on_product: bool = False) -> UsdRender.Settings:
+                        on_product: bool = False, pixel_aspect_ratio: float | None = None,
+                        conform_policy: str | None = None,
+                        product: dict | None = None) -> UsdRender.Settings:
     """UsdRender.Settings binding ``camera_path`` at ``resolution``.
 
     ``on_product`` puts the camera relationship on a RenderProduct instead of the settings.
     ``set_stage_metadata`` authors the stage's ``renderSettingsPrimPath``.
+    ``pixel_aspect_ratio`` and ``conform_policy`` are authored on the settings; ``product``
+    authors a RenderProduct (``<path>_product``) with overrides, keys ``resolution``,
+    ``pixel_aspect_ratio``, ``conform_policy`` and ``camera``.
     """
     settings = UsdRender.Settings.Define(stage, path)
-    if resolution is not None:
-        settings.CreateResolutionAttr(Gf.Vec2i(*map(int, resolution)))
-    if on_product:
-        product = UsdRender.Product.Define(stage, f"{path}_product")
-        product.CreateCameraRel().SetTargets([Sdf.Path(camera_path)])
-        settings.CreateProductsRel().SetTargets([product.GetPath()])
-    else:
+    _settings_base(settings, resolution, pixel_aspect_ratio, conform_policy)
+    if on_product or product is not None:
+        prod = UsdRender.Product.Define(stage, f"{path}_product")
+        settings.CreateProductsRel().SetTargets([prod.GetPath()])
+        over = dict(product or {})
+        _settings_base(prod, over.get("resolution"), over.get("pixel_aspect_ratio"),
+                       over.get("conform_policy"))
+        product_camera = over.get("camera", camera_path if on_product else None)
+        if product_camera is not None:
+            prod.CreateCameraRel().SetTargets([Sdf.Path(product_camera)])
+    if not on_product:
         settings.CreateCameraRel().SetTargets([Sdf.Path(camera_path)])
     if set_stage_metadata:
         stage.SetMetadata("renderSettingsPrimPath", path)
     return settings
+
+
+def _settings_base(schema, resolution, pixel_aspect_ratio, conform_policy) -> None:
+    """Author UsdRenderSettingsBase attributes that are not None."""
+    if resolution is not None:
+        schema.CreateResolutionAttr(Gf.Vec2i(*map(int, resolution)))
+    if pixel_aspect_ratio is not None:
+        schema.CreatePixelAspectRatioAttr(float(pixel_aspect_ratio))
+    if conform_policy is not None:
+        schema.CreateAspectRatioConformPolicyAttr(conform_policy)
+
+
+def apply_mdi_shadow(light, **values) -> None:
+    """Apply MdiShadowAPI to ``light`` and set ``mdi:<name>`` for each keyword.
+
+    The schema must be known to the process (``import mdi_comp.schema`` before any stage is
+    created; ``mdi_comp.stage`` does it). Values take the schema's attribute types; a
+    ``filterImage`` string is authored as an asset path.
+    """
+    prim = light.GetPrim() if hasattr(light, "GetPrim") else light
+    if not prim.ApplyAPI("MdiShadowAPI"):
+        raise RuntimeError(f"{prim.GetPath()}: MdiShadowAPI is not registered")
+    for name, value in values.items():
+        attr = prim.GetAttribute(f"mdi:{name}")
+        attr.Set(Sdf.AssetPath(value) if name == "filterImage" else value)
+
+
+def add_point_instancer(stage: Usd.Stage, path: str, positions, proto_paths, proto_indices,
+                        invisible=None) -> UsdGeom.PointInstancer:
+    """A PointInstancer of ``proto_paths`` at ``positions`` (``invisibleIds`` optional)."""
+    pi = UsdGeom.PointInstancer.Define(stage, path)
+    pi.CreatePositionsAttr([Gf.Vec3f(*map(float, p)) for p in positions])
+    pi.CreateProtoIndicesAttr([int(i) for i in proto_indices])
+    pi.CreatePrototypesRel().SetTargets([Sdf.Path(p) for p in proto_paths])
+    if invisible is not None:
+        pi.CreateInvisibleIdsAttr([int(i) for i in invisible])
+    return pi
 
 
 def _plane_box(stage: Usd.Stage, plane_size, box_size, box_height, eye, target, resolution):

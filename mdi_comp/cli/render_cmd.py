@@ -71,6 +71,10 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("--mdi-resolution", type=int, default=None, help="MDI size N (N x N) [1024].")
 @click.option("--buckets", type=click.Choice(["32", "64"]), default=None,
               help="Depth buckets [32].")
+@click.option("--method", type=click.Choice(["mdi", "nobuckets", "pcf", "pcss"]), default="mdi",
+              show_default=True, help="mdi: the paper; or a baseline to compare against.")
+@click.option("--refine", type=click.IntRange(0, 4), default=0, show_default=True,
+              help="Subdivision levels for meshes with a subdivisionScheme (0: the cage).")
 @click.option("--skip-existing", is_flag=True, help="Leave frames whose outputs exist.")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", default=None,
               help="Dask scheduler address: frames run as tasks on that cluster.")
@@ -80,7 +84,8 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
-           write_deep, deep_output, no_deep, mdi_resolution, buckets, skip_existing, scheduler,
+           write_deep, deep_output, no_deep, mdi_resolution, buckets, method, refine, skip_existing,
+           scheduler,
            log_format, quiet, verbose, samples, seed, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
@@ -95,7 +100,7 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     opts = RenderOptions(camera=camera, lights=list(lights) or None,
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
-                         threads=threads)
+                         threads=threads, method=method, refine=refine)
     outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
                              no_deep, frame_list)
     job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)

@@ -17,44 +17,11 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "cull.h"
-
-typedef struct shade_ctx {
-    const mdi_image *mdi;
-    const mdi_view *light;
-    const mdi_shadow_params *prm;
-    const float *weights;
-    const or_pyramid *pyr;
-    double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
-} shade_ctx;
-
-static inline int64_t bucket_of(const mdi_image *m, double d) {
-    double k = floor((d - m->bucket_base) / m->bucket_size);
-    if (k < 0) return 0;
-    if (k > (double)(m->nbuckets - 1)) return m->nbuckets - 1;
-    return (int64_t)k;
-}
-
-static inline double boundary(const mdi_image *m, int64_t k) {
-    return m->bucket_base + (double)k * m->bucket_size;
-}
-
-/* Index of the first depth >= v in the sorted run d[0 .. n). */
-static inline int32_t lower_bound(const float *d, int32_t n, double v) {
-    int32_t lo = 0, hi = n;
-    while (lo < hi) {
-        int32_t mid = lo + (hi - lo) / 2;
-        if ((double)d[mid] < v)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    return lo;
-}
+#include "shade.h"
 
 /* §3.4: is a depth pixel of bucket bs or bs - 1 in front of the receiver plane (less the bias)
  * at the sample's layered depth pixel? */
-static int self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
+int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
                          double bias, int64_t bs) {
     const mdi_image *m = c->mdi;
     int64_t ix = (int64_t)floor(sx), iy = (int64_t)floor(sy);
@@ -102,13 +69,7 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
     return 0;
 }
 
-/* The light point of sample (su, sv) relative to the light centre, in light space: +x for su > 0
- * and -y for sv > 0, because MDI rows run downward. Parallel lights give a direction instead. */
-typedef struct light_axes {
-    double ex[3], ey[3]; /* the light's half axes as the receiver sees them */
-} light_axes;
-
-static light_axes axes_for(const shade_ctx *c, const mdi_receiver *r) {
+light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
     const mdi_shadow_params *p = c->prm;
     light_axes a = {{p->half_x, 0, 0}, {0, p->half_y, 0}};
     if (!p->perspective) {
@@ -130,7 +91,7 @@ static light_axes axes_for(const shade_ctx *c, const mdi_receiver *r) {
 }
 
 /* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
-static int above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a,
+int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a,
                          double su, double sv) {
     double d[3];
     for (int k = 0; k < 3; ++k) d[k] = su * a->ex[k] - sv * a->ey[k];
@@ -144,7 +105,7 @@ static int above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_
     return d[0] * r->nx + d[1] * r->ny + d[2] * r->nz > 0.0;
 }
 
-static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     int64_t b = bucket_of(m, r->z);
@@ -163,11 +124,11 @@ static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
                                       (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
     uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
-    light_axes axes = axes_for(c, r);
+    light_axes axes = shade_axes(c, r);
     /* Nothing between the receiver and the light, and all of the light above its horizon. */
     int all_above = 1;
     for (int k = 0; k < 4 && all_above; ++k)
-        all_above = above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
+        all_above = shade_above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
     if (!(reach & upto_b) && all_above) return 0.0f;
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
@@ -186,8 +147,8 @@ static float shade(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
             double zs = r->z - bias;
             int64_t bs = bucket_of(m, zs);
-            int hit = (!all_above && !above_horizon(c, r, &axes, su, sv)) ||
-                      self_shadowed(c, r, sx, sy, bias, bs) ||
+            int hit = (!all_above && !shade_above_horizon(c, r, &axes, su, sv)) ||
+                      shade_self_shadowed(c, r, sx, sy, bias, bs) ||
                       ray_blocked(c, sx, sy, su, sv, zs, bs, reach, gx, gy);
             sum_w += w;
             if (hit) sum_s += w;
@@ -205,6 +166,8 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
                       int64_t n, float *shadow, int nthreads) {
     if (!image_ok(mdi) || !light || !params || !weights || params->n < 1 || params->n > 64 ||
         !(params->bias_max >= params->bias_min) || params->bias_min < 0 || n < 0 ||
+        params->method < MDI_METHOD_MDI || params->method > MDI_METHOD_PCSS ||
+        !(params->pcf_radius >= 0) ||
         (n > 0 && (!receivers || !ids || !shadow)) || light->width != mdi->width ||
         light->height != mdi->height)
         return MDI_ERR_ARGUMENT;
@@ -213,8 +176,13 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
     if (st != MDI_OK) return st;
     shade_ctx c = {mdi, light, params, weights, &pyr, params->tan_half_angle / light->pixel_x,
                    params->tan_half_angle / light->pixel_y};
+    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t) =
+        params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
+        : params->method == MDI_METHOD_PCF     ? shade_pcf
+        : params->method == MDI_METHOD_PCSS    ? shade_pcss
+                                               : shade_mdi;
 #pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
-    for (int64_t i = 0; i < n; ++i) shadow[i] = shade(&c, &receivers[i], ids[i]);
+    for (int64_t i = 0; i < n; ++i) shadow[i] = method(&c, &receivers[i], ids[i]);
     or_pyramid_free(&pyr);
     return MDI_OK;
 }

@@ -170,7 +170,21 @@ typedef struct mdi_shadow_params {
     double half_x, half_y;   /* finite: half size of the light along light x and y */
     double bias_min, bias_max; /* depth bias range, scene units, toward the light */
     uint64_t seed;
+    int64_t method;          /* MDI_METHOD_* */
+    double pcf_radius;       /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
 } mdi_shadow_params;
+
+/* Shadow methods: the paper's, and the baselines it is measured against. */
+enum {
+    MDI_METHOD_MDI = 0,       /* the paper: buckets, bitmasks, self-shadow z-test */
+    MDI_METHOD_NOBUCKETS = 1, /* rays against depth pixels directly (Lischinski's image-based
+                                 ray tracing): a hit where a depth lies within the ray's depth
+                                 range across a layered depth pixel */
+    MDI_METHOD_PCF = 2,       /* single-layer shadow map (nearest depths), percentage-closer
+                                 filtering over the footprint plus pcf_radius pixels */
+    MDI_METHOD_PCSS = 3       /* single-layer shadow map, percentage-closer soft shadows: blocker
+                                 search, penumbra from the mean blocker depth, then PCF */
+};
 
 /* The node: for each receiver i, the occluded fraction of the light in [0, 1] (Fig. 5):
  * the receiver's bucket b; n x n jittered samples over its footprint, each with a random depth

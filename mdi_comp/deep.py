@@ -1,0 +1,1102 @@
+"""Deep EXR files: light MDIs, camera fragments and the deep shadow AOV (deep scanline OpenEXR).
+
+With ``exr.py`` the only module that imports OpenEXR. Three kinds of file, all deep scanline,
+ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
+
+- **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
+  ``A`` = 1 (half), the light's camera matrices and ``mdi:*`` attributes that make the file enough
+  to rebuild the MDI and the light model (:func:`read_mdi_exr`).
+- **Camera deep** (:func:`write_camera_deep`): per pixel the camera fragments, nearest first:
+  ``Z``, ``ZBack``, ``A``, premultiplied ``R, G, B``, normals ``N.X, N.Y, N.Z`` and world positions
+  ``P.X, P.Y, P.Z`` (premultiplied by ``A`` like every deep channel).
+  :func:`read_camera_deep` reads these, and any renderer's deep EXR that carries
+  ``worldToCamera`` and ``worldToNDC``.
+- **Deep shadow AOV** (:func:`write_deep_aov`): the camera samples with per-sample
+  ``shadow.<light>`` channels premultiplied by ``A``.
+
+Coverage and alpha. A fragment covers a fraction ``c_i`` of its pixel, disjoint from the other
+fragments; a deep sample's ``A`` is an opacity that compositing applies with *over*, front to back:
+the sample shows ``A_i * prod_{j<i}(1 - A_j)`` of the pixel. We write
+``A_i = c_i / (1 - sum_{j<i} c_j)``, so a deep flatten of our files gives back exactly the
+coverage-weighted sums of the flat AOV (``sum c_i s_i``), and we read every file, ours or a
+renderer's, with ``c_i = A_i * prod_{j<i}(1 - A_j)`` (header ``mdi:alpha`` = ``"over"``).
+
+The OpenEXR bindings want one numpy array per pixel and channel (an object array). They are built
+in bulk: the pixels that hold n samples are gathered into one (m, n) block whose rows become the
+per-pixel views; equal channels share their objects (``ZBack`` is ``Z``'s), and a constant channel
+shares one array per sample count. They are read back with one ``np.concatenate``.
+
+Two traps of OpenEXR 3.5.3's bindings are handled here: a typed ``deepImageState`` attribute (what
+OpenImageIO and other tools write) makes the reader fail ("unsupported attribute type"), so such
+headers are read from an in-memory copy whose attribute type is renamed to an opaque one; and a
+truncated file makes the reader print a warning and return no part, so the chunk table is checked
+before the pixels are read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import itertools
+import operator
+import os
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import View
+from .errors import MdiCompError
+from .exr import atomic_path
+from .fragments import Fragments
+from .lights import LightModel
+from .mdi import MDI
+from .native import default_threads, make_view
+from .scene import Light
+
+MAX_SAMPLES = 8
+"""Largest K :func:`read_camera_deep` keeps per pixel; farther samples give their coverage to
+the last one."""
+
+_MAGIC = b"\x76\x2f\x31\x01"
+_FLAG_DEEP, _FLAG_MULTIPART = 0x800, 0x1000
+_UINT, _HALF, _FLOAT = 0, 1, 2
+_SORTED, _TIDY = 1, 3
+_FLIP_Z = np.diag([1.0, 1.0, -1.0, 1.0])
+# Attribute types the bindings turn into Python objects; others are read as opaque bytes.
+_BINDING_TYPES = frozenset((
+    "box2i", "box2f", "bytes", "chlist", "chromaticities", "compression", "double", "envmap",
+    "float", "floatvector", "int", "keycode", "lineOrder", "m33f", "m33d", "m44f", "m44d",
+    "preview", "rational", "string", "stringvector", "tiledesc", "timecode", "v2i", "v2f",
+    "v2d", "v3i", "v3f", "v3d",
+))
+_KNOWN_TYPES = _BINDING_TYPES | {"deepImageState", "idmanifest"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Header probe: what the file is, before the bindings read any pixel.
+
+
+@dataclass
+class _Probe:
+    """The first header of an EXR file, read without the bindings.
+
+    Attributes
+    ----------
+    path : str
+    size : int
+        File size in bytes.
+    deep : bool
+        A deep scanline or deep tiled part.
+    attrs : dict
+        Attribute name -> (type name, raw value bytes).
+    channels : dict
+        Channel name -> pixel type (0 uint, 1 half, 2 float).
+    patches : list of int
+        Offsets of attribute type names the bindings cannot read.
+    head : bytes
+        The bytes read so far (at least the header).
+    """
+
+    path: str
+    size: int
+    deep: bool
+    attrs: dict
+    channels: dict
+    patches: list
+    head: bytes
+
+    def has(self, name: str) -> bool:
+        return name in self.attrs
+
+
+class _Short(Exception):
+    """The header runs past the bytes read so far."""
+
+
+def _cstr(buf: bytes, pos: int) -> tuple[str, int]:
+    end = buf.find(b"\0", pos)
+    if end < 0:
+        raise _Short
+    return buf[pos:end].decode("latin-1"), end + 1
+
+
+def _parse_header(buf: bytes, multipart: bool):
+    """Attributes of the first part, type-name offsets to patch (all parts) and the header end."""
+    pos, parts, patches = 8, [], []
+    while True:
+        attrs = {}
+        while True:
+            name, pos = _cstr(buf, pos)
+            if not name:
+                break
+            type_at = pos
+            typ, pos = _cstr(buf, pos)
+            if pos + 4 > len(buf):
+                raise _Short
+            (n,) = struct.unpack_from("<i", buf, pos)
+            pos += 4
+            if n < 0:
+                raise ValueError(f"attribute {name!r} has negative size")
+            if pos + n > len(buf):
+                raise _Short
+            attrs[name] = (typ, bytes(buf[pos:pos + n]))
+            if typ in _KNOWN_TYPES and typ not in _BINDING_TYPES:
+                patches.append(type_at)
+            pos += n
+        parts.append(attrs)
+        if not multipart:
+            break
+        if pos >= len(buf):
+            raise _Short
+        if buf[pos] == 0:
+            pos += 1
+            break
+    return parts[0], patches, pos
+
+
+def _parse_chlist(raw: bytes) -> dict[str, int]:
+    out, pos = {}, 0
+    while pos < len(raw) and raw[pos] != 0:
+        name, pos = _cstr(raw, pos)
+        out[name] = struct.unpack_from("<i", raw, pos)[0]
+        pos += 16
+    return out
+
+
+def _open_error(path: str, exc: OSError) -> MdiCompError:
+    if isinstance(exc, FileNotFoundError):
+        return MdiCompError(f"{path}: no such file")
+    return MdiCompError(f"{path}: cannot read: {exc.strerror or exc}")
+
+
+def _probe(path: str) -> _Probe:
+    """Read and check the header of ``path``; raise MdiCompError naming it if it is no EXR."""
+    try:
+        size = os.path.getsize(path)
+        with open(path, "rb") as f:
+            buf = f.read(min(size, 1 << 16))
+            if len(buf) < 8 or buf[:4] != _MAGIC:
+                raise MdiCompError(f"{path}: not an OpenEXR file")
+            version = struct.unpack_from("<I", buf, 4)[0]
+            while True:
+                try:
+                    attrs, patches, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
+                    break
+                except _Short:
+                    if len(buf) >= size:
+                        raise MdiCompError(f"{path}: truncated EXR header") from None
+                    buf += f.read(len(buf))
+                except (ValueError, UnicodeDecodeError, struct.error) as exc:
+                    raise MdiCompError(f"{path}: corrupt EXR header: {exc}") from None
+            kind = attrs.get("type", ("", b""))[1].decode("latin-1")
+            probe = _Probe(path, size, bool(version & _FLAG_DEEP) or kind.startswith("deep"),
+                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]), patches,
+                           buf)
+            if probe.deep and not version & _FLAG_MULTIPART:
+                _check_chunks(probe, f, end, kind == "deeptile")
+    except OSError as exc:
+        raise _open_error(path, exc) from exc
+    return probe
+
+
+def _check_chunks(probe: _Probe, f, table_at: int, tiled: bool) -> None:
+    """Refuse a deep file whose chunk table or last chunk runs past its end (truncated)."""
+    typ, raw = probe.attrs.get("chunkCount", ("", b""))
+    if typ != "int":
+        return
+    n = struct.unpack("<i", raw)[0]
+    f.seek(table_at)
+    table = np.frombuffer(f.read(8 * n), "<u8")
+    if table.size != n or (n and (table.min() < table_at + 8 * n or table.max() >= probe.size)):
+        raise MdiCompError(f"{probe.path}: truncated or corrupt EXR (chunk table points past "
+                           "the end of the file)")
+    if n:
+        lead = 40 if tiled else 28
+        f.seek(int(table.max()))
+        chunk = f.read(lead)
+        sizes = struct.unpack_from("<QQ", chunk, lead - 24) if len(chunk) == lead else None
+        if sizes is None or int(table.max()) + lead + sizes[0] + sizes[1] > probe.size:
+            raise MdiCompError(f"{probe.path}: truncated EXR (its last chunk is incomplete)")
+
+
+def _require_deep(probe: _Probe) -> None:
+    if not probe.deep:
+        raise MdiCompError(f"{probe.path}: not a deep EXR")
+    if "Z" not in probe.channels:
+        raise MdiCompError(f"{probe.path}: deep EXR without a Z channel")
+
+
+# ---------------------------------------------------------------------------------------------
+# The bindings: one read, one write.
+
+
+def _groups_uniform(channels: dict[str, int]) -> bool:
+    """Whether every R/G/B(/A) group the bindings would interleave has one pixel type."""
+    for name in channels:
+        prefix = name[:-1]
+        if name[-1:] != "R" or (prefix and not prefix.endswith(".")):
+            continue
+        members = [prefix + c for c in "RGBA" if prefix + c in channels]
+        if all(prefix + c in channels for c in "RGB"):
+            if len({channels[m] for m in members}) > 1:
+                return False
+    return True
+
+
+def _read_exr(probe: _Probe, separate: bool | None = None) -> tuple[dict, dict]:
+    """Header and channels of a probed file (RGBA interleaved where the types allow, unless
+    ``separate``)."""
+    import OpenEXR
+
+    if separate is None:
+        separate = not _groups_uniform(probe.channels)
+
+    source: object = probe.path
+    if probe.patches:
+        try:
+            with open(probe.path, "rb") as f:
+                data = bytearray(f.read())
+        except OSError as exc:
+            raise _open_error(probe.path, exc) from exc
+        for at in probe.patches:
+            data[at] = ord("~")  # same length, unknown type: read as an opaque attribute
+        source = io.BytesIO(bytes(data))
+    warnings = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(warnings):
+            f = OpenEXR.File(source, separate_channels=separate, num_threads=default_threads())
+    except Exception as exc:  # the bindings raise bare RuntimeErrors
+        raise MdiCompError(f"{probe.path}: cannot read EXR: {_one_line(exc)}") from exc
+    if not f.parts:
+        why = warnings.getvalue().rpartition(" - ")[2]
+        raise MdiCompError(f"{probe.path}: truncated or corrupt EXR ({_one_line(why)})")
+    return f.header(), f.channels()
+
+
+def read_flat_exr(path: str) -> tuple[dict[str, np.ndarray], dict]:
+    """Channels ((H, W) arrays) and header of a flat EXR, including files whose header holds a
+    typed ``deepImageState`` (``oiiotool --flatten`` of a deep file) that the bindings refuse."""
+    probe = _probe(path)
+    if probe.deep:
+        raise MdiCompError(f"{path}: a deep EXR where a flat one is expected")
+    header, channels = _read_exr(probe, separate=True)
+    return {k: np.array(v.pixels) for k, v in channels.items()}, dict(header)
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split()) or "unknown error"
+
+
+def _deep_header(attributes: dict, extra: dict | None) -> dict:
+    """A deep scanline header: our ``attributes`` as they are, the caller's ``extra`` through
+    :func:`_attr`."""
+    import OpenEXR
+
+    header = {"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION}
+    header.update(attributes)
+    header.update({k: _attr(v) for k, v in (extra or {}).items()})
+    return header
+
+
+def _write_exr(path: str, header: dict, channels: dict, state: int = _TIDY) -> None:
+    """Write one deep scanline part through :func:`atomic_path`."""
+    import OpenEXR
+
+    header = dict(header)
+    header["deepImageState"] = OpenEXR.OpaqueAttribute(bytes([state]), "deepImageState")
+    with atomic_path(path) as tmp:
+        try:
+            OpenEXR.File(header, channels, num_threads=default_threads()).write(tmp)
+        except Exception as exc:
+            raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
+
+
+def _attr(value):
+    """A header value the bindings store without loss: floats as doubles, bools as ints."""
+    if isinstance(value, bool | np.bool_):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return np.array([value], np.float64)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _m44f(m) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
+
+
+def _m44d(m) -> np.ndarray:
+    return np.ascontiguousarray(m, dtype=np.float64).reshape(4, 4)
+
+
+def _v(values) -> np.ndarray:
+    """A V2d / V3d attribute."""
+    return np.asarray(values, np.float64).copy()
+
+
+def _py(value):
+    """A header value as plain Python: one-element arrays (doubles) as floats."""
+    if isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind == "f":
+        return float(value[0])
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Bulk conversions between flat sample arrays and the bindings' per-pixel object arrays.
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    starts = np.zeros(counts.size, np.int64)
+    np.cumsum(counts[:-1], out=starts[1:])
+    return starts
+
+
+def _by_count(counts: np.ndarray):
+    """(n, pixels holding n samples), n > 0, pixels ascending."""
+    order = np.argsort(counts, kind="stable")
+    ordered = counts[order]
+    present = np.flatnonzero(np.bincount(ordered))
+    bounds = np.searchsorted(ordered, np.append(present, present[-1] + 1) if present.size else [])
+    for i, n in enumerate(present):
+        if n > 0:
+            yield int(n), order[bounds[i]:bounds[i + 1]]
+
+
+def _holder(obj) -> np.ndarray:
+    h = np.empty(1, object)
+    h[0] = obj
+    return h
+
+
+def _pixel_objects(values: np.ndarray, counts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Per-pixel views of ``values`` ((S,) or (S, C), samples of pixel 0 first), as the bindings
+    want them: an (H, W) object array, None where a pixel has no sample."""
+    values = np.ascontiguousarray(values)
+    out = np.full(counts.size, None, object)
+    starts = _starts(counts)
+    for n, pix in _by_count(counts):
+        block = values[starts[pix][:, None] + np.arange(n)]  # (m, n, ...) contiguous
+        out[pix] = np.fromiter(iter(block), object, count=pix.size)
+    if values.size == 0 and out.size:
+        out[0] = values[:0]  # an empty array carries the channel's type
+    return out.reshape(shape)
+
+
+def _constant_objects(value, dtype, counts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A constant channel: the pixels with n samples share one array of n values."""
+    top = int(counts.max(initial=0))
+    full = np.full(max(top, 1), value, dtype)
+    out = np.full(counts.size, None, object)
+    for n, pix in _by_count(counts):
+        out[pix] = _holder(full[:n])
+    if top == 0 and out.size:
+        out[0] = full[:0]
+    return out.reshape(shape)
+
+
+@dataclass
+class _Samples:
+    """The samples of a read deep file, in file order, pixel by pixel.
+
+    counts : (P,) int64 samples per pixel (row-major over the data window).
+    present : (P,) bool pixels holding samples.
+    """
+
+    counts: np.ndarray
+    present: np.ndarray
+    channels: dict
+    where: dict
+    cache: dict
+
+    def get(self, name: str, dtype=np.float32) -> np.ndarray:
+        """(S,) values of one file channel."""
+        key, col = self.where[name]
+        if key not in self.cache:
+            obj = self.channels[key].pixels.ravel()[self.present]
+            self.cache[key] = np.concatenate(obj) if obj.size else np.zeros((0, 4), np.float32)
+        flat = self.cache[key]
+        return np.ascontiguousarray(flat if col is None else flat[:, col], dtype=dtype)
+
+
+def _samples(probe: _Probe, channels: dict) -> _Samples:
+    """Index the bindings' channels by file channel name; sample counts from ``Z``."""
+    where = {}
+    for key in channels:
+        if key in probe.channels:
+            where[key] = (key, None)
+            continue
+        prefix = "" if key in ("RGB", "RGBA") else key + "."
+        for col, c in enumerate("RGBA"):
+            if prefix + c in probe.channels:
+                where[prefix + c] = (key, col)
+    z = channels[where["Z"][0]].pixels.ravel()
+    present = np.fromiter(map(operator.is_not, z, itertools.repeat(None)), bool, count=z.size)
+    counts = np.zeros(z.size, np.int64)
+    counts[present] = np.fromiter(map(len, z[present]), np.int64, count=int(present.sum()))
+    return _Samples(counts, present, channels, where, {})
+
+
+def _pixel_of_sample(counts: np.ndarray) -> np.ndarray:
+    return np.repeat(np.arange(counts.size), counts)
+
+
+def _sort_order(z: np.ndarray, counts: np.ndarray) -> np.ndarray | None:
+    """Permutation sorting samples by Z within each pixel, or None when they already are."""
+    if z.size < 2:
+        return None
+    pix = _pixel_of_sample(counts)
+    if not np.any((z[1:] < z[:-1]) & (pix[1:] == pix[:-1])):
+        return None
+    return np.lexsort((z, pix))
+
+
+def _sample_state(z: np.ndarray, counts: np.ndarray) -> int:
+    """TIDY unless two samples of a pixel share a depth (then only SORTED)."""
+    if z.size < 2:
+        return _TIDY
+    pix = _pixel_of_sample(counts)
+    return _SORTED if np.any((z[1:] == z[:-1]) & (pix[1:] == pix[:-1])) else _TIDY
+
+
+# ---------------------------------------------------------------------------------------------
+# Cameras: OpenEXR's matrices and back.
+
+
+def _camera_attributes(view: View) -> dict:
+    """Standard camera attributes plus the exact ``mdi:*`` camera of ``view``."""
+    left, right, bottom, top = view.window
+    return {
+        "worldToCamera": _m44f(view.exr_world_to_camera()),
+        "worldToNDC": _m44f(view.exr_world_to_ndc()),
+        "screenWindowCenter": np.array([0.5 * (left + right), 0.5 * (bottom + top)],
+                                       np.float32),
+        "screenWindowWidth": float(right - left),
+        "mdi:window": [float(v) for v in view.window],
+        "mdi:windowMin": _v([left, bottom]),
+        "mdi:windowMax": _v([right, top]),
+        "mdi:cameraToWorld": _m44d(view.camera_to_world),
+        "mdi:orthographic": int(view.orthographic),
+        "mdi:near": np.array([view.near], np.float64),
+        "mdi:far": np.array([view.far], np.float64),
+    }
+
+
+def _solve_axis(m: np.ndarray, axis: int, z0: float, t: float) -> float:
+    """Screen coordinate along ``axis`` whose NDC is ``t``, on the plane z = z0 (camera space)."""
+    w = z0 * m[2, 3] + m[3, 3]
+    return (t * w - z0 * m[2, axis] - m[3, axis]) / m[0 if axis == 0 else 1, axis]
+
+
+def view_from_matrices(world_to_camera, world_to_ndc, data_window, display_window,
+                       depths: np.ndarray | None = None) -> View:
+    """The :class:`View` of OpenEXR's ``worldToCamera`` and ``worldToNDC``.
+
+    Parameters
+    ----------
+    world_to_camera, world_to_ndc : array_like
+        (4, 4) row-vector matrices, camera space looking down +Z, NDC (0, 0) at the top-left
+        corner of the display window.
+    data_window, display_window : tuple
+        ((x0, y0), (x1, y1)) inclusive pixel boxes; the view covers the data window.
+    depths : numpy.ndarray, optional
+        Sample depths, to pick a near and far plane when the matrix gives none.
+
+    Returns
+    -------
+    View
+        Orthographic when the NDC's w does not depend on depth.
+    """
+    w2c_exr = np.asarray(world_to_camera, np.float64).reshape(4, 4)
+    m = np.linalg.inv(w2c_exr) @ np.asarray(world_to_ndc, np.float64).reshape(4, 4)
+    ortho = abs(m[2, 3]) <= 1e-6 * abs(m[3, 3])
+    m /= m[3, 3] if ortho else m[2, 3]
+    z0 = 0.0 if ortho else 1.0
+    left, right = _solve_axis(m, 0, z0, 0.0), _solve_axis(m, 0, z0, 1.0)
+    top, bottom = _solve_axis(m, 1, z0, 0.0), _solve_axis(m, 1, z0, 1.0)
+    (dx0, dy0), (dx1, dy1) = (np.asarray(v, np.int64) for v in data_window)
+    (x0, y0), (x1, y1) = (np.asarray(v, np.int64) for v in display_window)
+    wd, hd = float(x1 - x0 + 1), float(y1 - y0 + 1)
+    window = (left + (dx0 - x0) / wd * (right - left), left + (dx1 + 1 - x0) / wd * (right - left),
+              top - (dy1 + 1 - y0) / hd * (top - bottom), top - (dy0 - y0) / hd * (top - bottom))
+    near, far = _near_far(m, ortho, depths)
+    w2c = w2c_exr @ _FLIP_Z
+    return View(np.linalg.inv(w2c), w2c, bool(ortho), tuple(float(v) for v in window),
+                int(dx1 - dx0 + 1), int(dy1 - dy0 + 1), near, far)
+
+
+def _near_far(m: np.ndarray, ortho: bool, depths: np.ndarray | None) -> tuple[float, float]:
+    """Clip planes where NDC z is -1 and +1 (OpenGL's convention), else around the samples."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        near, far = ((t * m[3, 3] - m[3, 2]) / (m[2, 2] - t * m[2, 3]) for t in (-1.0, 1.0))
+    lo = float(depths.min()) if depths is not None and depths.size else 1.0
+    hi = float(depths.max()) if depths is not None and depths.size else 1.0
+    if not (np.isfinite(near) and np.isfinite(far) and near < far and (ortho or near > 0)):
+        near, far = (lo - 1.0 if ortho else 0.5 * lo), 2.0 * hi + 1.0
+    if not ortho and not near < lo:
+        near = 0.5 * lo
+    return float(near), float(max(far, hi))
+
+
+def _exact_view(header: dict, width: int, height: int) -> View | None:
+    """The exact camera of our own files (``mdi:cameraToWorld`` and friends), if present."""
+    keys = ("mdi:cameraToWorld", "mdi:windowMin", "mdi:windowMax", "mdi:near", "mdi:far")
+    if not all(k in header for k in keys):
+        return None
+    c2w = np.asarray(header["mdi:cameraToWorld"], np.float64)
+    (left, bottom), (right, top) = header["mdi:windowMin"], header["mdi:windowMax"]
+    return View(c2w, np.linalg.inv(c2w), bool(header.get("mdi:orthographic", 0)),
+                (float(left), float(right), float(bottom), float(top)), width, height,
+                _py(header["mdi:near"]), _py(header["mdi:far"]))
+
+
+def _light_view(mdi: MDI) -> View:
+    """The MDI's projection as a :class:`View`, for its OpenEXR camera matrices."""
+    v = mdi.view
+    w2v = np.asarray(v["world_to_view"], np.float64).reshape(4, 4)
+    left, top = float(v["x_left"]), float(v["y_top"])
+    right = left + mdi.width * float(v["pixel_x"])
+    bottom = top - mdi.height * float(v["pixel_y"])
+    far = mdi.bucket_base + mdi.nbuckets * mdi.bucket_size
+    if v["perspective"]:
+        near = max(float(v["near_clip"]), 1e-6 * far)
+    else:
+        near = mdi.bucket_base
+    far = max(far, near * (1 + 1e-6) + 1e-6)
+    return View(np.linalg.inv(w2v), w2v, not bool(v["perspective"]), (left, right, bottom, top),
+                mdi.width, mdi.height, near, far)
+
+
+# ---------------------------------------------------------------------------------------------
+# MDI files.
+
+
+def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: float,
+                 size: float) -> np.ndarray:
+    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them without ``extend``.
+
+    Parameters
+    ----------
+    depth : numpy.ndarray
+        (S,) depths, pixel by pixel in row-major order.
+    count : numpy.ndarray
+        (Q, P) depth pixels per layered depth pixel.
+    nbuckets, base, size : int, float, float
+        N, B and D: bucket k holds [B + kD, B + (k+1)D); depths outside go to the end buckets.
+
+    Returns
+    -------
+    numpy.ndarray
+        (Q, P) uint32 (N = 32) or uint64 (N = 64).
+    """
+    dtype = np.uint64 if nbuckets == 64 else np.uint32
+    mask = np.zeros(count.shape, dtype)
+    flat_count = count.reshape(-1)
+    nonempty = flat_count > 0
+    if depth.size:
+        k = np.floor((depth.astype(np.float64) - base) * (1.0 / size))
+        k = np.clip(k, 0, nbuckets - 1).astype(np.uint64)
+        bits = np.left_shift(np.uint64(1), k)
+        starts = _starts(flat_count.astype(np.int64))[nonempty]
+        mask.reshape(-1)[nonempty] = np.bitwise_or.reduceat(bits, starts).astype(dtype)
+    return mask
+
+
+def _light_attributes(model: LightModel) -> dict:
+    lt = model.light
+    out = {
+        "mdi:lightKind": lt.kind,
+        "mdi:lightPath": lt.path,
+        "mdi:lightName": lt.name,
+        "mdi:lightOrigin": _v(model.origin),
+        "mdi:lightAngle": np.array([model.tan_half_angle], np.float64),
+        "mdi:lightHalfSize": _v([model.half_x, model.half_y]),
+        "mdi:spherical": int(model.spherical),
+        "mdi:planar": int(model.planar),
+    }
+    for key, value in lt.settings.items():
+        if isinstance(value, str | bool | int | float | np.integer | np.floating):
+            out[f"mdi:settings:{key}"] = _attr(value)
+    return out
+
+
+def _mdi_attributes(mdi: MDI) -> dict:
+    v = mdi.view
+    window = [float(v["x_left"]), float(v["y_top"]), float(v["pixel_x"]), float(v["pixel_y"])]
+    lv = _light_view(mdi)
+    return {
+        "worldToCamera": _m44f(lv.exr_world_to_camera()),
+        "worldToNDC": _m44f(lv.exr_world_to_ndc()),
+        "mdi:file": "mdi",
+        "mdi:projection": "perspective" if v["perspective"] else "parallel",
+        "mdi:depth": "euclidean" if v["perspective"] else "planar",
+        "mdi:window": window,
+        "mdi:windowOrigin": _v(window[:2]),
+        "mdi:pixelSize": _v(window[2:]),
+        "mdi:nearClip": np.array([float(v["near_clip"])], np.float64),
+        "mdi:worldToLight": _m44d(np.asarray(v["world_to_view"]).reshape(4, 4)),
+        "mdi:bucketBase": np.array([mdi.bucket_base], np.float64),
+        "mdi:bucketSize": np.array([mdi.bucket_size], np.float64),
+        "mdi:buckets": int(mdi.nbuckets),
+    }
+
+
+def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | None = None) -> None:
+    """Write a light's MDI as a deep scanline EXR, one sample per depth pixel.
+
+    Parameters
+    ----------
+    path : str
+    mdi : MDI
+    model : LightModel
+        The light the MDI was rendered for; its shape and ``mdi:*`` settings go in the header.
+    attributes : dict, optional
+        More header attributes (``mdi:stage``, ``mdi:frame`` ...). Floats are stored as doubles.
+
+    Notes
+    -----
+    Channels ``Z`` = ``ZBack`` (float, the MDI depth: planar for parallel MDIs, Euclidean from
+    the light centre for perspective ones) and ``A`` = 1 (half). Rows are MDI rows, row 0 at the
+    top. When the bitmasks cannot be recomputed from the depths (``extend``, or a depth that
+    rounded across a bucket boundary), they are stored per sample in ``mdi.mask`` (and
+    ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
+    """
+    shape = (mdi.height, mdi.width)
+    counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
+    depth = np.ascontiguousarray(mdi.depth, np.float32)
+    z = _pixel_objects(depth, counts, shape)
+    channels = {"Z": z, "ZBack": z, "A": _constant_objects(1.0, np.float16, counts, shape)}
+    mask = np.asarray(mdi.mask)
+    if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,
+                                             mdi.bucket_size)):
+        per_sample = np.repeat(mask.reshape(-1).astype(np.uint64), counts)
+        channels["mdi.mask"] = _pixel_objects((per_sample & 0xFFFFFFFF).astype(np.uint32),
+                                              counts, shape)
+        if mdi.nbuckets == 64:
+            channels["mdi.maskHi"] = _pixel_objects((per_sample >> 32).astype(np.uint32),
+                                                    counts, shape)
+    header = _deep_header({**_mdi_attributes(mdi), **_light_attributes(model)}, attributes)
+    _write_exr(path, header, channels, _sample_state(depth, counts))
+
+
+def _light_of(header: dict, path: str) -> tuple[LightModel, Light]:
+    """The light model recorded in an MDI header, with a synthetic :class:`Light`."""
+    w2l = np.asarray(header["mdi:worldToLight"], np.float64)
+    frame = np.ascontiguousarray(w2l[:3, :3].T)
+    origin = np.asarray(header.get("mdi:lightOrigin", np.zeros(3)), np.float64).copy()
+    half_x, half_y = (float(v) for v in header.get("mdi:lightHalfSize", (0.0, 0.0)))
+    tan_half = _py(header.get("mdi:lightAngle", 0.0))
+    kind = str(header.get("mdi:lightKind", "distant" if not _perspective(header) else "sphere"))
+    lpath = str(header.get("mdi:lightPath", "/" + os.path.splitext(os.path.basename(path))[0]))
+    settings = {k[len("mdi:settings:"):]: _py(v) for k, v in header.items()
+                if k.startswith("mdi:settings:")}
+    l2w = np.eye(4)
+    l2w[:3, :3], l2w[3, :3] = frame, origin
+    light = Light(lpath, str(header.get("mdi:lightName", lpath.rsplit("/", 1)[-1])), kind, l2w,
+                  angle=float(np.degrees(2.0 * np.arctan(tan_half))), width=2.0 * half_x,
+                  height=2.0 * half_y, radius=half_x,
+                  treat_as_point=kind == "sphere" and half_x == 0.0, settings=settings)
+    model = LightModel(light, _perspective(header), bool(header.get("mdi:spherical", 0)),
+                       bool(header.get("mdi:planar", 0)), frame, origin, half_x, half_y, tan_half)
+    return model, light
+
+
+def _perspective(header: dict) -> bool:
+    return header.get("mdi:projection") == "perspective"
+
+
+def read_mdi_exr(path: str) -> tuple[MDI, dict]:
+    """Read an MDI written by :func:`write_mdi_exr`.
+
+    Returns
+    -------
+    mdi : MDI
+        Offsets, counts, sorted depths and bitmasks (recomputed from the depths with B and D, or
+        read from ``mdi.mask`` when the file stores them).
+    info : dict
+        ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name: the last
+        component of ``mdi:lightPath``), ``path`` (the light's prim path), ``settings`` (its
+        MdiShadowAPI settings) and ``attributes`` (every ``mdi:*`` header attribute).
+    """
+    probe = _probe(path)
+    _require_deep(probe)
+    for key in ("mdi:projection", "mdi:worldToLight", "mdi:bucketBase", "mdi:bucketSize",
+                "mdi:buckets", "mdi:windowOrigin", "mdi:pixelSize"):
+        if not probe.has(key):
+            raise MdiCompError(f"{path}: not an MDI deep EXR (no {key} attribute)")
+    header, channels = _read_exr(probe)
+    s = _samples(probe, channels)
+    depth = s.get("Z")
+    order = _sort_order(depth, s.counts)
+    if order is not None:
+        depth = depth[order]
+    (x0, y0), (x1, y1) = header["dataWindow"]
+    shape = (int(y1 - y0 + 1), int(x1 - x0 + 1))
+    count = s.counts.astype(np.int32).reshape(shape)
+    offset = _starts(s.counts).astype(np.int32).reshape(shape)
+    offset[count == 0] = -1
+    nbuckets = int(header["mdi:buckets"])
+    base, size = _py(header["mdi:bucketBase"]), _py(header["mdi:bucketSize"])
+    (xl, yt), (px, py) = header["mdi:windowOrigin"], header["mdi:pixelSize"]
+    view = make_view(header["mdi:worldToLight"], float(xl), float(yt), float(px), float(py),
+                     shape[1], shape[0], _perspective(header),
+                     _py(header.get("mdi:nearClip", -1e300)))
+    mask = _stored_mask(s, nbuckets, shape) if "mdi.mask" in s.where else \
+        bucket_masks(depth, count, nbuckets, base, size)
+    mdi = MDI(view, nbuckets, base, size, offset, count, mask, depth)
+    model, light = _light_of(header, path)
+    attrs = {k: _py(v) for k, v in header.items() if k.startswith("mdi:")}
+    return mdi, {"model": model, "light": light, "name": light.path.rsplit("/", 1)[-1],
+                 "path": light.path, "settings": dict(light.settings), "attributes": attrs}
+
+
+def _stored_mask(s: _Samples, nbuckets: int, shape: tuple[int, int]) -> np.ndarray:
+    first = _starts(s.counts)[s.present]
+    lo = s.get("mdi.mask", np.uint32)[first].astype(np.uint64)
+    if nbuckets == 64 and "mdi.maskHi" in s.where:
+        lo |= s.get("mdi.maskHi", np.uint32)[first].astype(np.uint64) << np.uint64(32)
+    mask = np.zeros(shape, np.uint64 if nbuckets == 64 else np.uint32)
+    mask.reshape(-1)[s.present] = lo.astype(mask.dtype)
+    return mask
+
+
+# ---------------------------------------------------------------------------------------------
+# Camera deep files.
+
+
+def coverage_to_alpha(coverage: np.ndarray) -> np.ndarray:
+    """Deep sample opacities whose front-to-back *over* shows each fragment's coverage.
+
+    ``A_i = c_i / (1 - sum_{j<i} c_j)`` along the last axis (nearest first), clipped to [0, 1].
+    """
+    c = np.asarray(coverage, np.float64)
+    remaining = 1.0 - (np.cumsum(c, axis=-1) - c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(remaining > 1e-9, c / remaining, np.where(c > 0, 1.0, 0.0))
+    return np.clip(a, 0.0, 1.0).astype(np.float32)
+
+
+def _visible(alpha: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per sample (sorted, pixel by pixel) ``A_i * prod_{j<i}(1 - A_j)``: its coverage."""
+    a = np.clip(alpha.astype(np.float64), 0.0, 1.0)
+    out = np.empty_like(a)
+    trans = np.ones(counts.size)
+    starts = _starts(counts)
+    for r in range(int(counts.max(initial=0))):
+        pix = np.flatnonzero(counts > r)
+        at = starts[pix] + r
+        out[at] = a[at] * trans[pix]
+        trans[pix] *= 1.0 - a[at]
+    return out.astype(np.float32)
+
+
+@dataclass
+class _CameraSamples:
+    """The fragments of a Fragments set as sorted deep samples (valid slots, pixel by pixel)."""
+
+    counts: np.ndarray
+    slot_order: np.ndarray
+    valid: np.ndarray
+    alpha: np.ndarray
+
+    def take(self, dense: np.ndarray) -> np.ndarray:
+        """(S, ...) values of an (H, W, K, ...) per-slot array, in sample order."""
+        idx = self.slot_order.reshape(self.slot_order.shape + (1,) * (dense.ndim - 3))
+        return np.take_along_axis(dense, idx, axis=2)[self.valid]
+
+
+def _camera_samples(frags: Fragments) -> _CameraSamples:
+    h, w, k = frags.depth.shape
+    depth = np.where(frags.valid, frags.depth, np.inf)
+    order = np.argsort(depth, axis=2, kind="stable")
+    valid = np.arange(k)[None, None, :] < frags.nfrag[:, :, None]
+    coverage = np.where(valid, np.take_along_axis(frags.coverage, order, axis=2), 0.0)
+    alpha = coverage_to_alpha(coverage)[valid]
+    return _CameraSamples(frags.nfrag.reshape(-1).astype(np.int64), order, valid, alpha)
+
+
+def _base_channels(cs: _CameraSamples, frags: Fragments, shape) -> tuple[dict, np.ndarray]:
+    z = cs.take(frags.depth).astype(np.float32)
+    zobj = _pixel_objects(z, cs.counts, shape)
+    return {"Z": zobj, "ZBack": zobj}, z
+
+
+def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict | None = None,
+                      positions: bool = True) -> None:
+    """Write camera fragments as a deep scanline EXR, nearest sample first.
+
+    Parameters
+    ----------
+    path : str
+    frags : Fragments
+    view : View
+        The camera: ``worldToCamera``, ``worldToNDC``, the screen window and the exact
+        ``mdi:*`` camera go in the header.
+    attributes : dict, optional
+        More header attributes.
+    positions : bool
+        Also store world positions ``P.X, P.Y, P.Z`` (premultiplied), so that a read gives the
+        fragments' own points; without them they are rebuilt from the pixel centre and ``Z``
+        (up to half a pixel off).
+
+    Notes
+    -----
+    Channels: ``Z`` = ``ZBack`` (depth along the view axis), ``A`` (the opacity that shows the
+    fragment's coverage under *over*, see the module notes), ``R, G, B`` = colour * ``A``,
+    ``N.X, N.Y, N.Z`` = world normal * ``A`` (``mdi:normalsPremultiplied`` = 1) and, with
+    ``positions``, ``P.X, P.Y, P.Z`` = world position * ``A``.
+    """
+    shape = frags.nfrag.shape
+    cs = _camera_samples(frags)
+    channels, z = _base_channels(cs, frags, shape)
+    a = cs.alpha[:, None]
+    rgba = np.concatenate([cs.take(frags.color) * a, a], axis=1).astype(np.float32)
+    channels["RGBA"] = _pixel_objects(rgba, cs.counts, shape)
+    groups = [("N", frags.normal)] + ([("P", frags.position)] if positions else [])
+    for prefix, dense in groups:
+        vals = (cs.take(dense) * a).astype(np.float32)
+        for i, axis in enumerate("XYZ"):
+            channels[f"{prefix}.{axis}"] = _pixel_objects(vals[:, i], cs.counts, shape)
+    attrs = {**_camera_attributes(view), "mdi:file": "camera", "mdi:alpha": "over",
+             "mdi:normalsPremultiplied": 1, "mdi:fragmentSlots": int(frags.depth.shape[2])}
+    if positions:
+        attrs["mdi:positionsPremultiplied"] = 1
+    _write_exr(path, _deep_header(attrs, attributes), channels, _sample_state(z, cs.counts))
+
+
+def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragments, View]:
+    """Camera fragments and view from a scanline deep EXR (ours or another renderer's).
+
+    Parameters
+    ----------
+    path : str
+        A deep EXR with ``worldToCamera`` and ``worldToNDC``, a float or half ``Z``; ``ZBack``,
+        ``A``, ``R, G, B``, ``N.*`` and ``P.*`` are optional; samples may be unsorted.
+    max_samples : int
+        K at most: the farther samples of a pixel give their coverage to its last kept one.
+
+    Returns
+    -------
+    fragments : Fragments
+        (H, W, K) slots, nearest first; coverage from the samples' alpha under *over*;
+        positions from ``P.*`` when present, else from the pixel centre's ray and ``Z``; normals
+        from ``N.*`` when present, else from the neighbouring samples' positions.
+    view : View
+        From the exact ``mdi:*`` camera when present, else rebuilt from the two matrices.
+
+    Raises
+    ------
+    MdiCompError
+        Missing, flat, truncated or corrupt file, or one without ``worldToCamera``/``worldToNDC``.
+    """
+    probe = _probe(path)
+    _require_deep(probe)
+    for key in ("worldToCamera", "worldToNDC"):
+        if not probe.has(key):
+            raise MdiCompError(f"{path}: deep EXR has no {key} attribute: the camera of its "
+                               "samples is unknown")
+    header, channels = _read_exr(probe)
+    s = _samples(probe, channels)
+    z = s.get("Z")
+    order = _sort_order(z, s.counts)
+    take = (lambda v: v) if order is None else (lambda v: v[order])
+    z = take(z)
+    (x0, y0), (x1, y1) = header["dataWindow"]
+    width, height = int(x1 - x0 + 1), int(y1 - y0 + 1)
+    view = _exact_view(header, width, height) or view_from_matrices(
+        header["worldToCamera"], header["worldToNDC"], header["dataWindow"],
+        header.get("displayWindow", header["dataWindow"]), z)
+    alpha = take(s.get("A")) if "A" in s.where else np.ones(z.size, np.float32)
+    return _fragments(s, view, header, z, alpha, take, max_samples), view
+
+
+def _fragments(s: _Samples, view: View, header: dict, z, alpha, take, max_samples) -> Fragments:
+    """Scatter sorted samples into (H, W, K) fragment slots."""
+    h, w = view.height, view.width
+    top = int(s.counts.max(initial=0))
+    k = max(1, min(top, int(max_samples)), int(header.get("mdi:fragmentSlots", 0)))
+    pix = _pixel_of_sample(s.counts)
+    rank = np.arange(z.size) - _starts(s.counts)[pix]
+    keep = rank < k
+    slot = pix * k + np.minimum(rank, k - 1)
+    cov = np.zeros(h * w * k, np.float64)
+    if top > k:  # the farther samples give their coverage to the last slot
+        np.add.at(cov, slot, _visible(alpha, s.counts))
+    else:
+        cov[slot] = _visible(alpha, s.counts)
+    out = Fragments(
+        position=np.zeros((h * w * k, 3), np.float32), normal=np.zeros((h * w * k, 3), np.float32),
+        depth=np.zeros(h * w * k, np.float32), coverage=np.minimum(cov, 1.0).astype(np.float32),
+        color=np.zeros((h * w * k, 3), np.float32), prim=np.full(h * w * k, -1, np.int32),
+        nfrag=np.minimum(s.counts, k).astype(np.int32).reshape(h, w))
+    ks = slot[keep]
+    out.depth[ks] = z[keep]
+    out.prim[ks] = 0
+    inv_a = np.where(alpha > 0, 1.0 / np.maximum(alpha, 1e-30), 0.0)[keep, None]
+    if all(c in s.where for c in "RGB"):
+        out.color[ks] = _stack(s, "RGB", "", take, keep) * inv_a
+    out.position[ks] = _positions(s, view, header, z, take, keep, inv_a)
+    has_n = all(f"N.{c}" in s.where for c in "XYZ")
+    if has_n:
+        n = _stack(s, "XYZ", "N.", take, keep)
+        if header.get("mdi:normalsPremultiplied", 1):
+            n = n * inv_a
+        out.normal[ks] = _unit(n)
+    out = _reshape(out, h, w, k)
+    if not has_n:
+        out.normal[:] = estimate_normals(out.position, out.depth, out.valid, view)
+    else:
+        _face_camera(out.normal, out.position, out.valid, view)
+    return out
+
+
+def _stack(s: _Samples, axes: str, prefix: str, take, keep) -> np.ndarray:
+    return np.stack([take(s.get(prefix + c))[keep] for c in axes], axis=1).astype(np.float64)
+
+
+def _positions(s, view, header, z, take, keep, inv_a) -> np.ndarray:
+    """World positions: ``P.*`` where present (and, if premultiplied, alpha > 0), else on the
+    pixel centre's ray at depth ``Z``."""
+    pix = _pixel_of_sample(s.counts)[keep]
+    if not all(f"P.{c}" in s.where for c in "XYZ"):
+        return pixel_points(view, pix % view.width, pix // view.width, z[keep])
+    p = _stack(s, "XYZ", "P.", take, keep)
+    if not header.get("mdi:positionsPremultiplied", 1):
+        return p
+    p *= inv_a
+    lost = inv_a[:, 0] == 0
+    if np.any(lost):
+        p[lost] = pixel_points(view, pix[lost] % view.width, pix[lost] // view.width,
+                               z[keep][lost])
+    return p
+
+
+def pixel_points(view: View, px: np.ndarray, py: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """World points at ``depth`` along the view axis on the rays through pixel centres."""
+    left, right, bottom, top = view.window
+    sx = left + (np.asarray(px, np.float64) + 0.5) / view.width * (right - left)
+    sy = top - (np.asarray(py, np.float64) + 0.5) / view.height * (top - bottom)
+    d = np.asarray(depth, np.float64)
+    scale = np.ones_like(d) if view.orthographic else d
+    cam = np.stack([sx * scale, sy * scale, -d, np.ones_like(d)], axis=1)
+    return (cam @ view.camera_to_world)[:, :3]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
+
+
+def _reshape(f: Fragments, h: int, w: int, k: int) -> Fragments:
+    return Fragments(f.position.reshape(h, w, k, 3), f.normal.reshape(h, w, k, 3),
+                     f.depth.reshape(h, w, k), f.coverage.reshape(h, w, k),
+                     f.color.reshape(h, w, k, 3), f.prim.reshape(h, w, k), f.nfrag)
+
+
+def _toward_camera(position: np.ndarray, view: View) -> np.ndarray:
+    """Unit vectors from ``position`` (..., 3) toward the camera."""
+    if view.orthographic:
+        back = np.asarray(view.camera_to_world, np.float64)[2, :3]
+        return np.broadcast_to(back / np.linalg.norm(back), position.shape)
+    eye = np.asarray(view.camera_to_world, np.float64)[3, :3]
+    return _unit(eye - position)
+
+
+def _face_camera(normal: np.ndarray, position: np.ndarray, valid: np.ndarray,
+                 view: View) -> None:
+    """Flip normals that face away from the camera; a zero normal becomes the view direction."""
+    toward = _toward_camera(position.astype(np.float64), view)
+    zero = valid & ~np.any(normal != 0, axis=-1)
+    normal[zero] = toward[zero]
+    normal[np.einsum("...i,...i->...", normal, toward) < 0] *= -1.0
+
+
+def _neighbour_step(pos, depth, valid, axis: int, shift: int):
+    """For each slot, the vector to the neighbouring pixel's sample nearest in depth, and the
+    depth gap (inf where the neighbour has no sample)."""
+    h, w, k = depth.shape
+    src = [slice(None)] * 2
+    dst = [slice(None)] * 2
+    n = depth.shape[axis]
+    src[axis] = slice(max(shift, 0), n + min(shift, 0))
+    dst[axis] = slice(max(-shift, 0), n + min(-shift, 0))
+    src, dst = tuple(src), tuple(dst)
+    best_gap = np.full((h, w, k), np.inf)
+    best_vec = np.zeros((h, w, k, 3))
+    for j in range(k):
+        nd = np.full((h, w), np.nan)
+        npos = np.zeros((h, w, 3))
+        nd[dst] = np.where(valid[src][..., j], depth[src][..., j], np.nan)
+        npos[dst] = pos[src][..., j, :]
+        gap = np.abs(nd[..., None] - depth)
+        gap = np.where(np.isnan(gap), np.inf, gap)
+        better = gap < best_gap
+        best_gap = np.where(better, gap, best_gap)
+        best_vec = np.where(better[..., None], (npos[..., None, :] - pos) * shift, best_vec)
+    return best_vec, best_gap
+
+
+def estimate_normals(position: np.ndarray, depth: np.ndarray, valid: np.ndarray,
+                     view: View) -> np.ndarray:
+    """Normals from neighbouring samples: the cross product of the steps to the right/down
+    neighbours' samples nearest in depth (left/up where closer in depth), facing the camera.
+
+    Slots without a neighbour along an axis get the direction toward the camera.
+    """
+    pos = np.asarray(position, np.float64)
+    d = np.asarray(depth, np.float64)
+    tangents = []
+    for axis in (1, 0):
+        fwd, gap_f = _neighbour_step(pos, d, valid, axis, 1)
+        back, gap_b = _neighbour_step(pos, d, valid, axis, -1)
+        use_b = gap_b < gap_f
+        tangents.append((np.where(use_b[..., None], back, fwd), np.minimum(gap_f, gap_b)))
+    (tx, gx), (ty, gy) = tangents
+    n = np.cross(tx, -ty)  # x right, y down: right x up faces the camera
+    n = _unit(n)
+    toward = _toward_camera(pos, view)
+    bad = ~np.isfinite(gx) | ~np.isfinite(gy) | (np.linalg.norm(n, axis=-1) < 0.5)
+    n = np.where(bad[..., None], toward, n)
+    n = np.where(np.einsum("...i,...i->...", n, toward)[..., None] < 0, -n, n)
+    return np.where(valid[..., None], n, 0.0).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------
+# The deep shadow AOV.
+
+
+def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, np.ndarray],
+                   attributes: dict | None = None) -> None:
+    """Write the deep shadow AOV: the camera samples with a ``shadow.<light>`` channel each.
+
+    Parameters
+    ----------
+    path : str
+    frags : Fragments
+    view : View
+    shadows : dict
+        Light name -> (H, W, K) occluded fraction of each fragment (``node.shadow_aov``'s
+        ``per_fragment``), in ``frags``' slot order.
+    attributes : dict, optional
+
+    Notes
+    -----
+    Channels ``Z`` = ``ZBack``, ``A`` (as in the camera deep) and ``shadow.<light>`` = occluded
+    fraction * ``A``. A deep flatten (front-to-back *over*) gives ``sum_i c_i s_i``, the flat
+    AOV, because ``A`` is written so that *over* shows each fragment's coverage.
+    """
+    shape = frags.nfrag.shape
+    cs = _camera_samples(frags)
+    channels, z = _base_channels(cs, frags, shape)
+    channels["A"] = _pixel_objects(cs.alpha, cs.counts, shape)
+    for name, per_fragment in shadows.items():
+        per_fragment = np.asarray(per_fragment, np.float32)
+        if per_fragment.shape != frags.depth.shape:
+            raise MdiCompError(f"shadow.{name}: per-fragment shadow of shape "
+                               f"{per_fragment.shape}, expected {frags.depth.shape}")
+        vals = (cs.take(per_fragment) * cs.alpha).astype(np.float32)
+        channels[f"shadow.{name}"] = _pixel_objects(vals, cs.counts, shape)
+    attrs = {**_camera_attributes(view), "mdi:file": "shadow", "mdi:alpha": "over",
+             "mdi:lights": list(shadows) or [""]}
+    _write_exr(path, _deep_header(attrs, attributes), channels, _sample_state(z, cs.counts))

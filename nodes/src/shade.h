@@ -1,0 +1,65 @@
+/* shade.h: what the paper's node (shadow.c) and its baselines (baselines.c) share. */
+#ifndef MDI_SHADE_H
+#define MDI_SHADE_H
+
+#include <math.h>
+
+#include "cull.h"
+
+typedef struct shade_ctx {
+    const mdi_image *mdi;
+    const mdi_view *light;
+    const mdi_shadow_params *prm;
+    const float *weights;
+    const or_pyramid *pyr;
+    double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
+} shade_ctx;
+
+static inline int64_t bucket_of(const mdi_image *m, double d) {
+    double k = floor((d - m->bucket_base) / m->bucket_size);
+    if (k < 0) return 0;
+    if (k > (double)(m->nbuckets - 1)) return m->nbuckets - 1;
+    return (int64_t)k;
+}
+
+static inline double boundary(const mdi_image *m, int64_t k) {
+    return m->bucket_base + (double)k * m->bucket_size;
+}
+
+/* Index of the first depth >= v in the sorted run d[0 .. n). */
+static inline int32_t lower_bound(const float *d, int32_t n, double v) {
+    int32_t lo = 0, hi = n;
+    while (lo < hi) {
+        int32_t mid = lo + (hi - lo) / 2;
+        if ((double)d[mid] < v)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* The light point of sample (su, sv) relative to the light centre, in light space: +x for su > 0
+ * and -y for sv > 0, because MDI rows run downward. Parallel lights give a direction instead. */
+typedef struct light_axes {
+    double ex[3], ey[3]; /* the light's half axes as the receiver sees them */
+} light_axes;
+
+/* §3.4 self-shadow z-test at the sample's layered depth pixel (real depths, buckets bs, bs-1). */
+int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
+                        double bias, int64_t bs);
+
+/* The light's half axes as receiver r sees them (a direction offset for parallel lights). */
+light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
+
+/* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
+int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double su,
+                        double sv);
+
+/* One receiver's occluded fraction, by method. */
+float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
+float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
+float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
+float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
+
+#endif /* MDI_SHADE_H */
