@@ -142,3 +142,21 @@ def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
     sun = distant("sun", (np.cos(el) * 0.6, np.sin(el), np.cos(el) * 0.8), angle)
     cam = camera((-14.0, 22.0, -18.0), (-1.0, 0.0, -2.0), focal=30.0)
     return make_scene(tris, cam, [sun])
+
+
+def thin_wall_under_rect(tilt=3.0, thickness=0.02) -> Scene:
+    """Fig. 1 under a wide light: a thin wall almost edge-on to the MDI's rays, tilted ``tilt``
+    degrees, so its depth jumps by several buckets between neighbouring layered depth pixels,
+    and rays toward the far side of a 6 x 6 light cross it at a steep angle. Rays tested against
+    the depth pixels themselves slip between them; the blocker images stop most."""
+    t = np.radians(tilt)
+    up = np.array([np.sin(t), np.cos(t), 0.0])
+    nrm = np.array([np.cos(t), -np.sin(t), 0.0])
+    tris = []
+    for off in (0.0, thickness):
+        b = np.array([0.0, 0.0, 0.0]) + nrm * off
+        top = b + up * 6.0
+        tris += quad(b + [0, 0, -4], b + [0, 0, 4], top + [0, 0, 4], top + [0, 0, -4])
+    lt = rect("area", (0.0, 12.0, 0.0), (0.0, 0.0, 0.0), 6.0, 6.0)
+    cam = camera((-2.5, 9.0, 0.01), (-2.5, 0.0, 0.0), focal=35.0, hap=24.0, vap=24.0)
+    return make_scene(ground(20) + tris, cam, [lt])

@@ -1,0 +1,31 @@
+"""The benchmark command runs (in --quick mode) so that it cannot rot."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def test_benchmark_quick_mode_writes_its_table(tmp_path):
+    pytest.importorskip("embreex")
+    import mdi_comp
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    script = os.path.join(root, "benchmarks", "run.py")
+    out = tmp_path / "bench.json"
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    r = subprocess.run([sys.executable, script, "--quick", "--json", str(out), "--docs", ""],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    names = [s["stage"] for s in doc["stages"]]
+    assert names == ["sun", "sun_x10", "square_4x4", "square_8x8", "four_lights", "dense_tree"]
+    for s in doc["stages"]:
+        assert s["mdi_bytes"] == s["mdi_formula"]
+        assert set(s["peers"]) == {"nobuckets", "pcf", "pcss", "embree_36"}
+        assert 0.0 <= s["mae"] < 0.1
+    assert len(doc["sweep"]) >= 2 and "| stage |" in r.stdout
