@@ -49,6 +49,7 @@ class RenderOptions:
     fit_depth: bool = True
     method: str = "mdi"
     refine: int = 0
+    denoise: bool = False
     subpixel: int = SUBPIXEL
     max_fragments: int = MAX_FRAGMENTS
 
@@ -206,6 +207,10 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
                             weights=_image_weights(light, samples), method=opts.method)
     flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
+    if opts.denoise:
+        from .denoise import denoise_aov
+
+        flat = denoise_aov(flat, frags, nthreads=opts.nthreads)
     t2 = _time.perf_counter()
     seconds["mdi"] = seconds.get("mdi", 0.0) + (t1 - t0)
     seconds["shadow"] = seconds.get("shadow", 0.0) + (t2 - t1)

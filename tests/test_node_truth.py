@@ -49,3 +49,13 @@ def test_more_samples_do_not_hurt(measure):
     coarse, _, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=9)
     fine, _, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=64)
     assert fine["mae"] <= coarse["mae"] + 1e-3, (coarse, fine)
+
+
+def test_denoise_lowers_penumbra_error_at_few_samples(measure):
+    """The opt-in wavelet post-process (measured: 0.0125 -> 0.0115 MAE at 9 rays on the fence)."""
+    raw, _, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=9)
+    den, res, _ = measure("fence_under_rect", scenes.fence_under_rect(), samples=9, denoise=True)
+    assert den["mae"] < raw["mae"], (raw, den)
+    one = measure("fence_under_rect", scenes.fence_under_rect(), samples=9, denoise=True)
+    assert one[1].lights[0].flat.tobytes() == res.lights[0].flat.tobytes()
+    assert (res.lights[0].flat[res.alpha == 0] == 0).all()

@@ -75,6 +75,8 @@ def write_stats(path: str, doc: dict) -> None:
               show_default=True, help="mdi: the paper; or a baseline to compare against.")
 @click.option("--refine", type=click.IntRange(0, 4), default=0, show_default=True,
               help="Subdivision levels for meshes with a subdivisionScheme (0: the cage).")
+@click.option("--denoise", is_flag=True,
+              help="Edge-aware wavelet filter of the penumbra noise (flat AOV only).")
 @click.option("--skip-existing", is_flag=True, help="Leave frames whose outputs exist.")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", default=None,
               help="Dask scheduler address: frames run as tasks on that cluster.")
@@ -84,7 +86,7 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
-           write_deep, deep_output, no_deep, mdi_resolution, buckets, method, refine, skip_existing,
+           write_deep, deep_output, no_deep, mdi_resolution, buckets, method, refine, denoise, skip_existing,
            scheduler,
            log_format, quiet, verbose, samples, seed, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
@@ -100,7 +102,7 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     opts = RenderOptions(camera=camera, lights=list(lights) or None,
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
-                         threads=threads, method=method, refine=refine)
+                         threads=threads, method=method, refine=refine, denoise=denoise)
     outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
                              no_deep, frame_list)
     job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)

@@ -267,7 +267,35 @@ static PyObject *py_growth_paper(PyObject *self, PyObject *args) {
     return PyFloat_FromDouble(mdi_growth_finite_paper(a, x, dx, dk, pixel));
 }
 
+static PyObject *py_denoise(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *os, *oa, *oz, *on, *oout;
+    long long w, h;
+    int iters, nthreads;
+    double sz, sv;
+    if (!PyArg_ParseTuple(args, "OOOOLLiddOi", &os, &oa, &oz, &on, &w, &h, &iters, &sz, &sv,
+                          &oout, &nthreads))
+        return NULL;
+    Py_buffer s = {0}, a = {0}, z = {0}, n = {0}, out = {0};
+    Py_ssize_t np_ = (Py_ssize_t)(w * h) * 4;
+    if (w < 1 || h < 1 || !get_buffer(os, &s, 0, np_, "shadow") ||
+        !get_buffer(oa, &a, 0, np_, "alpha") || !get_buffer(oz, &z, 0, np_, "depth") ||
+        !get_buffer(on, &n, 0, np_ * 3, "normal") || !get_buffer(oout, &out, 1, np_, "out")) {
+        RELEASE(&s, &a, &z, &n, &out);
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad image size");
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_denoise((const float *)s.buf, (const float *)a.buf,
+                                            (const float *)z.buf, (const float *)n.buf, w, h,
+                                            iters, sz, sv, (float *)out.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&s, &a, &z, &n, &out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"denoise", py_denoise, METH_VARARGS, "Edge-aware a-trous wavelet denoiser."},
     {"view_bounds", py_view_bounds, METH_VARARGS, "Vertex bounds as a view sees them."},
     {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
     {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},

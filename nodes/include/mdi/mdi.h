@@ -201,6 +201,17 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
                       int64_t n, float *shadow, int nthreads);
 
+/* denoise.c ------------------------------------------------------------------------------- */
+
+/* The a-trous wavelet denoiser of the penumbra noise (the paper's planned post-process): in
+ * `iterations` passes (steps 1, 2, 4, ...) of a 5 x 5 B3-spline kernel, each tap weighted by the
+ * pixels' normals (dot^64), camera depths (exp(-|dz| / (sigma_depth * z * step))) and shadow
+ * values (Gaussian of sigma_value). `shadow` is un-premultiplied, in [0, 1]; pixels with alpha 0
+ * are copied. Deterministic for any thread count (each pass reads the previous one only). */
+mdi_status mdi_denoise(const float *shadow, const float *alpha, const float *depth,
+                       const float *normal, int64_t width, int64_t height, int iterations,
+                       double sigma_depth, double sigma_value, float *out, int nthreads);
+
 #ifdef __cplusplus
 }
 #endif
