@@ -119,42 +119,52 @@ static void shell_crossing(const mdi_view *light, const double p[3], const doubl
     }
 }
 
+void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical, double ex[3],
+                            double ey[3]) {
+    ex[0] = ax;
+    ex[1] = ex[2] = 0.0;
+    ey[1] = ay;
+    ey[0] = ey[2] = 0.0;
+    if (!spherical) return;
+    double len = sqrt(mdi_dot3(p, p));
+    double u[3] = {p[0] / len, p[1] / len, p[2] / len};
+    for (int axis = 0; axis < 2; ++axis) {
+        double *e = axis ? ey : ex, s = axis ? ay : ax, dot = axis ? u[1] : u[0];
+        e[0] = (axis ? 0.0 : 1.0) - dot * u[0];
+        e[1] = (axis ? 1.0 : 0.0) - dot * u[1];
+        e[2] = -dot * u[2];
+        double el = sqrt(mdi_dot3(e, e));
+        for (int c = 0; c < 3; ++c) e[c] = el > 0 ? e[c] * s / el : 0;
+    }
+}
+
+void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                          int spherical, double dk, double *gx, double *gy) {
+    double p[3] = {r->lx, r->ly, r->lz}, ex[3], ey[3];
+    if (dk >= r->dist || dk <= 0) {
+        *gx = *gy = 0.0;
+        return;
+    }
+    mdi_light_half_axes(p, ax, ay, spherical, ex, ey);
+    double x0, y0, x1, y1, l[3];
+    for (int c = 0; c < 3; ++c) l[c] = ex[c];
+    shell_crossing(light, p, l, dk, &x1, &y1);
+    for (int c = 0; c < 3; ++c) l[c] = -ex[c];
+    shell_crossing(light, p, l, dk, &x0, &y0);
+    *gx = 0.5 * hypot(x1 - x0, y1 - y0);
+    for (int c = 0; c < 3; ++c) l[c] = ey[c];
+    shell_crossing(light, p, l, dk, &x1, &y1);
+    for (int c = 0; c < 3; ++c) l[c] = -ey[c];
+    shell_crossing(light, p, l, dk, &x0, &y0);
+    *gy = 0.5 * hypot(x1 - x0, y1 - y0);
+}
+
 void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
                              int spherical, double bucket_base, double bucket_size, int nb,
                              double *gx, double *gy) {
-    double p[3] = {r->lx, r->ly, r->lz};
-    double ex[3] = {ax, 0, 0}, ey[3] = {0, ay, 0};
-    if (spherical) {
-        /* A sphere shows the receiver a disk facing it: its axes, made perpendicular to p. */
-        double len = sqrt(mdi_dot3(p, p));
-        double u[3] = {p[0] / len, p[1] / len, p[2] / len};
-        for (int axis = 0; axis < 2; ++axis) {
-            double *e = axis ? ey : ex, s = axis ? ay : ax, dot = axis ? u[1] : u[0];
-            e[0] = (axis ? 0.0 : 1.0) - dot * u[0];
-            e[1] = (axis ? 1.0 : 0.0) - dot * u[1];
-            e[2] = -dot * u[2];
-            double el = sqrt(mdi_dot3(e, e));
-            for (int c = 0; c < 3; ++c) e[c] = el > 0 ? e[c] * s / el : 0;
-        }
-    }
-    for (int k = 0; k < nb; ++k) {
-        double dk = bucket_base + k * bucket_size;
-        if (dk >= r->dist || dk <= 0) {
-            gx[k] = gy[k] = 0.0;
-            continue;
-        }
-        double x0, y0, x1, y1, l[3];
-        for (int c = 0; c < 3; ++c) l[c] = ex[c];
-        shell_crossing(light, p, l, dk, &x1, &y1);
-        for (int c = 0; c < 3; ++c) l[c] = -ex[c];
-        shell_crossing(light, p, l, dk, &x0, &y0);
-        gx[k] = 0.5 * hypot(x1 - x0, y1 - y0);
-        for (int c = 0; c < 3; ++c) l[c] = ey[c];
-        shell_crossing(light, p, l, dk, &x1, &y1);
-        for (int c = 0; c < 3; ++c) l[c] = -ey[c];
-        shell_crossing(light, p, l, dk, &x0, &y0);
-        gy[k] = 0.5 * hypot(x1 - x0, y1 - y0);
-    }
+    for (int k = 0; k < nb; ++k)
+        mdi_growth_finite_at(r, light, ax, ay, spherical, bucket_base + k * bucket_size, &gx[k],
+                             &gy[k]);
 }
 
 double mdi_growth_finite_paper(double a, double screen_coord, double dx, double dk, double pixel) {

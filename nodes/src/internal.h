@@ -33,6 +33,11 @@ static inline double mdi_dot3(const double a[3], const double b[3]) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
+/* The light's half axes (ax along x, ay along y) as a receiver at light-space p sees them: the
+ * light's own axes, or for a sphere (`spherical`) the disk facing the receiver. */
+void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical, double ex[3],
+                         double ey[3]);
+
 /* Invert a 4x4 matrix; returns 0 when singular. */
 int mdi_invert4(const double m[16], double out[16]);
 

@@ -71,21 +71,13 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
 
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
     const mdi_shadow_params *p = c->prm;
-    light_axes a = {{p->half_x, 0, 0}, {0, p->half_y, 0}};
+    light_axes a;
     if (!p->perspective) {
-        a.ex[0] = a.ey[1] = p->tan_half_angle;
-    } else if (p->spherical) {
-        double len = r->dist > 0 ? r->dist : 1.0;
-        double u[3] = {r->lx / len, r->ly / len, r->lz / len};
-        for (int axis = 0; axis < 2; ++axis) {
-            double *e = axis ? a.ey : a.ex, s = axis ? p->half_y : p->half_x;
-            double dot = axis ? u[1] : u[0];
-            e[0] = (axis ? 0.0 : 1.0) - dot * u[0];
-            e[1] = (axis ? 1.0 : 0.0) - dot * u[1];
-            e[2] = -dot * u[2];
-            double el = sqrt(mdi_dot3(e, e));
-            for (int k = 0; k < 3; ++k) e[k] = el > 0 ? e[k] * s / el : 0.0;
-        }
+        double z[3] = {0, 0, -1};
+        mdi_light_half_axes(z, p->tan_half_angle, p->tan_half_angle, 0, a.ex, a.ey);
+    } else {
+        double q[3] = {r->lx, r->ly, r->lz};
+        mdi_light_half_axes(q, p->half_x, p->half_y, (int)p->spherical, a.ex, a.ey);
     }
     return a;
 }
@@ -111,10 +103,9 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     int64_t b = bucket_of(m, r->z);
     double gx[64], gy[64], reach_x, reach_y;
     if (p->perspective) {
-        mdi_growth_finite_exact(r, c->light, p->half_x, p->half_y, (int)p->spherical,
-                                m->bucket_base, m->bucket_size, (int)b + 1, gx, gy);
-        reach_x = gx[0];
-        reach_y = gy[0];
+        /* The widest blocker image, at the front of the MDI, bounds every ray's reach. */
+        mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical,
+                             m->bucket_base, &reach_x, &reach_y);
     } else {
         double t = r->z - m->bucket_base;
         reach_x = t * c->tan_x;
@@ -124,6 +115,17 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
                                       (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
     uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
+    if (p->perspective) {
+        /* The growth at the boundaries whose bits survive the cull, once per receiver. */
+        uint64_t bits = reach & upto_b;
+        uint64_t bounds = (bits | (bits << 1)) & upto_b;
+        while (bounds) {
+            int k = 63 - __builtin_clzll(bounds);
+            bounds &= ~(1ULL << k);
+            mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical,
+                                 boundary(m, k), &gx[k], &gy[k]);
+        }
+    }
     light_axes axes = shade_axes(c, r);
     /* Nothing between the receiver and the light, and all of the light above its horizon. */
     int all_above = 1;

@@ -142,6 +142,10 @@ void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, doubl
                              int spherical, double bucket_base, double bucket_size, int nb,
                              double *gx, double *gy);
 
+/* The same at one depth dk (what the node calls for the boundaries its cull keeps). */
+void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                          int spherical, double dk, double *gx, double *gy);
+
 /* The paper's closed form (§3.5), screensize/2 in MDI pixels at depth d_k for a planar light:
  * a cos(theta) b (d_x - d_k) / (d_x d_k) / 2 / pixel, b = 1. Kept to be checked against the
  * exact form (NOTES.md: on axis they agree, off axis the paper's cos(theta) should be 1/cos). */
