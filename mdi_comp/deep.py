@@ -865,6 +865,15 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
     _write_exr(path, _deep_header(attrs, attributes), channels, _sample_state(z, cs.counts))
 
 
+@dataclass
+class CameraDeep:
+    """A read camera deep EXR: its fragments, its view and its header (doubles as floats)."""
+
+    fragments: Fragments
+    view: View
+    header: dict
+
+
 def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragments, View]:
     """Camera fragments and view from a scanline deep EXR (ours or another renderer's).
 
@@ -890,6 +899,12 @@ def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragmen
     MdiCompError
         Missing, flat, truncated or corrupt file, or one without ``worldToCamera``/``worldToNDC``.
     """
+    cam = read_camera_deep_file(path, max_samples)
+    return cam.fragments, cam.view
+
+
+def read_camera_deep_file(path: str, max_samples: int = MAX_SAMPLES) -> CameraDeep:
+    """:func:`read_camera_deep`, with the file's header."""
     probe = _probe(path)
     _require_deep(probe)
     for key in ("worldToCamera", "worldToNDC"):
@@ -908,7 +923,8 @@ def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragmen
         header["worldToCamera"], header["worldToNDC"], header["dataWindow"],
         header.get("displayWindow", header["dataWindow"]), z)
     alpha = take(s.get("A")) if "A" in s.where else np.ones(z.size, np.float32)
-    return _fragments(s, view, header, z, alpha, take, max_samples), view
+    frags = _fragments(s, view, header, z, alpha, take, max_samples)
+    return CameraDeep(frags, view, {k: _py(v) for k, v in header.items()})
 
 
 def _fragments(s: _Samples, view: View, header: dict, z, alpha, take, max_samples) -> Fragments:

@@ -125,8 +125,8 @@ void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical,
     ex[1] = ex[2] = 0.0;
     ey[1] = ay;
     ey[0] = ey[2] = 0.0;
-    if (!spherical) return;
     double len = sqrt(mdi_dot3(p, p));
+    if (!spherical || !(len > 0)) return;
     double u[3] = {p[0] / len, p[1] / len, p[2] / len};
     for (int axis = 0; axis < 2; ++axis) {
         double *e = axis ? ey : ex, s = axis ? ay : ax, dot = axis ? u[1] : u[0];
