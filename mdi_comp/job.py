@@ -22,17 +22,21 @@ class Outputs:
     """Path patterns of a job's files (frame tokens allowed; ``{light}`` in ``mdi``).
 
     ``aov`` is the flat shadow AOV; ``mdi`` the light MDI deep EXRs, ``deep`` the camera deep
-    EXR and ``deep_aov`` the deep shadow AOV, each None when not written.
+    EXR, ``deep_aov`` the deep shadow AOV, ``beauty`` the pyrender beauty EXR and ``preview``
+    the composited PNG, each None when not written.
     """
 
     aov: str
     mdi: str | None = None
     deep: str | None = None
     deep_aov: str | None = None
+    beauty: str | None = None
+    preview: str | None = None
 
     def check(self, frames: list) -> None:
         for flag, pattern in (("--output", self.aov), ("--write-mdi", self.mdi),
-                              ("--write-deep", self.deep), ("--deep-output", self.deep_aov)):
+                              ("--write-deep", self.deep), ("--deep-output", self.deep_aov),
+                              ("--beauty", self.beauty), ("--preview", self.preview)):
             if pattern:
                 check_pattern(flag, pattern, frames)
         if self.mdi and "{light}" not in self.mdi:
@@ -57,7 +61,8 @@ class Job:
             return os.path.abspath(p) if p else p
 
         return replace(self, stage=ab(self.stage),
-                       outputs=Outputs(ab(o.aov), ab(o.mdi), ab(o.deep), ab(o.deep_aov)))
+                       outputs=Outputs(ab(o.aov), ab(o.mdi), ab(o.deep), ab(o.deep_aov),
+                                       ab(o.beauty), ab(o.preview)))
 
     def frame_paths(self, frame) -> list[str]:
         """The files of ``frame`` that do not depend on the lights (for --skip-existing)."""
@@ -103,6 +108,23 @@ def write_outputs(job: Job, result, frame) -> list[str]:
             shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
             deep.write_deep_aov(path, result.fragments, view, shadows)
             paths.append(path)
+    if job.outputs.beauty or job.outputs.preview:
+        paths += _previews(job, result, frame)
+    return paths
+
+
+def _previews(job: Job, result, frame) -> list[str]:
+    """The beauty and the preview: never at the cost of the AOV (a missing GL is a warning)."""
+    from . import preview
+
+    o = job.outputs
+    try:
+        paths, warnings = preview.write_frame_previews(
+            result, expand(o.beauty, frame) if o.beauty else None,
+            expand(o.preview, frame) if o.preview else None)
+    except MdiCompError as exc:
+        paths, warnings = [], [f"preview skipped: {exc}"]
+    result.scene.warnings.extend(warnings)
     return paths
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import replace
 
 import click
 
@@ -45,6 +46,16 @@ def choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output
                    deep_aov=deep_output or base.deep_aov)
 
 
+def write_contact_sheet(path: str, preview_pattern: str, frames: list) -> None:
+    from .. import preview
+    from ..frames import expand
+
+    done = [f for f in frames if os.path.exists(expand(preview_pattern, f))]
+    if done:
+        preview.contact_sheet([expand(preview_pattern, f) for f in done], path,
+                              labels=[str(f) for f in done])
+
+
 def write_stats(path: str, doc: dict) -> None:
     with atomic_path(path) as tmp, open(tmp, "w") as f:
         json.dump(doc, f, indent=2)
@@ -68,6 +79,9 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("--write-deep", default=None, help="Camera deep EXR.")
 @click.option("--deep-output", default=None, help="Deep shadow AOV EXR.")
 @click.option("--no-deep", is_flag=True, help="Write no deep files in the default folder.")
+@click.option("--beauty", default=None, help="pyrender beauty EXR (scene-linear ACEScg).")
+@click.option("--preview", default=None, help="Composited preview PNG (beauty x shadows).")
+@click.option("--contact-sheet", default=None, help="PNG grid of the frames' previews.")
 @click.option("--mdi-resolution", type=int, default=None, help="MDI size N (N x N) [1024].")
 @click.option("--buckets", type=click.Choice(["32", "64"]), default=None,
               help="Depth buckets [32].")
@@ -86,7 +100,7 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
-           write_deep, deep_output, no_deep, mdi_resolution, buckets, method, refine, denoise, skip_existing,
+           write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution, buckets, method, refine, denoise, skip_existing,
            scheduler,
            log_format, quiet, verbose, samples, seed, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
@@ -103,14 +117,19 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads, method=method, refine=refine, denoise=denoise)
+    if contact_sheet and not preview:
+        raise UsageError("--contact-sheet needs --preview (the frames' previews it lays out)")
     outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
                              no_deep, frame_list)
+    outputs = replace(outputs, beauty=beauty, preview=preview)
     job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)
     reporter = Reporter(len(frame_list), log_format, -1 if quiet else (1 if verbose else 0))
     try:
         result = run_job(job, reporter, scheduler)
     finally:
         reporter.close()
+    if contact_sheet:
+        write_contact_sheet(contact_sheet, outputs.preview, frame_list)
     if stats_path:
         write_stats(stats_path, result.stats())
     if log_format == "text" and not quiet:
