@@ -252,7 +252,8 @@ def sweep_table(rows: list[dict]) -> str:
 
 
 def curve_table(rows: list[dict]) -> str:
-    lines = ["| stage | rays | ours s | ours MAE | Embree s | Embree MAE |", "|---|---|---|---|---|---|"]
+    lines = ["| stage | rays | ours s | ours MAE | Embree s | Embree MAE |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         for c in r["curve"]:
             lines.append(f"| {r['stage']} | {c['samples']} | {c['ours_s']:.3f} | "

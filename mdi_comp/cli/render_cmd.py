@@ -100,9 +100,9 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
-           write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution, buckets, method, refine, denoise, skip_existing,
-           scheduler,
-           log_format, quiet, verbose, samples, seed, threads, stats_path):
+           write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution,
+           buckets, method, refine, denoise, skip_existing, scheduler, log_format, quiet,
+           verbose, samples, seed, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
     Without --output, writes one folder per shot (<stage>_mdi/) holding the AOV, the camera deep
