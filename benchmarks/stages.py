@@ -14,6 +14,8 @@ import os
 
 import numpy as np
 
+from mdi_comp.examples.build import aim, mesh
+
 
 def _stage(path):
     from pxr import Usd, UsdGeom
@@ -25,37 +27,6 @@ def _stage(path):
     return stage
 
 
-def _mesh(stage, path, points, faces_or_counts, indices=None, color=(0.5, 0.5, 0.5)):
-    from pxr import Gf, UsdGeom, Vt
-
-    m = UsdGeom.Mesh.Define(stage, path)
-    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(points, np.float32)))
-    if indices is None:
-        faces = np.asarray(faces_or_counts)
-        counts = np.full(faces.shape[0], faces.shape[1], np.int32)
-        indices = faces.reshape(-1)
-    else:
-        counts = np.asarray(faces_or_counts, np.int32)
-    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(counts, np.int32)))
-    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(indices, np.int32)))
-    m.CreateSubdivisionSchemeAttr("none")
-    m.CreateDisplayColorAttr([Gf.Vec3f(*color)])
-    return m
-
-
-def _aim(xformable, eye, target):
-    from pxr import Gf
-
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = eye - target
-    z /= np.linalg.norm(z)
-    up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.99 else np.array([0.0, 0.0, -1.0])
-    x = np.cross(up, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    xformable.AddTransformOp().Set(Gf.Matrix4d(*x, 0, *y, 0, *z, 0, *eye, 1))
-
-
 def _camera(stage, eye, target, focal=30.0):
     from pxr import Gf, UsdGeom
 
@@ -64,7 +35,7 @@ def _camera(stage, eye, target, focal=30.0):
     cam.CreateHorizontalApertureAttr(36.0)
     cam.CreateVerticalApertureAttr(20.25)
     cam.CreateClippingRangeAttr(Gf.Vec2f(0.5, 5000.0))
-    _aim(cam, eye, target)
+    aim(cam, eye, target)
 
 
 def _sun(stage, to_light, angle, name="sun"):
@@ -73,7 +44,7 @@ def _sun(stage, to_light, angle, name="sun"):
     sun = UsdLux.DistantLight.Define(stage, f"/World/{name}")
     sun.CreateAngleAttr(float(angle))
     d = np.asarray(to_light, float)
-    _aim(sun, d / np.linalg.norm(d) * 100.0, (0, 0, 0))
+    aim(sun, d / np.linalg.norm(d) * 100.0, (0, 0, 0))
 
 
 def _rect(stage, center, size, name="square"):
@@ -87,7 +58,7 @@ def _rect(stage, center, size, name="square"):
 
 
 def _ground(stage, half, path="/World/ground"):
-    _mesh(stage, path, [[-half, 0, -half], [half, 0, -half], [half, 0, half], [-half, 0, half]],
+    mesh(stage, path, [[-half, 0, -half], [half, 0, -half], [half, 0, half], [-half, 0, half]],
           [[0, 3, 2, 1]], color=(0.4, 0.35, 0.3))
 
 
@@ -118,15 +89,15 @@ def fence(path):
     _ground(stage, 40)
     for i in range(12):
         pts, faces = box_arrays((-11 + 2 * i, 3.0, 0.0), (0.5, 6.0, 0.25))
-        _mesh(stage, f"/World/fence/slat{i}", pts, faces)
+        mesh(stage, f"/World/fence/slat{i}", pts, faces)
     pts, faces = box_arrays((0, 4.5, 0.2), (24, 0.4, 0.2))
-    _mesh(stage, "/World/fence/rail", pts, faces)
+    mesh(stage, "/World/fence/rail", pts, faces)
     from pxr import UsdLux
 
     lt = UsdLux.RectLight.Define(stage, "/World/area")
     lt.CreateWidthAttr(4.0)
     lt.CreateHeightAttr(2.0)
-    _aim(lt, (3.0, 14.0, 7.0), (0.0, 0.0, -5.0))
+    aim(lt, (3.0, 14.0, 7.0), (0.0, 0.0, -5.0))
     _camera(stage, (6.0, 22.0, -24.0), (0.0, 0.0, -6.0))
     stage.GetRootLayer().Save()
     return str(path)
@@ -141,7 +112,7 @@ def boxes_grazing(path, elevation=8.0):
         s = rng.uniform(1.5, 5.0, 3)
         c[1] = s[1] / 2
         pts, faces = box_arrays(c, s)
-        _mesh(stage, f"/World/boxes/box{i}", pts, faces)
+        mesh(stage, f"/World/boxes/box{i}", pts, faces)
     el = np.radians(elevation)
     _sun(stage, (np.cos(el) * 0.8, np.sin(el), np.cos(el) * 0.6), 0.53)
     _camera(stage, (-40.0, 35.0, -45.0), (0.0, 0.0, 0.0))
@@ -175,7 +146,7 @@ def tree(path, leaves=20000, angle=3.0, seed=11):
     stage = _stage(path)
     _ground(stage, 40)
     pts, counts, idx = tree_arrays(leaves, np.random.default_rng(seed))
-    _mesh(stage, "/World/tree", pts, counts, idx, color=(0.2, 0.45, 0.15))
+    mesh(stage, "/World/tree", pts, counts, idx, color=(0.2, 0.45, 0.15))
     el = np.radians(55.0)
     _sun(stage, (np.cos(el) * 0.6, np.sin(el), np.cos(el) * 0.8), angle)
     _camera(stage, (-16.0, 20.0, -22.0), (-2.0, 2.0, -3.0))
@@ -195,7 +166,7 @@ def forest(path, trees=60, leaves=2500, light_size=8.0, seed=5):
     for k in range(3):
         pts, counts, idx = tree_arrays(leaves, rng, height=6.0 + k, crown=2.5 + 0.5 * k)
         p = f"/World/forest/prototypes/tree{k}"
-        _mesh(stage, p, pts, counts, idx, color=(0.2, 0.4 + 0.1 * k, 0.15))
+        mesh(stage, p, pts, counts, idx, color=(0.2, 0.4 + 0.1 * k, 0.15))
         protos.append(Sdf.Path(p))
     inst.CreatePrototypesRel().SetTargets(protos)
     pos = np.column_stack([rng.uniform(-30, 30, trees), np.zeros(trees),
@@ -227,7 +198,7 @@ def production(folder, triangles=1_400_000, seed=9):
     per = triangles // 4
     for k in range(4):
         pts, counts, idx = tree_arrays(per, rng, height=7.0 + k, crown=3.0 + 0.4 * k)
-        m = _mesh(st, f"/hero/part{k}", pts, counts, idx, color=(0.25, 0.5, 0.2))
+        m = mesh(st, f"/hero/part{k}", pts, counts, idx, color=(0.25, 0.5, 0.2))
         m.AddTranslateOp().Set(Gf.Vec3d(float(k * 5 - 7.5), 0.0, float((k % 2) * 4 - 2)))
     st.GetRootLayer().Save()
     # A prop, referenced many times as an instance.
@@ -236,7 +207,7 @@ def production(folder, triangles=1_400_000, seed=9):
     root = UsdGeom.Xform.Define(st, "/crate")
     st.SetDefaultPrim(root.GetPrim())
     pts, faces = box_arrays((0, 0.75, 0), (1.5, 1.5, 1.5))
-    _mesh(st, "/crate/geo", pts, faces, color=(0.6, 0.45, 0.3))
+    mesh(st, "/crate/geo", pts, faces, color=(0.6, 0.45, 0.3))
     st.GetRootLayer().Save()
     # The look: a MaterialX file that this usd-core has no plugin for.
     with open(os.path.join(folder, "hero_look.mtlx"), "w") as f:

@@ -39,19 +39,26 @@ def _leaves(count, center, radius, size, rng):
     return pts.reshape(-1, 3), np.arange(count * 4).reshape(count, 4)
 
 
-def _mesh(stage, path, points, faces, color):
+def mesh(stage, path, points, faces_or_counts, indices=None, color=(0.5, 0.5, 0.5)):
+    """A UsdGeom.Mesh (subdivisionScheme none) from points and either a list of faces or, with
+    ``indices``, the face vertex counts."""
     from pxr import Gf, UsdGeom, Vt
 
     m = UsdGeom.Mesh.Define(stage, path)
-    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(points, np.float32)))
-    m.CreateFaceVertexCountsAttr([len(f) for f in faces])
-    m.CreateFaceVertexIndicesAttr([int(i) for f in faces for i in f])
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(points, np.float32)))
+    if indices is None:
+        counts = [len(f) for f in faces_or_counts]
+        indices = [int(i) for f in faces_or_counts for i in f]
+    else:
+        counts = faces_or_counts
+    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(counts, np.int32)))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(indices, np.int32)))
     m.CreateSubdivisionSchemeAttr("none")
     m.CreateDisplayColorAttr([Gf.Vec3f(*color)])
     return m
 
 
-def _aim(xf, eye, target):
+def aim(xf, eye, target):
     """Orient an Xformable so that its -Z looks from ``eye`` at ``target`` (+Y up-ish)."""
     from pxr import Gf
 
@@ -77,21 +84,21 @@ def poles_and_bush(path, sun_angle=0.53, square_size=4.0, leaves=3000, seed=1999
     UsdGeom.SetStageMetersPerUnit(stage, 0.1)
     world = UsdGeom.Xform.Define(stage, "/World")
     stage.SetDefaultPrim(world.GetPrim())
-    _mesh(stage, "/World/ground", [[-60, 0, -60], [60, 0, -60], [60, 0, 60], [-60, 0, 60]],
-          [[0, 3, 2, 1]], (0.35, 0.3, 0.22))
+    mesh(stage, "/World/ground", [[-60, 0, -60], [60, 0, -60], [60, 0, 60], [-60, 0, 60]],
+          [[0, 3, 2, 1]], color=(0.35, 0.3, 0.22))
     poles = UsdGeom.Xform.Define(stage, "/World/poles")
     for i, (x, z) in enumerate([(-14, -6), (-8, 10), (12, -10), (16, 8), (2, -18)]):
         pts, faces = _box((x, POLE_HEIGHT / 2, z), (1.0, POLE_HEIGHT, 1.0))
-        _mesh(stage, f"{poles.GetPath()}/pole{i}", pts, faces, (0.6, 0.55, 0.5))
+        mesh(stage, f"{poles.GetPath()}/pole{i}", pts, faces, color=(0.6, 0.55, 0.5))
     pts, faces = _leaves(leaves, (0.0, 7.0, 0.0), 6.5, 0.9, rng)
-    _mesh(stage, "/World/bush", pts, faces, (0.15, 0.4, 0.1))
+    mesh(stage, "/World/bush", pts, faces, color=(0.15, 0.4, 0.1))
 
     el, az = np.radians(sun_elevation), np.radians(sun_azimuth)
     to_sun = np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
     sun = UsdLux.DistantLight.Define(stage, "/World/sun")
     sun.CreateAngleAttr(float(sun_angle))
     sun.CreateIntensityAttr(3.0)
-    _aim(sun, to_sun * 100.0, (0, 0, 0))
+    aim(sun, to_sun * 100.0, (0, 0, 0))
     square = UsdLux.RectLight.Define(stage, "/World/square")
     square.CreateWidthAttr(float(square_size))
     square.CreateHeightAttr(float(square_size))
@@ -107,7 +114,7 @@ def poles_and_bush(path, sun_angle=0.53, square_size=4.0, leaves=3000, seed=1999
     cam.CreateHorizontalApertureAttr(36.0)
     cam.CreateVerticalApertureAttr(20.25)
     cam.CreateClippingRangeAttr(Gf.Vec2f(1.0, 1000.0))
-    _aim(cam, (38.0, 42.0, 62.0), (0.0, 4.0, 0.0))
+    aim(cam, (38.0, 42.0, 62.0), (0.0, 4.0, 0.0))
     stage.GetRootLayer().Save()
     return path
 

@@ -109,22 +109,16 @@ float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
     double sum_w = 0.0, sum_s = 0.0;
+    shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            double ju = mdi_rng_uniform(&rng), jv = mdi_rng_uniform(&rng);
-            double jb = mdi_rng_uniform(&rng);
-            double w = c->weights[j * n + i];
-            if (!(w > 0)) continue;
-            double su = 2.0 * (((double)i + ju) / (double)n) - 1.0;
-            double sv = 2.0 * (((double)j + jv) / (double)n) - 1.0;
-            double sx = r->x + su * r->fx, sy = r->y + sv * r->fy;
-            double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
-            double zs = r->z - bias;
-            int hit = !shade_above_horizon(c, r, &axes, su, sv) ||
-                      shade_self_shadowed(c, r, sx, sy, bias, bucket_of(c->mdi, zs)) ||
-                      ray_hits_depths(c, r, &axes, sx, sy, su, sv, zs, bias);
-            sum_w += w;
-            if (hit) sum_s += w;
+            if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            double zs = r->z - s.bias;
+            int hit = !shade_above_horizon(c, r, &axes, s.su, s.sv) ||
+                      shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c->mdi, zs)) ||
+                      ray_hits_depths(c, r, &axes, s.sx, s.sy, s.su, s.sv, zs, s.bias);
+            sum_w += s.w;
+            if (hit) sum_s += s.w;
         }
     return sum_w > 0 ? (float)(sum_s / sum_w) : 0.0f;
 }
@@ -132,23 +126,17 @@ float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
 /* Percentage-closer filtering of the single layer over half sizes (hx, hy) around the receiver. */
 static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double hx,
                   double hy, mdi_rng *rng) {
-    const mdi_shadow_params *p = c->prm;
-    int64_t n = p->n;
+    int64_t n = c->prm->n;
     double sum_w = 0.0, sum_s = 0.0;
+    shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            double ju = mdi_rng_uniform(rng), jv = mdi_rng_uniform(rng);
-            double jb = mdi_rng_uniform(rng);
-            double w = c->weights[j * n + i];
-            if (!(w > 0)) continue;
-            double su = 2.0 * (((double)i + ju) / (double)n) - 1.0;
-            double sv = 2.0 * (((double)j + jv) / (double)n) - 1.0;
-            int64_t ix = (int64_t)floor(r->x + su * hx), iy = (int64_t)floor(r->y + sv * hy);
-            double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
-            int hit = !shade_above_horizon(c, r, a, su, sv) ||
-                      nearest_depth(c->mdi, ix, iy) < plane_at(r, ix, iy) - bias;
-            sum_w += w;
-            if (hit) sum_s += w;
+            if (!shade_draw(c, r, rng, i, j, hx, hy, &s)) continue;
+            int64_t ix = (int64_t)floor(s.sx), iy = (int64_t)floor(s.sy);
+            int hit = !shade_above_horizon(c, r, a, s.su, s.sv) ||
+                      nearest_depth(c->mdi, ix, iy) < plane_at(r, ix, iy) - s.bias;
+            sum_w += s.w;
+            if (hit) sum_s += s.w;
         }
     return sum_w > 0 ? sum_s / sum_w : 0.0;
 }

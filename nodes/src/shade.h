@@ -45,6 +45,28 @@ typedef struct light_axes {
     double ex[3], ey[3]; /* the light's half axes as the receiver sees them */
 } light_axes;
 
+/* One of the n x n jittered samples (§3.1): its place (su, sv) in [-1, 1]^2, its position on a
+ * footprint of half sizes (hx, hy) around the receiver, its depth bias and filter weight. */
+typedef struct shade_sample {
+    double su, sv, sx, sy, bias, w;
+} shade_sample;
+
+/* Draw sample (i, j). Every sample's three numbers are drawn, used or not, so that the streams
+ * never shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
+static inline int shade_draw(const shade_ctx *c, const mdi_receiver *r, mdi_rng *rng, int64_t i,
+                             int64_t j, double hx, double hy, shade_sample *s) {
+    const mdi_shadow_params *p = c->prm;
+    double ju = mdi_rng_uniform(rng), jv = mdi_rng_uniform(rng), jb = mdi_rng_uniform(rng);
+    s->w = c->weights[j * p->n + i];
+    if (!(s->w > 0)) return 0;
+    s->su = 2.0 * (((double)i + ju) / (double)p->n) - 1.0;
+    s->sv = 2.0 * (((double)j + jv) / (double)p->n) - 1.0;
+    s->sx = r->x + s->su * hx;
+    s->sy = r->y + s->sv * hy;
+    s->bias = p->bias_min + jb * (p->bias_max - p->bias_min);
+    return 1;
+}
+
 /* §3.4 self-shadow z-test at the sample's layered depth pixel (real depths, buckets bs, bs-1). */
 int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
                         double bias, int64_t bs);

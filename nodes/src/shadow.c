@@ -136,24 +136,17 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
     double sum_w = 0.0, sum_s = 0.0;
+    shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            /* Draw every sample's numbers, used or not, so streams never shift. */
-            double ju = mdi_rng_uniform(&rng), jv = mdi_rng_uniform(&rng);
-            double jb = mdi_rng_uniform(&rng);
-            double w = c->weights[j * n + i];
-            if (!(w > 0)) continue;
-            double su = 2.0 * (((double)i + ju) / (double)n) - 1.0;
-            double sv = 2.0 * (((double)j + jv) / (double)n) - 1.0;
-            double sx = r->x + su * r->fx, sy = r->y + sv * r->fy;
-            double bias = p->bias_min + jb * (p->bias_max - p->bias_min);
-            double zs = r->z - bias;
+            if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            double zs = r->z - s.bias;
             int64_t bs = bucket_of(m, zs);
-            int hit = (!all_above && !shade_above_horizon(c, r, &axes, su, sv)) ||
-                      shade_self_shadowed(c, r, sx, sy, bias, bs) ||
-                      ray_blocked(c, sx, sy, su, sv, zs, bs, reach, gx, gy);
-            sum_w += w;
-            if (hit) sum_s += w;
+            int hit = (!all_above && !shade_above_horizon(c, r, &axes, s.su, s.sv)) ||
+                      shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs) ||
+                      ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, reach, gx, gy);
+            sum_w += s.w;
+            if (hit) sum_s += s.w;
         }
     return sum_w > 0 ? (float)(sum_s / sum_w) : 0.0f;
 }
