@@ -39,15 +39,17 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
 }
 
 /* §3.2: step the ray from boundary to boundary toward the light, testing two bits a crossing.
- * `reach` is the OR of every bitmask the receiver's rays can touch. */
+ * `reach` is the OR of every bitmask the receiver's rays can touch; `live` the boundaries whose
+ * own filter holds one of their two bits. */
 static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                       int64_t bs, uint64_t reach, const double *gx, const double *gy) {
+                       int64_t bs, uint64_t reach, uint64_t live, const double *gx,
+                       const double *gy) {
     if (bs < 2) return 0;
     const mdi_image *m = c->mdi;
     uint64_t bits = reach & ((1ULL << (bs - 1)) - 1); /* buckets 0 .. bs-2: not the receiver's */
     if (!bits) return 0;
     /* Boundary k (between buckets k-1 and k) matters iff bit k or k-1 survives the cull. */
-    uint64_t bounds = (bits | (bits << 1)) & ((1ULL << bs) - 1);
+    uint64_t bounds = (bits | (bits << 1)) & ((1ULL << bs) - 1) & live;
     const uint64_t *mask = c->pyr->level[0];
     while (bounds) {
         int k = 63 - __builtin_clzll(bounds);
@@ -101,11 +103,22 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     int64_t b = bucket_of(m, r->z);
-    double gx[64], gy[64], reach_x, reach_y;
+    double gx[64], gy[64], reach_x, reach_y, cx = 0.0, cy = 0.0;
     if (p->perspective) {
-        /* The widest blocker image, at the front of the MDI, bounds every ray's reach. */
-        mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical,
-                             m->bucket_base, &reach_x, &reach_y);
+        /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
+         * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
+         * shell crossing at a depth between it and the light, then every boundary costs a
+         * division. */
+        double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy;
+        if (dm > 0 && r->dist > dm) {
+            mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, &gmx,
+                                 &gmy);
+            cx = gmx / (r->dist / dm - 1.0);
+            cy = gmy / (r->dist / dm - 1.0);
+        }
+        double front = fmax(m->bucket_base, 1e-6 * r->dist);
+        reach_x = cx * fmax(r->dist / front - 1.0, 0.0);
+        reach_y = cy * fmax(r->dist / front - 1.0, 0.0);
     } else {
         double t = r->z - m->bucket_base;
         reach_x = t * c->tan_x;
@@ -115,16 +128,28 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
                                       (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
     uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
-    if (p->perspective) {
-        /* The growth at the boundaries whose bits survive the cull, once per receiver. */
-        uint64_t bits = reach & upto_b;
-        uint64_t bounds = (bits | (bits << 1)) & upto_b;
-        while (bounds) {
-            int k = 63 - __builtin_clzll(bounds);
-            bounds &= ~(1ULL << k);
-            mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical,
-                                 boundary(m, k), &gx[k], &gy[k]);
+    /* Per boundary, the OR of its own filter (footprint + growth there): a boundary whose two
+     * bits are clear under its filter is never visited (the paper's culling, bucket by bucket). */
+    uint64_t bits = reach & upto_b, cand = (bits | (bits << 1)) & upto_b, live = 0;
+    while (cand) {
+        int k = 63 - __builtin_clzll(cand);
+        cand &= ~(1ULL << k);
+        double dk = boundary(m, k), hx, hy;
+        if (p->perspective) {
+            double f = dk > 0 ? fmax(r->dist / dk - 1.0, 0.0) : 0.0;
+            gx[k] = cx * f;
+            gy[k] = cy * f;
+            hx = gx[k];
+            hy = gy[k];
+        } else {
+            hx = fmax(r->z - dk, 0.0) * c->tan_x;
+            hy = fmax(r->z - dk, 0.0) * c->tan_y;
         }
+        hx += r->fx + 1.0;
+        hy += r->fy + 1.0;
+        uint64_t q = or_pyramid_query(c->pyr, (int64_t)floor(r->x - hx), (int64_t)floor(r->y - hy),
+                                      (int64_t)floor(r->x + hx), (int64_t)floor(r->y + hy));
+        if (q & (k > 0 ? (3ULL << (k - 1)) : 1ULL)) live |= 1ULL << k;
     }
     light_axes axes = shade_axes(c, r);
     /* Nothing between the receiver and the light, and all of the light above its horizon. */
@@ -144,7 +169,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             int64_t bs = bucket_of(m, zs);
             int hit = (!all_above && !shade_above_horizon(c, r, &axes, s.su, s.sv)) ||
                       shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs) ||
-                      ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, reach, gx, gy);
+                      ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, reach, live, gx, gy);
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }
