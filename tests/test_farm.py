@@ -211,3 +211,39 @@ def test_unreachable_scheduler_is_one_line(tmp_path, anim):
     assert r.returncode != 0
     assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1
     assert "--scheduler" in r.stderr
+
+
+def test_a_worker_lost_mid_task_reruns_and_every_frame_arrives(tmp_path, anim, dask_cluster):
+    """SIGKILL one worker while the frames run: its tasks run again elsewhere, all frames are
+    written and equal the local ones."""
+    from distributed import Client
+
+    import mdi_comp
+
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    args = [sys.executable, "-m", "mdi_comp", anim, "--frames", "1-4", "-o", "w.####.exr",
+            "--resolution", "240x180", "--mdi-resolution", "512", "--samples", "36",
+            "--scheduler", dask_cluster.scheduler_address]
+    with Client(dask_cluster.scheduler_address) as c:
+        pids = list(c.run(os.getpid).values())
+        proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        # Kill a worker as soon as it is busy with a frame.
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            busy = c.run_on_scheduler(
+                lambda dask_scheduler: [ws.address for ws in dask_scheduler.workers.values()
+                                        if ws.processing])
+            if busy:
+                break
+            time.sleep(0.05)
+        os.kill(pids[0], signal.SIGKILL)
+        out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    local = cli(anim, "--frames", "1-4", "-o", "l.####.exr", "--resolution", "240x180",
+                "--mdi-resolution", "512", "--samples", "36", cwd=tmp_path)
+    assert local.returncode == 0
+    for f in range(1, 5):
+        a = read_flat(str(tmp_path / f"w.{f:04d}.exr"))[0]
+        b = read_flat(str(tmp_path / f"l.{f:04d}.exr"))[0]
+        assert all(a[k].tobytes() == b[k].tobytes() for k in a)
