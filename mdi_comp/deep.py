@@ -1,7 +1,7 @@
 """Deep EXR files: light MDIs, camera fragments and the deep shadow AOV (deep scanline OpenEXR).
 
-With ``exr.py`` the only module that imports OpenEXR. Three kinds of file, all deep scanline,
-ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
+With ``exr.py`` the only module that imports OpenEXR and OpenImageIO. Three kinds of file, all
+deep scanline, ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
 
 - **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
   ``A`` = 1 (half), the light's camera matrices and ``mdi:*`` attributes that make the file enough
@@ -21,26 +21,30 @@ the sample shows ``A_i * prod_{j<i}(1 - A_j)`` of the pixel. We write
 coverage-weighted sums of the flat AOV (``sum c_i s_i``), and we read every file, ours or a
 renderer's, with ``c_i = A_i * prod_{j<i}(1 - A_j)`` (header ``mdi:alpha`` = ``"over"``).
 
-The OpenEXR bindings want one numpy array per pixel and channel (an object array). They are built
-in bulk: the pixels that hold n samples are gathered into one (m, n) block whose rows become the
-per-pixel views; equal channels share their objects (``ZBack`` is ``Z``'s), and a constant channel
-shares one array per sample count. They are read back with one ``np.concatenate``.
+Samples move through OpenImageIO's ``DeepData``, one C-level call per sample value
+(``np.fromiter(map(deep.deep_value, pixels, channels, samples))`` and its ``set_deep_value``
+twin: no Python bytecode per sample). Measured against the OpenEXR bindings' per-pixel object
+arrays (one numpy array per pixel and channel, built and concatenated in bulk), it reads a
+1920x1080 camera deep EXR about 3x faster and writes it about 2x faster
+(``benchmarks/bench_deep_io.py``). The OpenEXR bindings keep two jobs: OpenImageIO's EXR writer
+drops double-typed attributes (``M44d``, ``V2d``, ``double``), so the file it writes is copied
+chunk for chunk under the full header by the bindings (:func:`_rewrite_header`, ~0.1 s for
+180 MB); and they write the typed ``deepImageState`` (which, in turn, their own reader refuses
+with "unsupported attribute type", one more reason to read with OpenImageIO).
 
-Two traps of OpenEXR 3.5.3's bindings are handled here: a typed ``deepImageState`` attribute (what
-OpenImageIO and other tools write) makes the reader fail ("unsupported attribute type"), so such
-headers are read from an in-memory copy whose attribute type is renamed to an opaque one; and a
-truncated file makes the reader print a warning and return no part, so the chunk table is checked
-before the pixels are read.
+Every file is probed first (:func:`_probe`, our own header parser): not an EXR, a flat file
+where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table give one
+MdiCompError line naming the file before any pixel is read.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
-import io
 import itertools
-import operator
 import os
 import struct
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +55,7 @@ from .exr import atomic_path
 from .fragments import Fragments
 from .lights import LightModel
 from .mdi import MDI
-from .native import default_threads, make_view
+from .native import make_view
 from .scene import Light
 
 MAX_SAMPLES = 8
@@ -60,17 +64,8 @@ the last one."""
 
 _MAGIC = b"\x76\x2f\x31\x01"
 _FLAG_DEEP, _FLAG_MULTIPART = 0x800, 0x1000
-_UINT, _HALF, _FLOAT = 0, 1, 2
 _SORTED, _TIDY = 1, 3
 _FLIP_Z = np.diag([1.0, 1.0, -1.0, 1.0])
-# Attribute types the bindings turn into Python objects; others are read as opaque bytes.
-_BINDING_TYPES = frozenset((
-    "box2i", "box2f", "bytes", "chlist", "chromaticities", "compression", "double", "envmap",
-    "float", "floatvector", "int", "keycode", "lineOrder", "m33f", "m33d", "m44f", "m44d",
-    "preview", "rational", "string", "stringvector", "tiledesc", "timecode", "v2i", "v2f",
-    "v2d", "v3i", "v3f", "v3d",
-))
-_KNOWN_TYPES = _BINDING_TYPES | {"deepImageState", "idmanifest"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -92,10 +87,6 @@ class _Probe:
         Attribute name -> (type name, raw value bytes).
     channels : dict
         Channel name -> pixel type (0 uint, 1 half, 2 float).
-    patches : list of int
-        Offsets of attribute type names the bindings cannot read.
-    head : bytes
-        The bytes read so far (at least the header).
     """
 
     path: str
@@ -103,8 +94,6 @@ class _Probe:
     deep: bool
     attrs: dict
     channels: dict
-    patches: list
-    head: bytes
 
     def has(self, name: str) -> bool:
         return name in self.attrs
@@ -122,15 +111,14 @@ def _cstr(buf: bytes, pos: int) -> tuple[str, int]:
 
 
 def _parse_header(buf: bytes, multipart: bool):
-    """Attributes of the first part, type-name offsets to patch (all parts) and the header end."""
-    pos, parts, patches = 8, [], []
+    """Attributes of the first part and the offset where the headers end."""
+    pos, parts = 8, []
     while True:
         attrs = {}
         while True:
             name, pos = _cstr(buf, pos)
             if not name:
                 break
-            type_at = pos
             typ, pos = _cstr(buf, pos)
             if pos + 4 > len(buf):
                 raise _Short
@@ -141,8 +129,6 @@ def _parse_header(buf: bytes, multipart: bool):
             if pos + n > len(buf):
                 raise _Short
             attrs[name] = (typ, bytes(buf[pos:pos + n]))
-            if typ in _KNOWN_TYPES and typ not in _BINDING_TYPES:
-                patches.append(type_at)
             pos += n
         parts.append(attrs)
         if not multipart:
@@ -152,7 +138,7 @@ def _parse_header(buf: bytes, multipart: bool):
         if buf[pos] == 0:
             pos += 1
             break
-    return parts[0], patches, pos
+    return parts[0], pos
 
 
 def _parse_chlist(raw: bytes) -> dict[str, int]:
@@ -181,7 +167,7 @@ def _probe(path: str) -> _Probe:
             version = struct.unpack_from("<I", buf, 4)[0]
             while True:
                 try:
-                    attrs, patches, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
+                    attrs, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
                     break
                 except _Short:
                     if len(buf) >= size:
@@ -191,8 +177,7 @@ def _probe(path: str) -> _Probe:
                     raise MdiCompError(f"{path}: corrupt EXR header: {exc}") from None
             kind = attrs.get("type", ("", b""))[1].decode("latin-1")
             probe = _Probe(path, size, bool(version & _FLAG_DEEP) or kind.startswith("deep"),
-                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]), patches,
-                           buf)
+                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]))
             if probe.deep and not version & _FLAG_MULTIPART:
                 _check_chunks(probe, f, end, kind == "deeptile")
     except OSError as exc:
@@ -228,88 +213,192 @@ def _require_deep(probe: _Probe) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# The bindings: one read, one write.
+# Reading and writing: OpenImageIO for the samples, the OpenEXR bindings for the header.
 
 
-def _groups_uniform(channels: dict[str, int]) -> bool:
-    """Whether every R/G/B(/A) group the bindings would interleave has one pixel type."""
-    for name in channels:
-        prefix = name[:-1]
-        if name[-1:] != "R" or (prefix and not prefix.endswith(".")):
-            continue
-        members = [prefix + c for c in "RGBA" if prefix + c in channels]
-        if all(prefix + c in channels for c in "RGB"):
-            if len({channels[m] for m in members}) > 1:
-                return False
-    return True
+class _DeepFile:
+    """A deep EXR as OpenImageIO reads it: sample counts, header, channels on demand.
+
+    OpenImageIO's ``DeepData`` has no bulk accessor: values come out one C-level call per sample
+    (``np.fromiter(map(deep_value, pixels, channels, samples))``, no Python bytecode per sample),
+    several times faster than the OpenEXR bindings' per-pixel arrays.
+
+    Attributes
+    ----------
+    path : str
+    width, height : int
+        Of the data window.
+    header : dict
+        Attributes as :func:`_header_of` gives them, plus ``dataWindow`` and ``displayWindow``.
+    names : dict
+        Channel name -> channel index.
+    counts : numpy.ndarray
+        (P,) int64 samples per pixel, row-major over the data window.
+    present : numpy.ndarray
+        (P,) bool: the pixels holding samples.
+    """
+
+    def __init__(self, path: str, deep, spec):
+        self.path = path
+        self.width, self.height = int(spec.width), int(spec.height)
+        self.header = _header_of(spec)
+        self.names = {str(n): i for i, n in enumerate(spec.channelnames)}
+        npix = self.width * self.height
+        self.counts = np.fromiter(map(deep.samples, range(npix)), np.int64, count=npix)
+        self.present = self.counts > 0
+        self.total = int(self.counts.sum())
+        self._deep = deep
+        self._index = None
+
+    def has(self, *names: str) -> bool:
+        return all(n in self.names for n in names)
+
+    def get(self, name: str, dtype=np.float32) -> np.ndarray:
+        """(S,) values of one channel, in file order (pixel by pixel)."""
+        if self._index is None:  # one (pixel, sample) pair per sample, as Python ints
+            pix = _pixel_of_sample(self.counts)
+            self._index = (pix.tolist(), (np.arange(self.total) - _starts(self.counts)[pix])
+                           .tolist())
+        pix, smp = self._index
+        uint = np.dtype(dtype).kind == "u"
+        value = self._deep.deep_value_uint if uint else self._deep.deep_value
+        chan = itertools.repeat(self.names[name], self.total)
+        return np.fromiter(map(value, pix, chan, smp), dtype, count=self.total)
 
 
-def _read_exr(probe: _Probe, separate: bool | None = None) -> tuple[dict, dict]:
-    """Header and channels of a probed file (RGBA interleaved where the types allow, unless
-    ``separate``)."""
-    import OpenEXR
+def _header_of(spec) -> dict:
+    """An ImageSpec's attributes as Python values (matrices as (4, 4) arrays, vectors as
+    arrays), with OpenEXR's ``dataWindow``/``displayWindow`` as ((x0, y0), (x1, y1))."""
+    out = {}
+    for a in spec.extra_attribs:
+        value = a.value
+        if isinstance(value, tuple) and len(value) == 16 and "matrix" in str(a.type):
+            value = np.asarray(value, np.float64).reshape(4, 4)
+        elif isinstance(value, tuple) and value and not isinstance(value[0], str):
+            value = np.asarray(value)
+        out[a.name] = value
+    x0, y0 = int(spec.x), int(spec.y)
+    out["dataWindow"] = ((x0, y0), (x0 + int(spec.width) - 1, y0 + int(spec.height) - 1))
+    fx, fy = int(spec.full_x), int(spec.full_y)
+    out["displayWindow"] = ((fx, fy), (fx + int(spec.full_width) - 1,
+                                       fy + int(spec.full_height) - 1))
+    return out
 
-    if separate is None:
-        separate = not _groups_uniform(probe.channels)
 
-    source: object = probe.path
-    if probe.patches:
-        try:
-            with open(probe.path, "rb") as f:
-                data = bytearray(f.read())
-        except OSError as exc:
-            raise _open_error(probe.path, exc) from exc
-        for at in probe.patches:
-            data[at] = ord("~")  # same length, unknown type: read as an opaque attribute
-        source = io.BytesIO(bytes(data))
-    warnings = io.StringIO()
+def _read_deep(probe: _Probe) -> _DeepFile:
+    """Read a probed deep file with OpenImageIO (MdiCompError naming the file on failure)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(probe.path)
+    if inp is None:
+        raise MdiCompError(f"{probe.path}: cannot read EXR: {_one_line(oiio.geterror())}")
     try:
-        with contextlib.redirect_stdout(warnings):
-            f = OpenEXR.File(source, separate_channels=separate, num_threads=default_threads())
-    except Exception as exc:  # the bindings raise bare RuntimeErrors
-        raise MdiCompError(f"{probe.path}: cannot read EXR: {_one_line(exc)}") from exc
-    if not f.parts:
-        why = warnings.getvalue().rpartition(" - ")[2]
-        raise MdiCompError(f"{probe.path}: truncated or corrupt EXR ({_one_line(why)})")
-    return f.header(), f.channels()
+        spec = inp.spec()
+        deep = inp.read_native_deep_image()
+        if deep is None:
+            raise MdiCompError(f"{probe.path}: truncated or corrupt EXR "
+                               f"({_one_line(inp.geterror() or oiio.geterror())})")
+        return _DeepFile(probe.path, deep, spec)
+    finally:
+        inp.close()
 
 
 def read_flat_exr(path: str) -> tuple[dict[str, np.ndarray], dict]:
-    """Channels ((H, W) arrays) and header of a flat EXR, including files whose header holds a
-    typed ``deepImageState`` (``oiiotool --flatten`` of a deep file) that the bindings refuse."""
+    """Channels ((H, W) float32 arrays) and header of a flat EXR, read with OpenImageIO (the
+    OpenEXR bindings refuse a typed ``deepImageState``, which ``oiiotool --flatten`` keeps)."""
+    import OpenImageIO as oiio
+
     probe = _probe(path)
     if probe.deep:
         raise MdiCompError(f"{path}: a deep EXR where a flat one is expected")
-    header, channels = _read_exr(probe, separate=True)
-    return {k: np.array(v.pixels) for k, v in channels.items()}, dict(header)
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise MdiCompError(f"{path}: cannot read EXR: {_one_line(oiio.geterror())}")
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+        if pixels is None:
+            raise MdiCompError(f"{path}: truncated or corrupt EXR ({_one_line(inp.geterror())})")
+    finally:
+        inp.close()
+    pixels = np.asarray(pixels).reshape(spec.height, spec.width, spec.nchannels)
+    channels = {str(n): np.ascontiguousarray(pixels[..., i])
+                for i, n in enumerate(spec.channelnames)}
+    return channels, _header_of(spec)
 
 
 def _one_line(text) -> str:
     return " ".join(str(text).split()) or "unknown error"
 
 
-def _deep_header(attributes: dict, extra: dict | None) -> dict:
-    """A deep scanline header: our ``attributes`` as they are, the caller's ``extra`` through
-    :func:`_attr`."""
-    import OpenEXR
+@dataclass
+class _Channel:
+    """One channel to write: its name, (S,) values in sample order, and OIIO type name."""
 
-    header = {"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION}
-    header.update(attributes)
-    header.update({k: _attr(v) for k, v in (extra or {}).items()})
-    return header
+    name: str
+    values: np.ndarray
+    type: str = "float"
 
 
-def _write_exr(path: str, header: dict, channels: dict, state: int = _TIDY) -> None:
-    """Write one deep scanline part through :func:`atomic_path`."""
-    import OpenEXR
+def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
+                channels: list[_Channel], attributes: dict, extra: dict | None,
+                state: int) -> None:
+    """Write a deep scanline EXR through :func:`atomic_path`.
 
-    header = dict(header)
-    header["deepImageState"] = OpenEXR.OpaqueAttribute(bytes([state]), "deepImageState")
+    The samples go in with OpenImageIO's ``DeepData`` (one C-level call per sample value), the
+    header with the OpenEXR bindings: OpenImageIO's EXR writer drops double-typed attributes
+    (``M44d``, ``V2d``, ``double``), so the file it writes is copied chunk for chunk (no
+    re-compression) under the full header: our ``attributes`` as they are, the caller's
+    ``extra`` through :func:`_attr`, and a typed ``deepImageState``.
+    """
+    import OpenImageIO as oiio
+
+    height, width = shape
+    counts = np.asarray(counts, np.int64).reshape(-1)
+    spec = oiio.ImageSpec(width, height, len(channels), oiio.FLOAT)
+    spec.channelnames = tuple(c.name for c in channels)
+    spec.channelformats = tuple(oiio.TypeDesc(c.type) for c in channels)
+    spec.deep = True
+    spec.attribute("compression", "zips")
+    deep = oiio.DeepData()
+    deep.init(spec)
+    collections.deque(map(deep.set_samples, range(counts.size), counts.tolist()), maxlen=0)
+    pix = _pixel_of_sample(counts)
+    pix_l, smp_l = pix.tolist(), (np.arange(pix.size) - _starts(counts)[pix]).tolist()
+    for i, c in enumerate(channels):
+        setter = deep.set_deep_value_uint if c.type == "uint" else deep.set_deep_value
+        collections.deque(map(setter, pix_l, itertools.repeat(i, pix.size), smp_l,
+                              np.asarray(c.values).tolist()), maxlen=0)
+    header = {**attributes, **{k: _attr(v) for k, v in (extra or {}).items()}}
+    folder = os.path.dirname(os.path.abspath(path))
     with atomic_path(path) as tmp:
+        fd, pixels = tempfile.mkstemp(prefix=".pixels.", suffix=".exr", dir=folder)
+        os.close(fd)
         try:
-            OpenEXR.File(header, channels, num_threads=default_threads()).write(tmp)
-        except Exception as exc:
-            raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
+            out = oiio.ImageOutput.create(pixels)
+            if out is None or not out.open(pixels, spec) or not out.write_deep_image(deep) \
+                    or not out.close():
+                why = out.geterror() if out is not None else oiio.geterror()
+                raise MdiCompError(f"cannot write {path}: {_one_line(why)}")
+            _rewrite_header(pixels, tmp, header, state, path)
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(pixels)
+
+
+def _rewrite_header(src: str, dst: str, header: dict, state: int, path: str) -> None:
+    """Copy ``src``'s chunks into ``dst`` under ``src``'s header updated with ``header``."""
+    import OpenEXR
+
+    try:
+        f = OpenEXR.File(src, header_only=True)
+        h = f.header()
+        h.pop("DateTime", None)
+        h.update(header)
+        h["deepImageState"] = OpenEXR.OpaqueAttribute(bytes([state]), "deepImageState")
+        f.write(dst)
+    except Exception as exc:  # the bindings raise bare RuntimeErrors
+        raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
 
 
 def _attr(value):
@@ -344,98 +433,13 @@ def _py(value):
 
 
 # ---------------------------------------------------------------------------------------------
-# Bulk conversions between flat sample arrays and the bindings' per-pixel object arrays.
+# Bulk helpers over flat sample arrays.
 
 
 def _starts(counts: np.ndarray) -> np.ndarray:
     starts = np.zeros(counts.size, np.int64)
     np.cumsum(counts[:-1], out=starts[1:])
     return starts
-
-
-def _by_count(counts: np.ndarray):
-    """(n, pixels holding n samples), n > 0, pixels ascending."""
-    order = np.argsort(counts, kind="stable")
-    ordered = counts[order]
-    present = np.flatnonzero(np.bincount(ordered))
-    bounds = np.searchsorted(ordered, np.append(present, present[-1] + 1) if present.size else [])
-    for i, n in enumerate(present):
-        if n > 0:
-            yield int(n), order[bounds[i]:bounds[i + 1]]
-
-
-def _holder(obj) -> np.ndarray:
-    h = np.empty(1, object)
-    h[0] = obj
-    return h
-
-
-def _pixel_objects(values: np.ndarray, counts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Per-pixel views of ``values`` ((S,) or (S, C), samples of pixel 0 first), as the bindings
-    want them: an (H, W) object array, None where a pixel has no sample."""
-    values = np.ascontiguousarray(values)
-    out = np.full(counts.size, None, object)
-    starts = _starts(counts)
-    for n, pix in _by_count(counts):
-        block = values[starts[pix][:, None] + np.arange(n)]  # (m, n, ...) contiguous
-        out[pix] = np.fromiter(iter(block), object, count=pix.size)
-    if values.size == 0 and out.size:
-        out[0] = values[:0]  # an empty array carries the channel's type
-    return out.reshape(shape)
-
-
-def _constant_objects(value, dtype, counts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A constant channel: the pixels with n samples share one array of n values."""
-    top = int(counts.max(initial=0))
-    full = np.full(max(top, 1), value, dtype)
-    out = np.full(counts.size, None, object)
-    for n, pix in _by_count(counts):
-        out[pix] = _holder(full[:n])
-    if top == 0 and out.size:
-        out[0] = full[:0]
-    return out.reshape(shape)
-
-
-@dataclass
-class _Samples:
-    """The samples of a read deep file, in file order, pixel by pixel.
-
-    counts : (P,) int64 samples per pixel (row-major over the data window).
-    present : (P,) bool pixels holding samples.
-    """
-
-    counts: np.ndarray
-    present: np.ndarray
-    channels: dict
-    where: dict
-    cache: dict
-
-    def get(self, name: str, dtype=np.float32) -> np.ndarray:
-        """(S,) values of one file channel."""
-        key, col = self.where[name]
-        if key not in self.cache:
-            obj = self.channels[key].pixels.ravel()[self.present]
-            self.cache[key] = np.concatenate(obj) if obj.size else np.zeros((0, 4), np.float32)
-        flat = self.cache[key]
-        return np.ascontiguousarray(flat if col is None else flat[:, col], dtype=dtype)
-
-
-def _samples(probe: _Probe, channels: dict) -> _Samples:
-    """Index the bindings' channels by file channel name; sample counts from ``Z``."""
-    where = {}
-    for key in channels:
-        if key in probe.channels:
-            where[key] = (key, None)
-            continue
-        prefix = "" if key in ("RGB", "RGBA") else key + "."
-        for col, c in enumerate("RGBA"):
-            if prefix + c in probe.channels:
-                where[prefix + c] = (key, col)
-    z = channels[where["Z"][0]].pixels.ravel()
-    present = np.fromiter(map(operator.is_not, z, itertools.repeat(None)), bool, count=z.size)
-    counts = np.zeros(z.size, np.int64)
-    counts[present] = np.fromiter(map(len, z[present]), np.int64, count=int(present.sum()))
-    return _Samples(counts, present, channels, where, {})
 
 
 def _pixel_of_sample(counts: np.ndarray) -> np.ndarray:
@@ -662,22 +666,20 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     rounded across a bucket boundary), they are stored per sample in ``mdi.mask`` (and
     ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
     """
-    shape = (mdi.height, mdi.width)
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)
-    z = _pixel_objects(depth, counts, shape)
-    channels = {"Z": z, "ZBack": z, "A": _constant_objects(1.0, np.float16, counts, shape)}
+    channels = [_Channel("Z", depth), _Channel("ZBack", depth),
+                _Channel("A", np.ones(depth.size, np.float32), "half")]
     mask = np.asarray(mdi.mask)
     if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,
                                              mdi.bucket_size)):
         per_sample = np.repeat(mask.reshape(-1).astype(np.uint64), counts)
-        channels["mdi.mask"] = _pixel_objects((per_sample & 0xFFFFFFFF).astype(np.uint32),
-                                              counts, shape)
+        channels.append(_Channel("mdi.mask", per_sample & 0xFFFFFFFF, "uint"))
         if mdi.nbuckets == 64:
-            channels["mdi.maskHi"] = _pixel_objects((per_sample >> 32).astype(np.uint32),
-                                                    counts, shape)
-    header = _deep_header({**_mdi_attributes(mdi), **_light_attributes(model)}, attributes)
-    _write_exr(path, header, channels, _sample_state(depth, counts))
+            channels.append(_Channel("mdi.maskHi", per_sample >> 32, "uint"))
+    _write_deep(path, (mdi.height, mdi.width), counts, channels,
+                {**_mdi_attributes(mdi), **_light_attributes(model)}, attributes,
+                _sample_state(depth, counts))
 
 
 def _light_of(header: dict, path: str) -> tuple[LightModel, Light]:
@@ -725,14 +727,13 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
                 "mdi:buckets", "mdi:windowOrigin", "mdi:pixelSize"):
         if not probe.has(key):
             raise MdiCompError(f"{path}: not an MDI deep EXR (no {key} attribute)")
-    header, channels = _read_exr(probe)
-    s = _samples(probe, channels)
+    s = _read_deep(probe)
+    header = s.header
     depth = s.get("Z")
     order = _sort_order(depth, s.counts)
     if order is not None:
         depth = depth[order]
-    (x0, y0), (x1, y1) = header["dataWindow"]
-    shape = (int(y1 - y0 + 1), int(x1 - x0 + 1))
+    shape = (s.height, s.width)
     count = s.counts.astype(np.int32).reshape(shape)
     offset = _starts(s.counts).astype(np.int32).reshape(shape)
     offset[count == 0] = -1
@@ -742,7 +743,7 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     view = make_view(header["mdi:worldToLight"], float(xl), float(yt), float(px), float(py),
                      shape[1], shape[0], _perspective(header),
                      _py(header.get("mdi:nearClip", -1e300)))
-    mask = _stored_mask(s, nbuckets, shape) if "mdi.mask" in s.where else \
+    mask = _stored_mask(s, nbuckets, shape) if s.has("mdi.mask") else \
         bucket_masks(depth, count, nbuckets, base, size)
     mdi = MDI(view, nbuckets, base, size, offset, count, mask, depth)
     model, light = _light_of(header, path)
@@ -751,10 +752,10 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
                  "path": light.path, "settings": dict(light.settings), "attributes": attrs}
 
 
-def _stored_mask(s: _Samples, nbuckets: int, shape: tuple[int, int]) -> np.ndarray:
+def _stored_mask(s: _DeepFile, nbuckets: int, shape: tuple[int, int]) -> np.ndarray:
     first = _starts(s.counts)[s.present]
     lo = s.get("mdi.mask", np.uint32)[first].astype(np.uint64)
-    if nbuckets == 64 and "mdi.maskHi" in s.where:
+    if nbuckets == 64 and s.has("mdi.maskHi"):
         lo |= s.get("mdi.maskHi", np.uint32)[first].astype(np.uint64) << np.uint64(32)
     mask = np.zeros(shape, np.uint64 if nbuckets == 64 else np.uint32)
     mask.reshape(-1)[s.present] = lo.astype(mask.dtype)
@@ -796,30 +797,29 @@ class _CameraSamples:
     """The fragments of a Fragments set as sorted deep samples (valid slots, pixel by pixel)."""
 
     counts: np.ndarray
-    slot_order: np.ndarray
-    valid: np.ndarray
+    index: np.ndarray
     alpha: np.ndarray
 
     def take(self, dense: np.ndarray) -> np.ndarray:
         """(S, ...) values of an (H, W, K, ...) per-slot array, in sample order."""
-        idx = self.slot_order.reshape(self.slot_order.shape + (1,) * (dense.ndim - 3))
-        return np.take_along_axis(dense, idx, axis=2)[self.valid]
+        h, w, k = dense.shape[:3]
+        return dense.reshape((h * w * k,) + dense.shape[3:])[self.index]
 
 
 def _camera_samples(frags: Fragments) -> _CameraSamples:
+    """Flat slot indices of the fragments sorted by depth within each pixel, and their alpha."""
     h, w, k = frags.depth.shape
-    depth = np.where(frags.valid, frags.depth, np.inf)
-    order = np.argsort(depth, axis=2, kind="stable")
-    valid = np.arange(k)[None, None, :] < frags.nfrag[:, :, None]
+    valid = frags.valid
+    depth = np.where(valid, frags.depth, np.inf)
+    if np.all(depth[..., 1:] >= depth[..., :-1]):  # nearest first already: the usual case
+        order = np.broadcast_to(np.arange(k), (h, w, k))
+    else:
+        order = np.argsort(depth, axis=2, kind="stable")
     coverage = np.where(valid, np.take_along_axis(frags.coverage, order, axis=2), 0.0)
+    index = (np.arange(h * w)[:, None] * k + order.reshape(h * w, k)).reshape(h, w, k)[valid]
     alpha = coverage_to_alpha(coverage)[valid]
-    return _CameraSamples(frags.nfrag.reshape(-1).astype(np.int64), order, valid, alpha)
-
-
-def _base_channels(cs: _CameraSamples, frags: Fragments, shape) -> tuple[dict, np.ndarray]:
-    z = cs.take(frags.depth).astype(np.float32)
-    zobj = _pixel_objects(z, cs.counts, shape)
-    return {"Z": zobj, "ZBack": zobj}, z
+    counts = frags.nfrag.reshape(-1).astype(np.int64)
+    return _CameraSamples(counts, index, alpha)
 
 
 def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict | None = None,
@@ -847,22 +847,22 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
     ``N.X, N.Y, N.Z`` = world normal * ``A`` (``mdi:normalsPremultiplied`` = 1) and, with
     ``positions``, ``P.X, P.Y, P.Z`` = world position * ``A``.
     """
-    shape = frags.nfrag.shape
     cs = _camera_samples(frags)
-    channels, z = _base_channels(cs, frags, shape)
+    z = cs.take(frags.depth).astype(np.float32)
     a = cs.alpha[:, None]
-    rgba = np.concatenate([cs.take(frags.color) * a, a], axis=1).astype(np.float32)
-    channels["RGBA"] = _pixel_objects(rgba, cs.counts, shape)
+    rgb = cs.take(frags.color) * a
+    channels = [_Channel(c, rgb[:, i]) for i, c in enumerate("RGB")]
+    channels += [_Channel("A", cs.alpha), _Channel("Z", z), _Channel("ZBack", z)]
     groups = [("N", frags.normal)] + ([("P", frags.position)] if positions else [])
     for prefix, dense in groups:
-        vals = (cs.take(dense) * a).astype(np.float32)
-        for i, axis in enumerate("XYZ"):
-            channels[f"{prefix}.{axis}"] = _pixel_objects(vals[:, i], cs.counts, shape)
+        vals = cs.take(dense) * a
+        channels += [_Channel(f"{prefix}.{axis}", vals[:, i]) for i, axis in enumerate("XYZ")]
     attrs = {**_camera_attributes(view), "mdi:file": "camera", "mdi:alpha": "over",
              "mdi:normalsPremultiplied": 1, "mdi:fragmentSlots": int(frags.depth.shape[2])}
     if positions:
         attrs["mdi:positionsPremultiplied"] = 1
-    _write_exr(path, _deep_header(attrs, attributes), channels, _sample_state(z, cs.counts))
+    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes,
+                _sample_state(z, cs.counts))
 
 
 @dataclass
@@ -911,23 +911,21 @@ def read_camera_deep_file(path: str, max_samples: int = MAX_SAMPLES) -> CameraDe
         if not probe.has(key):
             raise MdiCompError(f"{path}: deep EXR has no {key} attribute: the camera of its "
                                "samples is unknown")
-    header, channels = _read_exr(probe)
-    s = _samples(probe, channels)
+    s = _read_deep(probe)
+    header = s.header
     z = s.get("Z")
     order = _sort_order(z, s.counts)
     take = (lambda v: v) if order is None else (lambda v: v[order])
     z = take(z)
-    (x0, y0), (x1, y1) = header["dataWindow"]
-    width, height = int(x1 - x0 + 1), int(y1 - y0 + 1)
-    view = _exact_view(header, width, height) or view_from_matrices(
+    view = _exact_view(header, s.width, s.height) or view_from_matrices(
         header["worldToCamera"], header["worldToNDC"], header["dataWindow"],
-        header.get("displayWindow", header["dataWindow"]), z)
-    alpha = take(s.get("A")) if "A" in s.where else np.ones(z.size, np.float32)
+        header["displayWindow"], z)
+    alpha = take(s.get("A")) if s.has("A") else np.ones(z.size, np.float32)
     frags = _fragments(s, view, header, z, alpha, take, max_samples)
     return CameraDeep(frags, view, {k: _py(v) for k, v in header.items()})
 
 
-def _fragments(s: _Samples, view: View, header: dict, z, alpha, take, max_samples) -> Fragments:
+def _fragments(s: _DeepFile, view: View, header: dict, z, alpha, take, max_samples) -> Fragments:
     """Scatter sorted samples into (H, W, K) fragment slots."""
     h, w = view.height, view.width
     top = int(s.counts.max(initial=0))
@@ -949,33 +947,38 @@ def _fragments(s: _Samples, view: View, header: dict, z, alpha, take, max_sample
     ks = slot[keep]
     out.depth[ks] = z[keep]
     out.prim[ks] = 0
-    inv_a = np.where(alpha > 0, 1.0 / np.maximum(alpha, 1e-30), 0.0)[keep, None]
-    if all(c in s.where for c in "RGB"):
+    a = alpha[keep]
+    inv_a = np.where(a > 0, 1.0 / np.maximum(a, np.float32(1e-30)), 0.0).astype(np.float32)
+    inv_a = inv_a[:, None]
+    if s.has("R", "G", "B"):
         out.color[ks] = _stack(s, "RGB", "", take, keep) * inv_a
-    out.position[ks] = _positions(s, view, header, z, take, keep, inv_a)
-    has_n = all(f"N.{c}" in s.where for c in "XYZ")
+    pos = _positions(s, view, header, z, take, keep, inv_a)
+    out.position[ks] = pos
+    has_n = s.has("N.X", "N.Y", "N.Z")
     if has_n:
         n = _stack(s, "XYZ", "N.", take, keep)
         if header.get("mdi:normalsPremultiplied", 1):
-            n = n * inv_a
-        out.normal[ks] = _unit(n)
+            n *= inv_a
+        out.normal[ks] = _face_camera(_unit(n), pos, view)
     out = _reshape(out, h, w, k)
     if not has_n:
         out.normal[:] = estimate_normals(out.position, out.depth, out.valid, view)
-    else:
-        _face_camera(out.normal, out.position, out.valid, view)
     return out
 
 
-def _stack(s: _Samples, axes: str, prefix: str, take, keep) -> np.ndarray:
-    return np.stack([take(s.get(prefix + c))[keep] for c in axes], axis=1).astype(np.float64)
+def _stack(s: _DeepFile, axes: str, prefix: str, take, keep) -> np.ndarray:
+    """(S_kept, 3) float32 of three channels, sorted, the kept samples."""
+    out = np.empty((int(np.count_nonzero(keep)), len(axes)), np.float32)
+    for i, c in enumerate(axes):
+        out[:, i] = take(s.get(prefix + c))[keep]
+    return out
 
 
 def _positions(s, view, header, z, take, keep, inv_a) -> np.ndarray:
     """World positions: ``P.*`` where present (and, if premultiplied, alpha > 0), else on the
     pixel centre's ray at depth ``Z``."""
     pix = _pixel_of_sample(s.counts)[keep]
-    if not all(f"P.{c}" in s.where for c in "XYZ"):
+    if not s.has("P.X", "P.Y", "P.Z"):
         return pixel_points(view, pix % view.width, pix // view.width, z[keep])
     p = _stack(s, "XYZ", "P.", take, keep)
     if not header.get("mdi:positionsPremultiplied", 1):
@@ -1000,8 +1003,8 @@ def pixel_points(view: View, px: np.ndarray, py: np.ndarray, depth: np.ndarray) 
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
+    return np.where(n > 0, v / np.where(n > 0, n, 1), 0).astype(v.dtype, copy=False)
 
 
 def _reshape(f: Fragments, h: int, w: int, k: int) -> Fragments:
@@ -1019,13 +1022,16 @@ def _toward_camera(position: np.ndarray, view: View) -> np.ndarray:
     return _unit(eye - position)
 
 
-def _face_camera(normal: np.ndarray, position: np.ndarray, valid: np.ndarray,
-                 view: View) -> None:
-    """Flip normals that face away from the camera; a zero normal becomes the view direction."""
-    toward = _toward_camera(position.astype(np.float64), view)
-    zero = valid & ~np.any(normal != 0, axis=-1)
-    normal[zero] = toward[zero]
-    normal[np.einsum("...i,...i->...", normal, toward) < 0] *= -1.0
+def _face_camera(normal: np.ndarray, position: np.ndarray, view: View) -> np.ndarray:
+    """(S, 3) normals flipped to face the camera; a zero normal becomes the view direction."""
+    c2w = np.asarray(view.camera_to_world, np.float64)
+    toward = (np.broadcast_to(c2w[2, :3], position.shape) if view.orthographic
+              else c2w[3, :3] - position)
+    zero = ~np.any(normal != 0, axis=-1)
+    if np.any(zero):
+        normal[zero] = _unit(toward[zero]).astype(normal.dtype)
+    normal[np.einsum("ij,ij->i", normal, toward) < 0] *= -1
+    return normal
 
 
 def _neighbour_step(pos, depth, valid, axis: int, shift: int):
@@ -1038,11 +1044,11 @@ def _neighbour_step(pos, depth, valid, axis: int, shift: int):
     src[axis] = slice(max(shift, 0), n + min(shift, 0))
     dst[axis] = slice(max(-shift, 0), n + min(-shift, 0))
     src, dst = tuple(src), tuple(dst)
-    best_gap = np.full((h, w, k), np.inf)
-    best_vec = np.zeros((h, w, k, 3))
+    best_gap = np.full((h, w, k), np.inf, np.float32)
+    best_vec = np.zeros((h, w, k, 3), np.float32)
     for j in range(k):
-        nd = np.full((h, w), np.nan)
-        npos = np.zeros((h, w, 3))
+        nd = np.full((h, w), np.nan, np.float32)
+        npos = np.zeros((h, w, 3), np.float32)
         nd[dst] = np.where(valid[src][..., j], depth[src][..., j], np.nan)
         npos[dst] = pos[src][..., j, :]
         gap = np.abs(nd[..., None] - depth)
@@ -1060,8 +1066,8 @@ def estimate_normals(position: np.ndarray, depth: np.ndarray, valid: np.ndarray,
 
     Slots without a neighbour along an axis get the direction toward the camera.
     """
-    pos = np.asarray(position, np.float64)
-    d = np.asarray(depth, np.float64)
+    pos = np.asarray(position, np.float32)
+    d = np.asarray(depth, np.float32)
     tangents = []
     for axis in (1, 0):
         fwd, gap_f = _neighbour_step(pos, d, valid, axis, 1)
@@ -1102,17 +1108,16 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
     fraction * ``A``. A deep flatten (front-to-back *over*) gives ``sum_i c_i s_i``, the flat
     AOV, because ``A`` is written so that *over* shows each fragment's coverage.
     """
-    shape = frags.nfrag.shape
     cs = _camera_samples(frags)
-    channels, z = _base_channels(cs, frags, shape)
-    channels["A"] = _pixel_objects(cs.alpha, cs.counts, shape)
+    z = cs.take(frags.depth).astype(np.float32)
+    channels = [_Channel("A", cs.alpha), _Channel("Z", z), _Channel("ZBack", z)]
     for name, per_fragment in shadows.items():
         per_fragment = np.asarray(per_fragment, np.float32)
         if per_fragment.shape != frags.depth.shape:
             raise MdiCompError(f"shadow.{name}: per-fragment shadow of shape "
                                f"{per_fragment.shape}, expected {frags.depth.shape}")
-        vals = (cs.take(per_fragment) * cs.alpha).astype(np.float32)
-        channels[f"shadow.{name}"] = _pixel_objects(vals, cs.counts, shape)
+        channels.append(_Channel(f"shadow.{name}", cs.take(per_fragment) * cs.alpha))
     attrs = {**_camera_attributes(view), "mdi:file": "shadow", "mdi:alpha": "over",
              "mdi:lights": list(shadows) or [""]}
-    _write_exr(path, _deep_header(attrs, attributes), channels, _sample_state(z, cs.counts))
+    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes,
+                _sample_state(z, cs.counts))

@@ -7,7 +7,7 @@ import sys
 import click
 
 from ..errors import MdiCompError
-from . import render_cmd, schema_cmd
+from . import render_cmd, schema_cmd, shadow_cmd
 
 
 class _DefaultGroup(click.Group):
@@ -31,12 +31,15 @@ def cli():
     \b
       mdi-comp STAGE [options]          render the stage's shadow AOVs
       mdi-comp --example poles_and_bush the bundled example
+      mdi-comp shadow --mdi L.exr --deep CAM.exr --output OUT.exr
+                                        the AOVs from deep files alone
       mdi-comp schema-path              the MdiShadowAPI plugin folder
     """
 
 
 cli.add_command(render_cmd.render)
 cli.add_command(schema_cmd.schema_path)
+cli.add_command(shadow_cmd.shadow)
 
 
 def main(argv=None) -> int:

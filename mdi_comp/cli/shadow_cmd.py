@@ -1,0 +1,174 @@
+"""``mdi-comp shadow``: shadow AOVs from files alone (light MDIs + a camera deep EXR), no stage.
+
+The deep-compositing path: a renderer writes the camera deep EXR, ``mdi-comp STAGE --write-mdi``
+(or any tool) writes the lights' MDIs, and this command runs the node on them. Every input is read
+and checked before anything is written, so a bad input leaves no output file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+
+import click
+
+from ..deep import read_camera_deep_file, read_mdi_exr, write_deep_aov
+from ..errors import MdiCompError, UsageError
+from ..exr import atomic_path, write_flat_aov
+from ..native import default_threads
+from ..node import NodeSettings, samples_per_axis, shadow_aov
+from ..pipeline import DEFAULT_SAMPLES, _image_weights
+from .options import node_options
+
+# Header attributes of the camera deep EXR that the AOV keeps (what shot and frame it is).
+_CARRIED = ("mdi:stage", "mdi:camera", "mdi:frame")
+
+
+@dataclass
+class ShadowInputs:
+    """What the node needs, read from files: camera fragments and view, and per light
+    (MDI, info dict of :func:`deep.read_mdi_exr`)."""
+
+    fragments: object
+    view: object
+    header: dict
+    lights: list = field(default_factory=list)
+
+
+def _check_output(flag: str, path: str) -> str:
+    """Refuse an output that could not be written, before any work is done."""
+    full = os.path.abspath(path)
+    if os.path.isdir(full):
+        raise UsageError(f"{flag} {path}: is a folder")
+    parent = os.path.dirname(full)
+    while not os.path.isdir(parent):
+        if os.path.exists(parent):
+            raise UsageError(f"{flag} {path}: {parent} is not a folder")
+        parent = os.path.dirname(parent)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: cannot write into {parent}")
+    return full
+
+
+def load_inputs(mdi_paths: list[str], deep_path: str) -> ShadowInputs:
+    """Read and check the camera deep EXR and every MDI (MdiCompError on the first bad one)."""
+    if not mdi_paths:
+        raise UsageError("--mdi: give at least one light MDI")
+    cam = read_camera_deep_file(deep_path)
+    inputs = ShadowInputs(cam.fragments, cam.view, cam.header)
+    seen: dict[str, str] = {}
+    for path in mdi_paths:
+        mdi, info = read_mdi_exr(path)
+        name = info["name"]
+        if name in seen:
+            raise MdiCompError(f"{path}: light {name!r} already given by {seen[name]} (one "
+                               f"channel shadow.{name} per light)")
+        seen[name] = path
+        inputs.lights.append((mdi, info))
+    return inputs
+
+
+def node_settings(info: dict, samples: int | None, seed: int) -> NodeSettings:
+    """The node's settings for one light: --samples > the light's MdiShadowAPI > 36, as
+    ``mdi-comp STAGE`` picks them (the MDI header carries the light's settings)."""
+    light = info["light"]
+    st = info["settings"]
+    n = int(samples if samples is not None else st.get("samples") or DEFAULT_SAMPLES)
+    samples_per_axis(n)
+    return NodeSettings(samples=n, filter=st.get("filter"), bias_min=st.get("biasMin"),
+                        bias_max=st.get("biasMax"), seed=int(seed),
+                        weights=_image_weights(light, n))
+
+
+def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0,
+                 threads: int | None = None) -> list[dict]:
+    """Run the node for every light. Returns per light: name, path, flat, per_fragment, stats."""
+    nthreads = threads or default_threads()
+    settings = [node_settings(info, samples, seed) for _, info in inputs.lights]
+    out = []
+    for (mdi, info), st in zip(inputs.lights, settings, strict=True):
+        t0 = time.perf_counter()
+        flat, per_fragment = shadow_aov(mdi, info["model"], inputs.fragments, inputs.view, st,
+                                        nthreads)
+        out.append({"name": info["name"], "path": info["path"], "flat": flat,
+                    "per_fragment": per_fragment,
+                    "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,
+                              **mdi.stats(), "buckets": mdi.nbuckets,
+                              "bucket_base": mdi.bucket_base, "bucket_size": mdi.bucket_size,
+                              "seconds": time.perf_counter() - t0}})
+    return out
+
+
+def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
+                 deep_output: str | None = None, samples: int | None = None, seed: int = 0,
+                 threads: int | None = None) -> dict:
+    """The ``shadow`` command as a function: read, shade, write; returns a stats document.
+
+    Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
+    the camera's ``worldToCamera``/``worldToNDC``) and, if given, the deep AOV ``deep_output``.
+    """
+    outputs = [_check_output("--output", output)]
+    if deep_output:
+        outputs.append(_check_output("--deep-output", deep_output))
+        if outputs[0] == outputs[1]:
+            raise UsageError(f"--deep-output {deep_output}: same file as --output")
+    t0 = time.perf_counter()
+    inputs = load_inputs(list(mdi_paths), deep_path)
+    t1 = time.perf_counter()
+    results = shade_inputs(inputs, samples, seed, threads)
+    t2 = time.perf_counter()
+    _write(inputs, results, output, deep_output, deep_path, mdi_paths, seed)
+    t3 = time.perf_counter()
+    return {"inputs": {"deep": os.path.abspath(deep_path),
+                       "mdi": [os.path.abspath(p) for p in mdi_paths]},
+            "outputs": [p for p in (output, deep_output) if p],
+            "seconds": {"read": t1 - t0, "shadow": t2 - t1, "write": t3 - t2, "total": t3 - t0},
+            "lights": [r["stats"] for r in results]}
+
+
+def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: str | None,
+           deep_path: str, mdi_paths, seed: int) -> None:
+    attrs = {k: inputs.header[k] for k in _CARRIED if k in inputs.header}
+    attrs.update({"mdi:deep": os.path.abspath(deep_path),
+                  "mdi:mdis": [os.path.abspath(p) for p in mdi_paths], "mdi:seed": int(seed)})
+    channels = {"A": inputs.fragments.alpha}
+    channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
+    view = inputs.view
+    write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs)
+    if deep_output:
+        try:
+            write_deep_aov(deep_output, inputs.fragments, view,
+                           {r["name"]: r["per_fragment"] for r in results}, attrs)
+        except BaseException:
+            os.unlink(output)  # all outputs or none
+            raise
+
+
+def _write_stats(path: str, doc: dict) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
+        json.dump(doc, f, indent=2)
+
+
+@click.command("shadow")
+@click.option("--mdi", "mdis", multiple=True, required=True, metavar="MDI.exr",
+              help="A light's MDI deep EXR (repeatable): one shadow.<light> channel each.")
+@click.option("--deep", "deep_path", required=True, metavar="CAMERA.exr",
+              help="Camera deep EXR: ours, or any renderer's with worldToCamera and worldToNDC.")
+@click.option("--output", "-o", required=True, metavar="OUT.exr", help="Flat shadow AOV EXR.")
+@click.option("--deep-output", default=None, metavar="DEEP.exr", help="Deep shadow AOV EXR.")
+@node_options
+def shadow(mdis, deep_path, output, deep_output, samples, seed, threads, stats_path):
+    """Shadow AOVs from a camera deep EXR and light MDIs alone (no stage).
+
+    \b
+      mdi-comp shadow --mdi sun.exr --mdi area.exr --deep cam.exr -o shadow.exr
+    """
+    if stats_path:
+        _check_output("--stats", stats_path)
+    doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads)
+    if stats_path:
+        _write_stats(stats_path, doc)
+    for p in doc["outputs"]:
+        click.echo(p)

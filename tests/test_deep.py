@@ -1,0 +1,399 @@
+"""Deep EXR files (``mdi_comp.deep``): MDI and camera round trips, OpenImageIO's deep tools on our
+files, another renderer's conventions, and the refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import OpenEXR
+import pytest
+import scenes
+
+from mdi_comp import deep
+from mdi_comp.camera import make_view
+from mdi_comp.errors import MdiCompError
+from mdi_comp.fragments import Fragments
+from mdi_comp.lights import light_model
+from mdi_comp.mdi import build_mdi, fit_view, view_depths
+from mdi_comp.metrics import interior_pixels
+from mdi_comp.pipeline import RenderOptions, render_scene
+from mdi_comp.scene import Camera
+
+RES = (96, 64)
+
+
+def oiiotool() -> str:
+    exe = shutil.which("oiiotool") or os.path.join(os.path.dirname(sys.executable), "oiiotool")
+    if not os.path.exists(exe):
+        pytest.skip("oiiotool not installed")
+    return exe
+
+
+def run_oiiotool(*args) -> str:
+    proc = subprocess.run([oiiotool(), *map(str, args)], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+@pytest.fixture(scope="module")
+def fence():
+    return render_scene(scenes.fence_under_rect(),
+                        RenderOptions(resolution=RES, mdi_resolution=256, threads=2))
+
+
+@pytest.fixture(scope="module")
+def foliage():
+    return render_scene(scenes.foliage(leaves=600),
+                        RenderOptions(resolution=RES, mdi_resolution=256, threads=2))
+
+
+def plane_fragments(view, depth: float, coverage: float, color=(0.2, 0.4, 0.6)) -> Fragments:
+    """One fragment per pixel on the plane at ``depth`` along the view axis."""
+    h, w = view.height, view.width
+    py, px = np.mgrid[0:h, 0:w]
+    pos = deep.pixel_points(view, px.ravel(), py.ravel(), np.full(h * w, depth))
+    back = np.asarray(view.camera_to_world)[2, :3]
+    return Fragments(
+        position=pos.reshape(h, w, 1, 3).astype(np.float32),
+        normal=np.broadcast_to(back, (h, w, 1, 3)).astype(np.float32),
+        depth=np.full((h, w, 1), depth, np.float32),
+        coverage=np.full((h, w, 1), coverage, np.float32),
+        color=np.broadcast_to(np.asarray(color, np.float32), (h, w, 1, 3)).copy(),
+        prim=np.zeros((h, w, 1), np.int32), nfrag=np.ones((h, w), np.int32))
+
+
+# ----------------------------------------------------------------------------------- MDI files
+
+
+def assert_same_mdi(a, b):
+    for name in ("offset", "count", "mask", "depth"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert np.array_equal(x, y), name
+    assert a.view.tobytes() == b.view.tobytes()
+    assert (a.nbuckets, a.bucket_base, a.bucket_size) == (b.nbuckets, b.bucket_base,
+                                                           b.bucket_size)
+
+
+@pytest.mark.parametrize("which", ["fence", "foliage"])
+def test_mdi_round_trip(which, request, tmp_path):
+    result = request.getfixturevalue(which)
+    lr = result.lights[0]
+    path = tmp_path / "light.exr"
+    deep.write_mdi_exr(str(path), lr.mdi, lr.model, {"mdi:frame": 1001.0, "mdi:stage": "s.usda"})
+    mdi, info = deep.read_mdi_exr(str(path))
+    assert_same_mdi(lr.mdi, mdi)
+    model = info["model"]
+    for f in ("perspective", "spherical", "planar", "half_x", "half_y", "tan_half_angle"):
+        assert getattr(model, f) == getattr(lr.model, f), f
+    assert np.array_equal(model.frame, lr.model.frame)
+    assert np.array_equal(model.origin, lr.model.origin)
+    assert model.default_filter == lr.model.default_filter
+    assert info["name"] == lr.light.name and info["path"] == lr.light.path
+    assert info["attributes"]["mdi:frame"] == 1001.0
+    assert info["attributes"]["mdi:projection"] == ("perspective" if which == "fence"
+                                                    else "parallel")
+
+
+def test_mdi_extended_64_bucket_masks_survive(fence, tmp_path):
+    """Masks that depths alone cannot give (``extend``) are stored, and come back identical."""
+    sc = scenes.fence_under_rect()
+    model = light_model(sc.lights[0], 0.5 * (sc.bounds[0] + sc.bounds[1]))
+    view = fit_view(model, sc.triangles, 128)
+    frags = fence.fragments
+    mdi = build_mdi(sc.triangles, view, 64, True, 2,
+                    receiver_depths=view_depths(view, frags.position[frags.valid]))
+    assert not np.array_equal(mdi.mask, deep.bucket_masks(mdi.depth, mdi.count, 64,
+                                                          mdi.bucket_base, mdi.bucket_size))
+    deep.write_mdi_exr(str(tmp_path / "l.exr"), mdi, model)
+    back, _ = deep.read_mdi_exr(str(tmp_path / "l.exr"))
+    assert_same_mdi(mdi, back)
+
+
+def test_mdi_settings_travel(fence, tmp_path):
+    lr = fence.lights[0]
+    light = dataclasses.replace(lr.light, settings={"samples": 16, "filter": "disk",
+                                                    "biasMin": 0.0125, "enable": True})
+    model = dataclasses.replace(lr.model, light=light)
+    deep.write_mdi_exr(str(tmp_path / "l.exr"), lr.mdi, model)
+    _, info = deep.read_mdi_exr(str(tmp_path / "l.exr"))
+    assert info["settings"] == {"samples": 16, "filter": "disk", "biasMin": 0.0125, "enable": 1}
+
+
+def test_mdi_header_is_a_camera(fence, tmp_path):
+    """worldToNDC maps the MDI window to [0, 1]^2 from the top-left, as OpenEXR wants."""
+    lr = fence.lights[0]
+    path = tmp_path / "l.exr"
+    deep.write_mdi_exr(str(path), lr.mdi, lr.model)
+    info = run_oiiotool("--info", "-v", path)
+    for text in ("deep", "worldToCamera", "worldToNDC", "mdi:bucketBase", 'mdi:depth: "euclidean"'):
+        assert text in info
+    # Tidy (sorted, no two samples at one depth) unless some pixel holds a depth twice.
+    pix = np.repeat(np.arange(lr.mdi.count.size), lr.mdi.count.ravel())
+    d = lr.mdi.depth
+    twice = np.any((d[1:] == d[:-1]) & (pix[1:] == pix[:-1]))
+    assert f'deepImageState: "{"sorted" if twice else "tidy"}"' in info
+    v = lr.mdi.view
+    w2v = np.asarray(v["world_to_view"]).reshape(4, 4)
+    c2w = np.linalg.inv(w2v)
+    # A point on the ray through pixel (i, j)'s centre, 10 units out.
+    i, j = 37, 201
+    sx = v["x_left"] + (i + 0.5) * v["pixel_x"]
+    sy = v["y_top"] - (j + 0.5) * v["pixel_y"]
+    p = (np.array([sx, sy, -1.0, 0.0]) * 10 + [0, 0, 0, 1]) @ c2w
+    lv = deep._light_view(lr.mdi)
+    ndc = p @ lv.exr_world_to_ndc()
+    assert np.allclose(ndc[:2] / ndc[3], [(i + 0.5) / v["width"], (j + 0.5) / v["height"]])
+
+
+# ---------------------------------------------------------------------------- camera deep files
+
+
+@pytest.mark.parametrize("which", ["fence", "foliage"])
+def test_camera_round_trip(which, request, tmp_path):
+    result = request.getfixturevalue(which)
+    fr, view = result.fragments, result.view
+    path = tmp_path / "cam.exr"
+    deep.write_camera_deep(str(path), fr, view, {"mdi:frame": 3.0})
+    back, v2 = deep.read_camera_deep(str(path))
+    assert v2 == dataclasses.replace(view, camera_to_world=v2.camera_to_world,
+                                     world_to_camera=v2.world_to_camera)
+    assert np.array_equal(v2.camera_to_world, view.camera_to_world)
+    assert back.depth.shape == fr.depth.shape
+    assert np.array_equal(back.nfrag, fr.nfrag)
+    valid = fr.valid
+    assert np.array_equal(back.valid, valid)
+    scale = np.abs(fr.position[valid]).max()
+    assert np.abs(back.position[valid] - fr.position[valid]).max() <= 1e-4 * scale
+    assert np.abs(back.coverage - fr.coverage).max() < 1e-6
+    assert np.abs(back.color[valid] - fr.color[valid]).max() < 1e-6
+    assert np.abs(back.normal[valid] - fr.normal[valid]).max() < 1e-5
+    assert np.array_equal(back.depth, fr.depth)
+    assert np.abs(back.alpha - fr.alpha).max() < 1e-6
+
+
+def test_coverage_alpha_over_gives_coverage():
+    c = np.array([[0.25, 0.5, 0.25], [0.5, 0.5, 0.0], [1.0, 0.0, 0.0], [0.125, 0.0625, 0.0]],
+                 np.float32)
+    a = deep.coverage_to_alpha(c)
+    assert np.all((a >= 0) & (a <= 1))
+    counts = (c > 0).sum(axis=1)
+    vis = deep._visible(a[c > 0], counts)
+    assert np.allclose(vis, c[c > 0], atol=1e-7)
+
+
+def test_view_from_matrices(fence):
+    view = fence.view
+    dw = ((0, 0), (view.width - 1, view.height - 1))
+    back = deep.view_from_matrices(view.exr_world_to_camera().astype(np.float32),
+                                   view.exr_world_to_ndc().astype(np.float32), dw, dw)
+    assert not back.orthographic and (back.width, back.height) == (view.width, view.height)
+    assert np.allclose(back.window, view.window, atol=1e-5)
+    assert np.allclose(back.camera_to_world, view.camera_to_world, atol=1e-5)
+    assert back.near == pytest.approx(view.near, rel=1e-3)
+    # A crop: the data window is the lower-right quarter of the display window.
+    crop = ((view.width // 2, view.height // 2), (view.width - 1, view.height - 1))
+    part = deep.view_from_matrices(view.exr_world_to_camera(), view.exr_world_to_ndc(), crop, dw)
+    left, right, bottom, top = view.window
+    assert np.allclose(part.window, (0.5 * (left + right), right, bottom, 0.5 * (bottom + top)),
+                       atol=1e-6)
+
+
+def test_view_from_matrices_orthographic():
+    cam = Camera("/ortho", scenes.look_at((0, 20, 5), (0, 0, 0)), projection="orthographic",
+                 horizontal_aperture=200.0, vertical_aperture=100.0, clipping_range=(1.0, 50.0))
+    view = make_view(cam, 80, 40)
+    dw = ((0, 0), (79, 39))
+    back = deep.view_from_matrices(view.exr_world_to_camera(), view.exr_world_to_ndc(), dw, dw)
+    assert back.orthographic
+    assert np.allclose(back.window, view.window, atol=1e-9)
+    assert (back.near, back.far) == pytest.approx((1.0, 50.0))
+
+
+# ------------------------------------------------------------------ OpenImageIO's deep tools
+
+
+def test_deep_aov_with_oiiotool(foliage, tmp_path):
+    """oiiotool sees a deep file with the camera; its flatten is our flat AOV."""
+    lr = foliage.lights[0]
+    path = tmp_path / "deep_shadow.exr"
+    deep.write_deep_aov(str(path), foliage.fragments, foliage.view,
+                        {lr.light.name: lr.per_fragment})
+    info = run_oiiotool("--info", "-v", path)
+    assert "deep" in info and "worldToCamera" in info and "worldToNDC" in info
+    assert f"shadow.{lr.light.name}" in info
+    run_oiiotool(path, "--flatten", "-o", tmp_path / "flat.exr")
+    flat, _ = deep.read_flat_exr(str(tmp_path / "flat.exr"))
+    interior = interior_pixels(foliage.alpha, np.ones(foliage.alpha.shape, bool))
+    diff = np.abs(flat[f"shadow.{lr.light.name}"] - lr.flat)
+    assert diff[interior].mean() < 0.01
+    assert diff.max() < 1e-5  # A is written so that over shows each fragment's coverage
+    assert np.abs(flat["A"] - foliage.alpha).max() < 1e-5
+    # Several fragments in some pixels: alpha = coverage would have flattened differently.
+    assert (foliage.fragments.nfrag > 1).any()
+
+
+def test_deepmerge_with_a_veil(fence, tmp_path):
+    """A half-covering plane in front of everything, merged in: flat = 0.5 veil + 0.5 scene."""
+    view = fence.view
+    cam, veil = tmp_path / "cam.exr", tmp_path / "veil.exr"
+    deep.write_camera_deep(str(cam), fence.fragments, view)
+    near = float(fence.fragments.depth[fence.fragments.valid].min()) * 0.5
+    deep.write_camera_deep(str(veil), plane_fragments(view, near, 0.5, (1.0, 0.0, 0.0)), view)
+    run_oiiotool(cam, veil, "--deepmerge", "-o", tmp_path / "merged.exr")
+    merged, _ = deep.read_camera_deep(str(tmp_path / "merged.exr"))
+    assert np.array_equal(merged.nfrag, fence.fragments.nfrag + 1)
+    run_oiiotool(tmp_path / "merged.exr", "--flatten", "-o", tmp_path / "flat.exr")
+    flat, _ = deep.read_flat_exr(str(tmp_path / "flat.exr"))
+    fr = fence.fragments
+    red = (fr.color[..., 0] * fr.coverage).sum(axis=2)
+    assert np.allclose(flat["A"], 0.5 + 0.5 * fence.alpha, atol=1e-5)
+    assert np.allclose(flat["R"], 0.5 + 0.5 * red, atol=1e-5)
+
+
+def test_deepholdout(fence, tmp_path):
+    """OIIO keeps the samples up to the holdout's opaque frontier: by itself, all of them; by an
+    opaque plane in front, none (zero alpha); by a plane mid-depth, those in front of it."""
+    view, fr = fence.view, fence.fragments
+    cam = tmp_path / "cam.exr"
+    deep.write_camera_deep(str(cam), fr, view)
+    run_oiiotool(cam, cam, "--deepholdout", "-o", tmp_path / "self.exr")
+    kept, _ = deep.read_camera_deep(str(tmp_path / "self.exr"))
+    assert np.array_equal(kept.nfrag, fr.nfrag)
+    depths = fr.depth[fr.valid]
+    for name, z in (("front", 0.5 * depths.min()), ("mid", float(np.median(depths)))):
+        wall = tmp_path / f"{name}.exr"
+        deep.write_camera_deep(str(wall), plane_fragments(view, z, 1.0), view)
+        run_oiiotool(cam, wall, "--deepholdout", "-o", tmp_path / f"held_{name}.exr")
+        run_oiiotool(tmp_path / f"held_{name}.exr", "--flatten", "-o", tmp_path / "f.exr")
+        flat, _ = deep.read_flat_exr(str(tmp_path / "f.exr"))
+        front = (fr.depth <= np.float32(z)) & fr.valid
+        assert np.allclose(flat["A"], (fr.coverage * front).sum(axis=2), atol=1e-5), name
+    assert np.count_nonzero(flat["A"]) > 0
+
+
+# ------------------------------------------------------------------ another renderer's file
+
+
+def write_foreign(path, fr, view, reverse=True, state=0):
+    """A deep EXR in a renderer's usual shape: half R, G, B, A and float Z, no ZBack, no normals,
+    samples in reverse depth order, a typed deepImageState (MESSY)."""
+    h, w = fr.nfrag.shape
+    z = np.full((h, w), None, object)
+    rgba = np.full((h, w), None, object)
+    alpha = deep.coverage_to_alpha(fr.coverage)
+    for y in range(h):
+        for x in range(w):
+            n = fr.nfrag[y, x]
+            if n == 0:
+                continue
+            order = slice(None, None, -1) if reverse else slice(None)
+            a = alpha[y, x, :n]
+            z[y, x] = fr.depth[y, x, :n][order].astype(np.float32)
+            rgba[y, x] = np.concatenate([fr.color[y, x, :n] * a[:, None], a[:, None]],
+                                        axis=1)[order].astype(np.float16)
+    header = {"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION,
+              "worldToCamera": view.exr_world_to_camera().astype(np.float32),
+              "worldToNDC": view.exr_world_to_ndc().astype(np.float32),
+              "deepImageState": OpenEXR.OpaqueAttribute(bytes([state]), "deepImageState")}
+    OpenEXR.File(header, {"Z": z, "RGBA": rgba}).write(str(path))
+
+
+def test_another_renderers_deep_file(fence, tmp_path):
+    fr, view = fence.fragments, fence.view
+    path = tmp_path / "renderer.exr"
+    write_foreign(path, fr, view)
+    back, v2 = deep.read_camera_deep(str(path))
+    assert np.allclose(v2.window, view.window, atol=1e-5)
+    assert np.allclose(v2.camera_to_world, view.camera_to_world, atol=1e-5)
+    assert np.array_equal(back.nfrag, fr.nfrag)
+    valid = fr.valid
+    assert np.array_equal(back.depth[valid], fr.depth[valid])  # sorted back, nearest first
+    assert np.abs(back.coverage - fr.coverage).max() < 2e-3  # half alpha
+    assert np.abs(back.color[valid] - fr.color[valid]).max() < 5e-3
+    # Positions on the pixel centres' rays: within a pixel's footprint of the true points.
+    pixel = (view.window[1] - view.window[0]) / view.width
+    err = np.linalg.norm(back.position[valid] - fr.position[valid], axis=1)
+    assert np.all(err <= pixel * fr.depth[valid] * 3.0)
+    # Normals from the neighbours: the ground's interior faces up.
+    ground = interior_pixels(fence.alpha, np.abs(fr.normal[..., 0, 1]) > 0.999, border=3)
+    up = back.normal[..., 0, 1][ground]
+    assert np.median(up) > 0.999 and np.mean(up > 0.99) > 0.9
+    facing = np.einsum("...i,...i->...", back.normal, np.asarray(view.camera_to_world)[3, :3]
+                       - back.position)
+    assert np.all(facing[valid] >= 0)
+
+
+def test_samples_beyond_k_merge_into_the_last(fence, tmp_path):
+    fr = fence.fragments
+    path = tmp_path / "renderer.exr"
+    write_foreign(path, fr, fence.view, reverse=False)
+    back, _ = deep.read_camera_deep(str(path), max_samples=1)
+    assert back.depth.shape[2] == 1
+    assert np.abs(back.coverage[..., 0] - fr.alpha).max() < 2e-3
+    assert np.array_equal(back.depth[..., 0], fr.depth[..., 0])
+
+
+# ------------------------------------------------------------------------------------ refusals
+
+
+def one_line_error(fn, *args) -> str:
+    with pytest.raises(MdiCompError) as exc:
+        fn(*args)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    return msg
+
+
+def test_refusals(fence, tmp_path):
+    fr, view = fence.fragments, fence.view
+    good = tmp_path / "cam.exr"
+    deep.write_camera_deep(str(good), fr, view)
+    # No worldToCamera.
+    bare = tmp_path / "bare.exr"
+    z = np.full(fr.nfrag.shape, None, object)
+    z[0, 0] = np.ones(2, np.float32)
+    OpenEXR.File({"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION,
+                  "worldToNDC": np.eye(4, dtype=np.float32)}, {"Z": z}).write(str(bare))
+    msg = one_line_error(deep.read_camera_deep, str(bare))
+    assert "worldToCamera" in msg and str(bare) in msg
+    # A flat file.
+    flat = tmp_path / "flat.exr"
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION},
+                 {"Z": np.ones((4, 4), np.float32)}).write(str(flat))
+    assert one_line_error(deep.read_camera_deep, str(flat)) == f"{flat}: not a deep EXR"
+    assert one_line_error(deep.read_mdi_exr, str(flat)) == f"{flat}: not a deep EXR"
+    # Truncated: half the file, and only the start of its chunk table.
+    data = good.read_bytes()
+    for cut in (len(data) // 2, len(data) - 10, 600):
+        bad = tmp_path / f"cut{cut}.exr"
+        bad.write_bytes(data[:cut])
+        assert str(bad) in one_line_error(deep.read_camera_deep, str(bad))
+    # Not an EXR, a missing file, a camera deep where an MDI is expected.
+    junk = tmp_path / "junk.exr"
+    junk.write_bytes(b"not an image" * 20)
+    assert one_line_error(deep.read_camera_deep, str(junk)) == f"{junk}: not an OpenEXR file"
+    missing = tmp_path / "missing.exr"
+    assert one_line_error(deep.read_camera_deep, str(missing)) == f"{missing}: no such file"
+    assert "not an MDI" in one_line_error(deep.read_mdi_exr, str(good))
+
+
+def test_corrupt_chunk_named(fence, tmp_path):
+    """Damage inside the pixel data (not caught by the chunk table) is still one line."""
+    good = tmp_path / "cam.exr"
+    deep.write_camera_deep(str(good), fence.fragments, fence.view)
+    data = bytearray(good.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 64] = b"\xff" * 64
+    bad = tmp_path / "damaged.exr"
+    bad.write_bytes(bytes(data))
+    try:
+        deep.read_camera_deep(str(bad))
+    except MdiCompError as exc:
+        assert str(bad) in str(exc) and "\n" not in str(exc)
