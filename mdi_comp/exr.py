@@ -87,13 +87,8 @@ def write_flat_aov(path: str, channels: dict[str, np.ndarray], world_to_camera: 
 
 
 def read_flat(path: str) -> tuple[dict[str, np.ndarray], dict]:
-    """Channels and header of a flat EXR."""
-    import OpenEXR
+    """Channels ((H, W) float32) and header of a flat EXR, ours or any tool's (``oiiotool
+    --flatten`` keeps a typed ``deepImageState`` that the OpenEXR bindings refuse)."""
+    from .deep import read_flat_exr
 
-    if not os.path.exists(path):
-        raise MdiCompError(f"{path}: no such file")
-    try:
-        with OpenEXR.File(path, separate_channels=True) as f:
-            return {k: np.array(v.pixels) for k, v in f.channels().items()}, dict(f.header())
-    except Exception as exc:
-        raise MdiCompError(f"{path}: cannot read EXR: {exc}") from exc
+    return read_flat_exr(path)

@@ -97,7 +97,9 @@ def write_outputs(job: Job, result, frame) -> list[str]:
 
         for lr in result.lights if job.outputs.mdi else ():
             path = expand(job.outputs.mdi, frame, light=lr.light.name)
-            deep.write_mdi_exr(path, lr.mdi, lr.model, attrs)
+            used = {f"mdi:settings:{k}": lr.stats[k] for k in ("samples", "resolution",
+                                                                "buckets")}
+            deep.write_mdi_exr(path, lr.mdi, lr.model, {**attrs, **used})
             paths.append(path)
         if job.outputs.deep:
             path = expand(job.outputs.deep, frame)

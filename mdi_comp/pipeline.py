@@ -106,7 +106,7 @@ def _check_int(value, name: str, lo: int, hi: int) -> int:
     return int(value)
 
 
-def _image_weights(light: Light, samples: int):
+def image_weights_for(light: Light, samples: int):
     """The ``image`` filter: the light's shape from ``mdi:filterImage``."""
     if light.settings.get("filter") != "image":
         return None
@@ -205,7 +205,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
-                            weights=_image_weights(light, samples), method=opts.method)
+                            weights=image_weights_for(light, samples), method=opts.method)
     flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
     if opts.denoise:
         from .denoise import denoise_aov

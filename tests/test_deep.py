@@ -393,7 +393,5 @@ def test_corrupt_chunk_named(fence, tmp_path):
     data[mid:mid + 64] = b"\xff" * 64
     bad = tmp_path / "damaged.exr"
     bad.write_bytes(bytes(data))
-    try:
-        deep.read_camera_deep(str(bad))
-    except MdiCompError as exc:
-        assert str(bad) in str(exc) and "\n" not in str(exc)
+    msg = one_line_error(deep.read_camera_deep, str(bad))
+    assert msg.startswith(f"{bad}: ") and "corrupt" in msg

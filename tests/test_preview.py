@@ -292,7 +292,9 @@ def test_beauty_exr_header(gl, box_frame, tmp_path):
     assert os.listdir(tmp_path) == ["beauty.exr"]
     channels, header = read_flat(str(path))
     name = preview.scene_linear_name()
-    assert header["colorSpace"] == name and header["oiio:ColorSpace"] == name
+    assert header["colorSpace"] == name
+    # OpenImageIO reads its own attribute back as the colour interop ID of that space.
+    assert header["oiio:ColorSpace"] in (name, header.get("colorInteropID", "lin_ap1_scene"))
     assert header["colorInteropID"] == "lin_ap1_scene"
     np.testing.assert_allclose(header["worldToCamera"], box_frame.view.exr_world_to_camera(),
                                rtol=1e-5, atol=1e-5)

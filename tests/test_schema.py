@@ -24,8 +24,8 @@ from mdi_comp.pipeline import (
     DEFAULT_BUCKETS,
     DEFAULT_MDI_RESOLUTION,
     DEFAULT_SAMPLES,
-    _image_weights,
     _setting,
+    image_weights_for,
 )
 from mdi_comp.stage import read_scene
 
@@ -169,7 +169,7 @@ def test_filter_image_is_an_absolute_path_from_its_layer(tmp_path):
     assert lights["lamp"].settings["filterImage"] == str(tmp_path / "lights" / "shape.png")
     # unresolvable: still absolute, anchored to the layer that authored it
     assert lights["missing"].settings["filterImage"] == str(tmp_path / "lights" / "gone.exr")
-    weights = _image_weights(lights["lamp"], 36)
+    weights = image_weights_for(lights["lamp"], 36)
     assert weights.shape == (6, 6) and weights.dtype == np.float32
 
 

@@ -12,7 +12,7 @@ from test_deep import write_foreign
 
 from mdi_comp import deep
 from mdi_comp.cli.shadow_cmd import shadow
-from mdi_comp.errors import MdiCompError
+from mdi_comp.errors import MdiCompError, UsageError
 from mdi_comp.metrics import interior_pixels
 from mdi_comp.pipeline import RenderOptions, render_scene
 
@@ -113,5 +113,31 @@ def test_errors_write_nothing(runs, tmp_path):
         assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
     res = invoke("--mdi", mdis[0], "--deep", cam, "--output", out, "--deep-output", out)
     assert isinstance(res.exception, MdiCompError) and "same file" in str(res.exception)
-    res = invoke("--deep", cam, "--output", out)
-    assert res.exit_code == 2  # click: --mdi is required
+    res = invoke("--deep", cam, "--output", out)  # no --mdi and no --light-from
+    assert isinstance(res.exception, UsageError) and "--mdi" in str(res.exception)
+
+
+def test_light_from_usd_layer_warps_the_camera_samples(tmp_path):
+    """`mdi-comp shadow --deep CAM.exr --light-from LIGHTS.usda`: no geometry, no MDI file; the
+    lights come from a USD layer and their MDIs from the camera's deep samples."""
+    import usd_builders as ub
+
+    from mdi_comp.cli.main import main
+
+    stage = ub.plane_box_rect(tmp_path / "s.usda", width=2.0, height=2.0,
+                              light_center=(0.5, 5.0, 0.0), resolution=(96, 64))
+    folder = tmp_path / "shot"
+    assert main([stage, "--output-dir", str(folder), "--samples", "16"]) == 0
+    lights = ub.new_stage()
+    ub.add_rect_light(lights, "/World/rect", center=(0.5, 5.0, 0.0), width=2.0, height=2.0)
+    lights_path = ub.save(lights, tmp_path / "lights.usda")
+    out = tmp_path / "warped.exr"
+    assert main(["shadow", "--deep", str(folder / "s.camera_deep.exr"), "--light-from",
+                 lights_path, "--output", str(out), "--samples", "16"]) == 0
+    from mdi_comp.exr import read_flat
+
+    warped, _ = read_flat(str(out))
+    stage_aov, _ = read_flat(str(folder / "s.shadow.exr"))
+    full = stage_aov["A"] > 0.999
+    assert warped["shadow.rect"].max() > 0.5  # the box the camera sees casts its shadow
+    assert abs(warped["shadow.rect"] - stage_aov["shadow.rect"])[full].mean() < 0.02

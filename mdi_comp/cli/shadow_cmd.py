@@ -19,7 +19,7 @@ from ..errors import MdiCompError, UsageError
 from ..exr import atomic_path, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
-from ..pipeline import DEFAULT_SAMPLES, _image_weights
+from ..pipeline import DEFAULT_BUCKETS, DEFAULT_MDI_RESOLUTION, DEFAULT_SAMPLES, image_weights_for
 from .options import node_options
 
 # Header attributes of the camera deep EXR that the AOV keeps (what shot and frame it is).
@@ -52,15 +52,34 @@ def _check_output(flag: str, path: str) -> str:
     return full
 
 
-def load_inputs(mdi_paths: list[str], deep_path: str) -> ShadowInputs:
-    """Read and check the camera deep EXR and every MDI (MdiCompError on the first bad one)."""
-    if not mdi_paths:
-        raise UsageError("--mdi: give at least one light MDI")
+def _lights_from(path: str):
+    """The UsdLux lights of a USD layer (no geometry or camera needed)."""
+    from ..stage import read_scene
+
+    lights = read_scene(path).lights
+    if not lights:
+        raise MdiCompError(f"--light-from {path}: no UsdLux light in that layer")
+    return lights
+
+
+def load_inputs(mdi_paths: list[str], deep_path: str, light_from: str | None = None,
+                mdi_resolution: int | None = None, threads: int | None = None) -> ShadowInputs:
+    """Read and check the camera deep EXR and every MDI (MdiCompError on the first bad one);
+    with ``light_from``, build the lights' MDIs from the camera's samples (``warp.py``)."""
+    if not mdi_paths and not light_from:
+        raise UsageError("--mdi: give at least one light MDI (or --light-from LIGHTS.usda)")
     cam = read_camera_deep_file(deep_path)
     inputs = ShadowInputs(cam.fragments, cam.view, cam.header)
+    entries = [(path, *read_mdi_exr(path)) for path in mdi_paths]
+    if light_from:
+        from ..warp import mdis_from_deep
+
+        lights = _lights_from(light_from)
+        entries += [(light_from, mdi, info) for mdi, info in mdis_from_deep(
+            cam.fragments, cam.view, lights, mdi_resolution or DEFAULT_MDI_RESOLUTION,
+            DEFAULT_BUCKETS, threads or default_threads())]
     seen: dict[str, str] = {}
-    for path in mdi_paths:
-        mdi, info = read_mdi_exr(path)
+    for path, mdi, info in entries:
         name = info["name"]
         if name in seen:
             raise MdiCompError(f"{path}: light {name!r} already given by {seen[name]} (one "
@@ -79,7 +98,7 @@ def node_settings(info: dict, samples: int | None, seed: int) -> NodeSettings:
     samples_per_axis(n)
     return NodeSettings(samples=n, filter=st.get("filter"), bias_min=st.get("biasMin"),
                         bias_max=st.get("biasMax"), seed=int(seed),
-                        weights=_image_weights(light, n))
+                        weights=image_weights_for(light, n))
 
 
 def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0,
@@ -103,7 +122,8 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
 
 def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
                  deep_output: str | None = None, samples: int | None = None, seed: int = 0,
-                 threads: int | None = None) -> dict:
+                 threads: int | None = None, light_from: str | None = None,
+                 mdi_resolution: int | None = None) -> dict:
     """The ``shadow`` command as a function: read, shade, write; returns a stats document.
 
     Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
@@ -115,7 +135,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
         if outputs[0] == outputs[1]:
             raise UsageError(f"--deep-output {deep_output}: same file as --output")
     t0 = time.perf_counter()
-    inputs = load_inputs(list(mdi_paths), deep_path)
+    inputs = load_inputs(list(mdi_paths), deep_path, light_from, mdi_resolution, threads)
     t1 = time.perf_counter()
     results = shade_inputs(inputs, samples, seed, threads)
     t2 = time.perf_counter()
@@ -131,8 +151,9 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
 def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: str | None,
            deep_path: str, mdi_paths, seed: int) -> None:
     attrs = {k: inputs.header[k] for k in _CARRIED if k in inputs.header}
-    attrs.update({"mdi:deep": os.path.abspath(deep_path),
-                  "mdi:mdis": [os.path.abspath(p) for p in mdi_paths], "mdi:seed": int(seed)})
+    attrs.update({"mdi:deep": os.path.abspath(deep_path), "mdi:seed": int(seed)})
+    if mdi_paths:  # none with --light-from alone (and EXR has no empty lists)
+        attrs["mdi:mdis"] = [os.path.abspath(p) for p in mdi_paths]
     channels = {"A": inputs.fragments.alpha}
     channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
     view = inputs.view
@@ -152,22 +173,30 @@ def _write_stats(path: str, doc: dict) -> None:
 
 
 @click.command("shadow")
-@click.option("--mdi", "mdis", multiple=True, required=True, metavar="MDI.exr",
+@click.option("--mdi", "mdis", multiple=True, metavar="MDI.exr",
               help="A light's MDI deep EXR (repeatable): one shadow.<light> channel each.")
 @click.option("--deep", "deep_path", required=True, metavar="CAMERA.exr",
               help="Camera deep EXR: ours, or any renderer's with worldToCamera and worldToNDC.")
 @click.option("--output", "-o", required=True, metavar="OUT.exr", help="Flat shadow AOV EXR.")
 @click.option("--deep-output", default=None, metavar="DEEP.exr", help="Deep shadow AOV EXR.")
+@click.option("--light-from", default=None, metavar="LIGHTS.usda",
+              help="Lights from a USD layer, their MDIs warped from the camera's deep samples "
+              "(what the camera never saw casts no shadow).")
+@click.option("--mdi-resolution", type=click.IntRange(8, 16384), default=None,
+              help="With --light-from: the warped MDIs' size [schema, else 1024].")
 @node_options
-def shadow(mdis, deep_path, output, deep_output, samples, seed, threads, stats_path):
+def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, samples, seed,
+           threads, stats_path):
     """Shadow AOVs from a camera deep EXR and light MDIs alone (no stage).
 
     \b
       mdi-comp shadow --mdi sun.exr --mdi area.exr --deep cam.exr -o shadow.exr
+      mdi-comp shadow --deep cam.exr --light-from lights.usda -o shadow.exr
     """
     if stats_path:
         _check_output("--stats", stats_path)
-    doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads)
+    doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads,
+                       light_from, mdi_resolution)
     if stats_path:
         _write_stats(stats_path, doc)
     for p in doc["outputs"]:
