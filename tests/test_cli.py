@@ -150,6 +150,9 @@ def test_bad_stage_one_line_no_output(tmp_path, make, needle):
     (["--resolution", "16000x16000"], "--resolution"),
     (["--mdi-resolution", "65536"], "--mdi-resolution"),
     (["--camera", "/World/nothing"], "--camera"),
+    (["--frames", "5-1"], "--frames"),
+    (["--frames", "one"], "--frames"),
+    (["--frames", "1-10x0"], "--frames"),
     (["--light", "nolight"], "--light"),
 ])
 def test_bad_flags_one_line_no_output(tmp_path, stage, flags, needle):
