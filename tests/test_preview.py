@@ -19,7 +19,9 @@ from mdi_comp.pipeline import RenderOptions, render_scene
 from mdi_comp.scene import Camera
 
 RES = (160, 96)
+# The folder holding the imported package (installed or in-tree) and this tests folder.
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(preview.__file__)))
+TESTS = os.path.dirname(os.path.abspath(__file__))
 
 
 def _env(**extra) -> dict:
@@ -332,7 +334,7 @@ def test_beauty_unavailable_in_subprocess(tmp_path):
     the frame's previews become one warning while the AOV is unaffected."""
     script = textwrap.dedent(f"""
         import sys
-        sys.path.insert(0, {os.path.join(REPO, "tests")!r})
+        sys.path.insert(0, {TESTS!r})
         import scenes
         from mdi_comp import preview
         from mdi_comp.pipeline import RenderOptions, render_scene
