@@ -171,14 +171,15 @@ def _report(reporter, report: dict, seen_warnings: set) -> None:
     reporter.frame_end(report["frame"], report["seconds"], report["paths"], report["skipped"])
 
 
-def run_job(job: Job, reporter, scheduler: str | None = None) -> JobResult:
-    """Run every frame of ``job``, locally or on the Dask scheduler at ``scheduler``."""
+def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) -> JobResult:
+    """Run every frame of ``job``, locally or on the Dask scheduler at ``scheduler`` (each frame
+    in ``tiles`` bands of rows when > 1)."""
     job.outputs.check(list(job.frames))
     job = job.absolute()
     if scheduler:
         from .farm import run_frames_on_dask
 
-        return run_frames_on_dask(job, reporter, scheduler)
+        return run_frames_on_dask(job, reporter, scheduler, tiles)
     result, seen = JobResult(), set()
     for frame in job.frames:
         reporter.frame_start(frame)

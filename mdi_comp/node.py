@@ -71,9 +71,10 @@ def samples_per_axis(samples: int) -> int:
     return n
 
 
-def receivers(frags: Fragments, view: View, mdi: MDI, nthreads: int = 1) -> np.ndarray:
-    """(M,) receivers of the valid fragments, in the order of ``frags.valid``."""
-    valid = frags.valid
+def receivers(frags: Fragments, view: View, mdi: MDI, nthreads: int = 1,
+              valid: np.ndarray | None = None) -> np.ndarray:
+    """(M,) receivers of the fragments selected by ``valid`` (default: all valid ones)."""
+    valid = frags.valid if valid is None else valid
     pos = np.ascontiguousarray(frags.position[valid], np.float32)
     nrm = np.ascontiguousarray(frags.normal[valid], np.float32)
     out = np.zeros(pos.shape[0], RECEIVER_DTYPE)
@@ -120,17 +121,29 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     return out
 
 
-def fragment_ids(frags: Fragments) -> np.ndarray:
-    """Stable receiver ids (pixel index * K + slot) of the valid fragments: the random numbers of
-    a receiver depend on its pixel alone, whatever the tiling or thread count."""
+def fragment_ids(frags: Fragments, valid: np.ndarray | None = None) -> np.ndarray:
+    """Stable receiver ids (pixel index * K + slot) of the selected fragments: the random numbers
+    of a receiver depend on its pixel alone, whatever the tiling or thread count."""
     h, w, k = frags.depth.shape
     ids = np.arange(h * w * k, dtype=np.uint64).reshape(h, w, k)
-    return ids[frags.valid]
+    return ids[frags.valid if valid is None else valid]
+
+
+def tile_mask(frags: Fragments, rows: tuple[int, int] | None) -> np.ndarray:
+    """The valid fragments of image rows [rows[0], rows[1]) (all rows when None)."""
+    valid = frags.valid
+    if rows is None:
+        return valid
+    band = np.zeros(valid.shape[0], bool)
+    band[max(rows[0], 0):rows[1]] = True
+    return valid & band[:, None, None]
 
 
 def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
-               settings: NodeSettings, nthreads: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """The light's shadow AOV.
+               settings: NodeSettings, nthreads: int = 1,
+               rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The light's shadow AOV (only image rows [rows[0], rows[1]) when ``rows`` is given: a tile,
+    bit-identical to the same rows of the whole image).
 
     Returns
     -------
@@ -140,9 +153,10 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
     per_fragment : numpy.ndarray
         (H, W, K) float32 occluded fraction of each fragment (0 in unused slots).
     """
-    rcv = receivers(frags, view, mdi, nthreads)
-    s = shade(mdi, model, rcv, fragment_ids(frags), settings, nthreads)
+    valid = tile_mask(frags, rows)
+    rcv = receivers(frags, view, mdi, nthreads, valid)
+    s = shade(mdi, model, rcv, fragment_ids(frags, valid), settings, nthreads)
     per_fragment = np.zeros(frags.depth.shape, np.float32)
-    per_fragment[frags.valid] = s
+    per_fragment[valid] = s
     flat = (per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)
     return flat, per_fragment

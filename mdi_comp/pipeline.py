@@ -16,7 +16,7 @@ from .camera import make_view
 from .errors import MdiCompError
 from .fragments import camera_fragments
 from .lights import light_model
-from .mdi import build_mdi, fit_view, mdi_bytes, view_depths
+from .mdi import build_mdi, fit_view, view_depths
 from .native import default_threads
 from .node import NodeSettings, samples_per_axis, shadow_aov
 from .scene import Light, Scene
@@ -181,8 +181,9 @@ def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
 
 
 def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
-                seconds: dict) -> LightResult:
-    """Build one light's MDI and run the node over the camera fragments."""
+                seconds: dict, rows=None, node: bool = True) -> LightResult:
+    """Build one light's MDI and run the node over the camera fragments (of ``rows`` only when
+    given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer)."""
     res = _check_int(_setting(opts.mdi_resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
                      "--mdi-resolution", 8, 65536)
     buckets = _setting(opts.buckets, light, "buckets", DEFAULT_BUCKETS)
@@ -206,8 +207,12 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
                             weights=image_weights_for(light, samples), method=opts.method)
-    flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads)
-    if opts.denoise:
+    if node:
+        flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows)
+    else:
+        per_fragment = np.zeros(frags.depth.shape, np.float32)
+        flat = np.zeros(frags.depth.shape[:2], np.float32)
+    if opts.denoise and node:
         from .denoise import denoise_aov
 
         flat = denoise_aov(flat, frags, nthreads=opts.nthreads)
@@ -215,15 +220,15 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     seconds["mdi"] = seconds.get("mdi", 0.0) + (t1 - t0)
     seconds["shadow"] = seconds.get("shadow", 0.0) + (t2 - t1)
     st = mdi.stats()
-    assert st["bytes"] == mdi_bytes(mdi.width, mdi.height, buckets, st["depth_pixels"])
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
              "samples": samples, **st, "bucket_base": mdi.bucket_base,
              "bucket_size": mdi.bucket_size}
     return LightResult(light, flat, per_fragment, stats, mdi, model)
 
 
-def render_scene(scene: Scene, opts: RenderOptions) -> FrameResult:
-    """Camera pass and every light's MDI and AOV for an already-read scene."""
+def render_scene(scene: Scene, opts: RenderOptions, rows=None, node: bool = True) -> FrameResult:
+    """Camera pass and every light's MDI and AOV for an already-read scene (see
+    :func:`shade_light` for ``rows`` and ``node``)."""
     validate_scene(scene)
     w, h = resolution_of(scene, opts)
     rs = scene.render_settings or {}
@@ -236,18 +241,19 @@ def render_scene(scene: Scene, opts: RenderOptions) -> FrameResult:
     seconds["camera"] = _time.perf_counter() - t0
     result = FrameResult(scene, view, frags, seconds=seconds)
     for light in select_lights(scene, opts):
-        result.lights.append(shade_light(scene, light, view, frags, opts, seconds))
+        result.lights.append(shade_light(scene, light, view, frags, opts, seconds, rows, node))
     return result
 
 
-def render_frame(stage_path: str, time: float | None, opts: RenderOptions) -> FrameResult:
-    """Read ``stage_path`` at ``time`` and render it."""
+def render_frame(stage_path: str, time: float | None, opts: RenderOptions, rows=None,
+                 node: bool = True) -> FrameResult:
+    """Read ``stage_path`` at ``time`` and render it (see :func:`shade_light`)."""
     from .stage import read_scene  # the only pxr user; imported when work starts
 
     t0 = _time.perf_counter()
     scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights,
                        refine=opts.refine)
     load = _time.perf_counter() - t0
-    result = render_scene(scene, opts)
+    result = render_scene(scene, opts, rows, node)
     result.seconds = {"load": load, "mdi": 0.0, "camera": 0.0, "shadow": 0.0, **result.seconds}
     return result

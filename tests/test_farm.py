@@ -247,3 +247,33 @@ def test_a_worker_lost_mid_task_reruns_and_every_frame_arrives(tmp_path, anim, d
         a = read_flat(str(tmp_path / f"w.{f:04d}.exr"))[0]
         b = read_flat(str(tmp_path / f"l.{f:04d}.exr"))[0]
         assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+
+
+def test_tiles_of_one_frame_on_dask_are_identical(tmp_path, anim, dask_cluster):
+    """One large frame split into row tiles, each a task: the same pixels as a local run,
+    deep files included; the scheduler saw the tiles."""
+    base = ["--frames", "2", "--resolution", "160x120", "--mdi-resolution", "256", "--samples",
+            "16"]
+    local = cli(anim, *base, "--output-dir", "local", cwd=tmp_path)
+    assert local.returncode == 0, local.stderr
+    tiled = cli(anim, *base, "--output-dir", "tiled", "--scheduler",
+                dask_cluster.scheduler_address, "--tiles", "4", cwd=tmp_path)
+    assert tiled.returncode == 0, tiled.stderr
+    a = read_flat(str(tmp_path / "local" / "anim.shadow.0002.exr"))[0]
+    b = read_flat(str(tmp_path / "tiled" / "anim.shadow.0002.exr"))[0]
+    assert a["shadow.sun"].max() > 0.5
+    assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+    for kind in ("deep_shadow", "camera_deep", "mdi.sun"):  # the deep files are all there
+        assert (tmp_path / "tiled" / f"anim.{kind}.0002.exr").stat().st_size > 0
+    from distributed import Client
+
+    with Client(dask_cluster.scheduler_address) as c:
+        keys = c.run_on_scheduler(
+            lambda dask_scheduler: [str(k) for k in dask_scheduler.tasks]
+            + [str(t[0]) for t in getattr(dask_scheduler, "transition_log", [])])
+    assert len({k for k in keys if "mdi-comp-tile" in k}) >= 2
+
+
+def test_tiles_need_a_scheduler(tmp_path, anim):
+    r = cli(anim, "--tiles", "4", "-o", "t.exr", *FAST, cwd=tmp_path)
+    assert r.returncode == 2 and "--tiles" in r.stderr

@@ -94,6 +94,9 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("--skip-existing", is_flag=True, help="Leave frames whose outputs exist.")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", default=None,
               help="Dask scheduler address: frames run as tasks on that cluster.")
+@click.option("--tiles", type=click.IntRange(1, 4096), default=1, show_default=True,
+              help="With --scheduler: split each frame into this many bands of rows, each a "
+              "task (for one large frame).")
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text",
               show_default=True, help="json: one JSON object per event.")
 @click.option("-q", "--quiet", is_flag=True, help="Errors only.")
@@ -101,7 +104,7 @@ def write_stats(path: str, doc: dict) -> None:
 @node_options
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
            write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution,
-           buckets, method, refine, denoise, skip_existing, scheduler, log_format, quiet,
+           buckets, method, refine, denoise, skip_existing, scheduler, tiles, log_format, quiet,
            verbose, samples, seed, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
@@ -117,6 +120,8 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads, method=method, refine=refine, denoise=denoise)
+    if tiles > 1 and not scheduler:
+        raise UsageError("--tiles needs --scheduler (tiles are Dask tasks)")
     if contact_sheet and not preview:
         raise UsageError("--contact-sheet needs --preview (the frames' previews it lays out)")
     outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
@@ -125,7 +130,7 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)
     reporter = Reporter(len(frame_list), log_format, -1 if quiet else (1 if verbose else 0))
     try:
-        result = run_job(job, reporter, scheduler)
+        result = run_job(job, reporter, scheduler, tiles)
     finally:
         reporter.close()
     if contact_sheet:
