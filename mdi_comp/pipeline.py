@@ -34,7 +34,10 @@ MAX_FRAGMENTS = 4
 class RenderOptions:
     """What a run was asked for; None means "not given" (the schema, then the default, decide).
 
-    Attributes mirror the CLI flags of ``mdi-comp STAGE``.
+    Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them: ``extend`` sets the
+    bits of every bucket a surface spans inside an MDI pixel (off: it measured no fewer leaks),
+    ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
+    and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
     """
 
     camera: str | None = None
