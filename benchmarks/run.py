@@ -234,7 +234,7 @@ def sweep(quick: bool, resolution) -> list[dict]:
 def table(rows: list[dict]) -> str:
     head = ("| stage | tris | node s | whole s | Mrays/s | MDI MB (=formula) | layers max/mean "
             "| MAE | RMSE | p99 | leaks % | acne % | Embree-36 s (x) | Embree-36 MAE | "
-            "nobuckets MAE / leaks % | PCF MAE | PCSS MAE |")
+            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE |")
     lines = [head, "|" + "---|" * 17]
     for r in rows:
         p = r["peers"]
@@ -246,7 +246,8 @@ def table(rows: list[dict]) -> str:
             f"{r['p99']:.3f} | {100 * r['leak_rate']:.3f} | {100 * r['acne_rate']:.3f} | "
             f"{p['embree_36']['node_s']:.2f} ({r['speedup_vs_embree_36']:.1f}x) | "
             f"{p['embree_36']['mae']:.4f} | {p['nobuckets']['mae']:.4f} / "
-            f"{100 * p['nobuckets']['leak_rate']:.3f} | {p['pcf']['mae']:.4f} | "
+            f"{100 * p['nobuckets']['leak_rate']:.3f} / {p['nobuckets']['umbra_light']:.4f} "
+            f"(ours {r['umbra_light']:.4f}) | {p['pcf']['mae']:.4f} | "
             f"{p['pcss']['mae']:.4f} |")
     return "\n".join(lines)
 

@@ -2,7 +2,9 @@
 
 - MAE, RMSE and the 99th percentile of the absolute error, on interior pixels;
 - light leaks: pixels the truth calls fully shadowed (>= 0.98) that we call mostly lit (<= 0.5);
-- acne: pixels the truth calls lit (<= 0.02) that we call mostly shadowed (>= 0.5).
+- acne: pixels the truth calls lit (<= 0.02) that we call mostly shadowed (>= 0.5);
+- umbra light: the mean light we let into the truth's umbra (truth >= 0.98), the soft side of
+  leaking.
 Rates are fractions of the interior pixels.
 """
 
@@ -22,6 +24,7 @@ def compare(ours: np.ndarray, truth: np.ndarray, interior: np.ndarray | None = N
     o, t = ours[mask], truth[mask]
     n = max(o.size, 1)
     err = np.abs(o - t)
+    umbra = t >= LEAK_TRUTH
     return {
         "pixels": int(o.size),
         "mae": float(err.mean()) if o.size else 0.0,
@@ -29,6 +32,7 @@ def compare(ours: np.ndarray, truth: np.ndarray, interior: np.ndarray | None = N
         "p99": float(np.percentile(err, 99)) if o.size else 0.0,
         "leak_rate": float(np.count_nonzero((t >= LEAK_TRUTH) & (o <= LEAK_OURS)) / n),
         "acne_rate": float(np.count_nonzero((t <= ACNE_TRUTH) & (o >= ACNE_OURS)) / n),
+        "umbra_light": float(np.clip(t[umbra] - o[umbra], 0, 1).mean()) if umbra.any() else 0.0,
     }
 
 

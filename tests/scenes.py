@@ -160,3 +160,22 @@ def thin_wall_under_rect(tilt=3.0, thickness=0.02) -> Scene:
     lt = rect("area", (0.0, 12.0, 0.0), (0.0, 0.0, 0.0), 6.0, 6.0)
     cam = camera((-2.5, 9.0, 0.01), (-2.5, 0.0, 0.0), focal=35.0, hap=24.0, vap=24.0)
     return make_scene(ground(20) + tris, cam, [lt])
+
+
+def louvers_under_rect(tilt=25.0, spacing=0.3) -> Scene:
+    """Closed blinds: thin single-sided slats tilted ``tilt`` degrees off the MDI's rays, close
+    enough that every ray to a 6 x 6 light crosses one (the ground below is in umbra). The slats
+    are steep in the MDI: rays tested against the depth pixels themselves slip between them."""
+    t = np.radians(tilt)
+    u = np.array([np.sin(t), np.cos(t), 0.0])
+    tris = ground(30)
+    for i in range(-12, 13):
+        b = np.array([i * spacing, 3.0, 0.0])
+        top = b + 3.0 * u
+        tris += quad(b + [0, 0, -4], b + [0, 0, 4], top + [0, 0, 4], top + [0, 0, -4])
+    lt = rect("area", (0.0, 10.0, 0.0), (0.0, 0.0, 0.0), 6.0, 6.0)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3], m[3, :3] = [1, 0, 0], [0, 0, -1], [0, 1, 0], [0.0, 2.0, 0.0]
+    cam = Camera("/cam", m, "orthographic", horizontal_aperture=30.0, vertical_aperture=30.0,
+                 clipping_range=(0.01, 100.0))  # below the slats, looking down at the umbra
+    return make_scene(tris, cam, [lt])

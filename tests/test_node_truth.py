@@ -59,3 +59,16 @@ def test_denoise_lowers_penumbra_error_at_few_samples(measure):
     one = measure("fence_under_rect", scenes.fence_under_rect(), samples=9, denoise=True)
     assert one[1].lights[0].flat.tobytes() == res.lights[0].flat.tobytes()
     assert (res.lights[0].flat[res.alpha == 0] == 0).all()
+
+
+def test_buckets_keep_light_out_of_the_umbra_better_than_raw_depth_pixels(measure):
+    """The paper's Fig. 1 claim, measured: under closed blinds of steep slats, rays tested
+    against the depth pixels directly (nobuckets) let light into the umbra; the blocker images
+    do not (measured at 160 x 96: umbra light 0.0004 against 0.0124; MAE 0.0192 against
+    0.0361). No pixel falls below 0.5 (the strict leak rate stays 0 for both)."""
+    scene = scenes.louvers_under_rect()
+    mdi, _, truth = measure("louvers", scene)
+    raw, _, _ = measure("louvers", scene, method="nobuckets")
+    assert (truth["shadow"] >= 0.98).mean() > 0.5  # mostly umbra
+    assert mdi["umbra_light"] < 0.002 < raw["umbra_light"]
+    assert mdi["mae"] < raw["mae"]
