@@ -59,6 +59,14 @@ def paper_stages(folder: str, quick: bool) -> list[dict]:
     return out
 
 
+def louvers_stage(folder: str) -> dict:
+    import stages
+
+    path = os.path.join(folder, "louvers.usda")
+    stages.louvers(path)
+    return {"name": "louvers_fig1", "stage": path, "light": "square"}
+
+
 def tree_stage(folder: str, quick: bool) -> dict:
     import stages
 
@@ -177,6 +185,8 @@ def measure_stage(st: dict, resolution, quick: bool, panels: str) -> dict:
     row["peers"]["embree_36"] = {"node_s": time.perf_counter() - t0,
                                  **compare(emb["shadow"], truth["shadow"],
                                            interior_pixels(res.alpha, truth["interior"]))}
+    dres, dlr, _ = run_ours(scene, st["light"], resolution, 36, repeats=1, denoise=True)
+    row["denoised_mae"] = figures(dlr, dres, truth)["mae"]
     row["speedup_vs_embree_36"] = row["peers"]["embree_36"]["node_s"] / max(row["node_s"], 1e-9)
     # Error against time: 4 .. 256 rays, ours and Embree's.
     curve_samples = (4, 16, 36) if quick else (4, 16, 36, 64, 144, 256)
@@ -234,8 +244,8 @@ def sweep(quick: bool, resolution) -> list[dict]:
 def table(rows: list[dict]) -> str:
     head = ("| stage | tris | node s | whole s | Mrays/s | MDI MB (=formula) | layers max/mean "
             "| MAE | RMSE | p99 | leaks % | acne % | Embree-36 s (x) | Embree-36 MAE | "
-            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE |")
-    lines = [head, "|" + "---|" * 17]
+            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE | denoised MAE |")
+    lines = [head, "|" + "---|" * 18]
     for r in rows:
         p = r["peers"]
         lines.append(
@@ -248,7 +258,7 @@ def table(rows: list[dict]) -> str:
             f"{p['embree_36']['mae']:.4f} | {p['nobuckets']['mae']:.4f} / "
             f"{100 * p['nobuckets']['leak_rate']:.3f} / {p['nobuckets']['umbra_light']:.4f} "
             f"(ours {r['umbra_light']:.4f}) | {p['pcf']['mae']:.4f} | "
-            f"{p['pcss']['mae']:.4f} |")
+            f"{p['pcss']['mae']:.4f} | {r['denoised_mae']:.4f} |")
     return "\n".join(lines)
 
 
@@ -317,7 +327,8 @@ def main(argv=None) -> int:
     resolution = (64, 40) if args.quick else (256, 256)
     folder = tempfile.mkdtemp(prefix="mdi_bench_")
     panels = os.path.join(args.docs or folder, "results")
-    stages_list = paper_stages(folder, args.quick) + [tree_stage(folder, args.quick)]
+    stages_list = (paper_stages(folder, args.quick) + [louvers_stage(folder)]
+                   + [tree_stage(folder, args.quick)])
     rows = []
     for st in stages_list:
         rows.append(measure_stage(st, resolution, args.quick, panels))

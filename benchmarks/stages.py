@@ -229,3 +229,29 @@ def production(folder, triangles=1_400_000, seed=9):
     _camera(stage, (24.0, 26.0, 40.0), (0.0, 3.0, 0.0))
     stage.GetRootLayer().Save()
     return shot
+
+
+def louvers(path, tilt=25.0, spacing=0.3):
+    """The paper's Fig. 1 as a stage: closed blinds of thin slats, steep in the MDI, under a
+    6 x 6 light; an orthographic camera below the slats sees the umbra on the ground."""
+    from pxr import Gf, UsdGeom
+
+    stage = _stage(path)
+    _ground(stage, 30)
+    t = np.radians(tilt)
+    u = np.array([np.sin(t), np.cos(t), 0.0])
+    for i in range(-12, 13):
+        b = np.array([i * spacing, 3.0, 0.0])
+        top = b + 3.0 * u
+        pts = [b + [0, 0, -4], b + [0, 0, 4], top + [0, 0, 4], top + [0, 0, -4]]
+        mesh(stage, f"/World/blinds/slat{i + 12}", pts, [[0, 1, 2, 3]])
+    _rect(stage, (0.0, 10.0, 0.0), (6.0, 6.0))
+    cam = UsdGeom.Camera.Define(stage, "/World/camera")
+    cam.CreateProjectionAttr("orthographic")
+    cam.CreateHorizontalApertureAttr(30.0)
+    cam.CreateVerticalApertureAttr(30.0)
+    cam.CreateClippingRangeAttr(Gf.Vec2f(0.01, 100.0))
+    cam.AddTranslateOp().Set(Gf.Vec3d(0.0, 2.0, 0.0))
+    cam.AddRotateXOp().Set(-90.0)
+    stage.GetRootLayer().Save()
+    return str(path)

@@ -23,7 +23,8 @@ def test_benchmark_quick_mode_writes_its_table(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(out.read_text())
     names = [s["stage"] for s in doc["stages"]]
-    assert names == ["sun", "sun_x10", "square_4x4", "square_8x8", "four_lights", "dense_tree"]
+    assert names == ["sun", "sun_x10", "square_4x4", "square_8x8", "four_lights", "louvers_fig1",
+                     "dense_tree"]
     for s in doc["stages"]:
         assert s["mdi_bytes"] == s["mdi_formula"]
         assert set(s["peers"]) == {"nobuckets", "pcf", "pcss", "embree_36"}
