@@ -389,3 +389,39 @@ def test_contact_sheet_needs_preview(tmp_path):
     assert main([stage, "-o", str(tmp_path / "o.exr"), "--contact-sheet",
                  str(tmp_path / "c.png")]) == 2
     assert not (tmp_path / "o.exr").exists()
+
+
+def test_preview_shadowed_ground_is_clearly_darker(tmp_path):
+    """The issue's acceptance on a stage: --beauty/--preview give a PNG of the requested size in
+    which shadowed ground is below 0.7x the luminance of lit ground; the beauty names its
+    colour space."""
+    import usd_builders as ub
+
+    from mdi_comp.cli.main import main
+    from mdi_comp.exr import read_flat
+
+    if preview.beauty_unavailable_reason():
+        pytest.skip(preview.beauty_unavailable_reason())
+    stage = ub.plane_box_distant(tmp_path / "s.usda", angle=1.0, resolution=(96, 64))
+    out, beauty, png = tmp_path / "s.exr", tmp_path / "b.exr", tmp_path / "p.png"
+    assert main([stage, "-o", str(out), "--beauty", str(beauty), "--preview", str(png),
+                 "--samples", "16"]) == 0
+    rgb = preview.read_png(str(png)).astype(np.float64) / 255.0
+    assert rgb.shape[:2] == (64, 96)
+    aov, _ = read_flat(str(out))
+    header = read_flat(str(beauty))[1]
+    assert header["colorSpace"] == preview.scene_linear_name()
+    lum = rgb[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    # Ground pixels: covered, facing up (the beauty's flat ground), shadowed or fully lit.
+    from mdi_comp.stage import read_scene
+
+    scene = read_scene(stage)
+    from mdi_comp.pipeline import RenderOptions, render_scene
+
+    res = render_scene(scene, RenderOptions(resolution=(96, 64)))
+    up = res.fragments.normal[..., 0, 1] > 0.99
+    ground = up & (res.fragments.position[..., 0, 1] < 0.01)
+    shadowed = ground & (aov["shadow.sun"] > 0.95)
+    lit = ground & (aov["shadow.sun"] < 0.01)
+    assert shadowed.sum() > 20 and lit.sum() > 20
+    assert np.median(lum[shadowed]) < 0.7 * np.median(lum[lit])
