@@ -20,7 +20,7 @@ import uuid
 import numpy as np
 
 from .errors import MdiCompError
-from .job import JobResult, _report, run_frame, write_outputs
+from .job import JobResult, _report, run_frame, run_frames, skipped_report, write_outputs
 from .pipeline import render_frame
 
 
@@ -125,23 +125,7 @@ def run_frames_on_dask(job, reporter, address: str, tiles: int = 1) -> JobResult
 
 
 def _run_tiled(client, job, reporter, tiles: int) -> JobResult:
-    from .job import frame_done
+    def one(job, frame):
+        return skipped_report(job, frame) or _tiled_frame(client, job, frame, tiles, reporter)
 
-    result, seen = JobResult(), set()
-    for frame in job.frames:
-        reporter.frame_start(frame)
-        if job.skip_existing and frame_done(job, frame):
-            report = {"frame": frame, "paths": job.frame_paths(frame), "skipped": True,
-                      "seconds": {}, "lights": [], "warnings": []}
-        else:
-            try:
-                report = _tiled_frame(client, job, frame, tiles, reporter)
-            except MdiCompError as exc:
-                if len(job.frames) == 1:
-                    raise
-                result.failures[frame] = str(exc)
-                reporter.frame_failed(frame, str(exc))
-                continue
-        result.reports.append(report)
-        _report(reporter, report, seen)
-    return result
+    return run_frames(job, reporter, one)

@@ -130,12 +130,20 @@ def _previews(job: Job, result, frame) -> list[str]:
     return paths
 
 
-def run_frame(job: Job, frame) -> dict:
-    """Render and write one frame. Returns its report: frame, paths, seconds, lights, warnings."""
-    t0 = time.perf_counter()
+def skipped_report(job: Job, frame) -> dict | None:
+    """The report of a frame --skip-existing leaves alone, or None if it must be rendered."""
     if job.skip_existing and frame_done(job, frame):
         return {"frame": frame, "paths": job.frame_paths(frame), "skipped": True,
                 "seconds": {}, "lights": [], "warnings": []}
+    return None
+
+
+def run_frame(job: Job, frame) -> dict:
+    """Render and write one frame. Returns its report: frame, paths, seconds, lights, warnings."""
+    t0 = time.perf_counter()
+    skipped = skipped_report(job, frame)
+    if skipped:
+        return skipped
     result = render_frame(job.stage, frame, job.options)
     t1 = time.perf_counter()
     paths = write_outputs(job, result, frame)
@@ -180,14 +188,20 @@ def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) ->
         from .farm import run_frames_on_dask
 
         return run_frames_on_dask(job, reporter, scheduler, tiles)
+    return run_frames(job, reporter, run_frame)
+
+
+def run_frames(job: Job, reporter, render_one) -> JobResult:
+    """``render_one(job, frame)`` for each frame in turn: a failed frame is reported and the
+    others still run (but the error of a single-frame job is the run's error)."""
     result, seen = JobResult(), set()
     for frame in job.frames:
         reporter.frame_start(frame)
         try:
-            report = run_frame(job, frame)
+            report = render_one(job, frame)
         except MdiCompError as exc:
             if len(job.frames) == 1:
-                raise  # a single frame: its error is the run's error
+                raise
             result.failures[frame] = str(exc)
             reporter.frame_failed(frame, str(exc))
             continue
