@@ -37,6 +37,46 @@ from mdi_comp.scene import Scene  # noqa: E402
 from mdi_comp.stage import read_scene  # noqa: E402
 
 PEERS = ("nobuckets", "pcf", "pcss")
+KINDS = {"distant": 0, "rect": 1, "sphere": 2, "disk": 3}
+
+
+def build_embree_peer(folder: str) -> str | None:
+    """Compile peers/embree_drt.c against Embree 3 (Debian's libembree-dev); None if absent."""
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    exe = os.path.join(folder, "embree_drt")
+    src = os.path.join(HERE, "peers", "embree_drt.c")
+    if not cc:
+        return None
+    r = subprocess.run([cc, "-O3", "-fopenmp", src, "-lembree3", "-lm", "-o", exe],
+                       capture_output=True, text=True)
+    return exe if r.returncode == 0 else None
+
+
+def embree_c(exe: str, scene, view, light, n: int, folder: str):
+    """Run the C peer: (seconds from BVH build to the last ray, shadow (H, W))."""
+    import struct
+    import subprocess
+
+    m = np.asarray(light.light_to_world, float)
+    scale = np.linalg.norm(m[:3, :3], axis=1)
+    radius = 0.0 if light.treat_as_point else light.radius * float(scale.mean())
+    if light.kind == "disk":
+        radius = light.radius * float(scale[0])
+    head = struct.pack("<5i4x", view.width, view.height, n, KINDS[light.kind],
+                       int(view.orthographic))
+    body = struct.pack("<16d4d16d4d", *np.asarray(view.camera_to_world, float).ravel(),
+                       *view.window, *m.ravel(), light.angle, light.width * scale[0],
+                       light.height * scale[1], radius)
+    tris = np.ascontiguousarray(scene.triangles, np.float32)
+    inp, out = os.path.join(folder, "peer_in.bin"), os.path.join(folder, "peer_out.bin")
+    with open(inp, "wb") as f:
+        f.write(head + body + struct.pack("<q", tris.shape[0]) + tris.tobytes())
+    r = subprocess.run([exe, inp, out], capture_output=True, text=True, check=True)
+    shadow = np.fromfile(out, np.float32).reshape(view.height, view.width)
+    return float(r.stdout.strip()), shadow
 
 
 def paper_stages(folder: str, quick: bool) -> list[dict]:
@@ -147,7 +187,8 @@ def figures(lr, res, truth) -> dict:
     return compare(lr.flat, truth["shadow"], interior_pixels(res.alpha, truth["interior"]))
 
 
-def measure_stage(st: dict, resolution, quick: bool, panels: str) -> dict:
+def measure_stage(st: dict, resolution, quick: bool, panels: str, peer: str | None = None,
+                  folder: str = "") -> dict:
     t0 = time.perf_counter()
     scene = read_scene(st["stage"])
     load = time.perf_counter() - t0
@@ -188,6 +229,12 @@ def measure_stage(st: dict, resolution, quick: bool, panels: str) -> dict:
     dres, dlr, _ = run_ours(scene, st["light"], resolution, 36, repeats=1, denoise=True)
     row["denoised_mae"] = figures(dlr, dres, truth)["mae"]
     row["speedup_vs_embree_36"] = row["peers"]["embree_36"]["node_s"] / max(row["node_s"], 1e-9)
+    if peer and not corners:
+        secs = min(embree_c(peer, scene, view, light, 6, folder)[0] for _ in range(REPEATS))
+        _, shadow = embree_c(peer, scene, view, light, 6, folder)
+        row["peers"]["embree_c_36"] = {"node_s": secs, **compare(
+            shadow, truth["shadow"], interior_pixels(res.alpha, truth["interior"]))}
+        row["speedup_vs_embree_c_36"] = secs / max(row["node_s"], 1e-9)
     # Error against time: 4 .. 256 rays, ours and Embree's.
     curve_samples = (4, 16, 36) if quick else (4, 16, 36, 64, 144, 256)
     row["curve"] = []
@@ -244,8 +291,9 @@ def sweep(quick: bool, resolution) -> list[dict]:
 def table(rows: list[dict]) -> str:
     head = ("| stage | tris | node s | whole s | Mrays/s | MDI MB (=formula) | layers max/mean "
             "| MAE | RMSE | p99 | leaks % | acne % | Embree-36 s (x) | Embree-36 MAE | "
-            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE | denoised MAE |")
-    lines = [head, "|" + "---|" * 18]
+            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE | denoised MAE | "
+            "Embree C-36 s (x) | Embree C-36 MAE |")
+    lines = [head, "|" + "---|" * 20]
     for r in rows:
         p = r["peers"]
         lines.append(
@@ -258,7 +306,9 @@ def table(rows: list[dict]) -> str:
             f"{p['embree_36']['mae']:.4f} | {p['nobuckets']['mae']:.4f} / "
             f"{100 * p['nobuckets']['leak_rate']:.3f} / {p['nobuckets']['umbra_light']:.4f} "
             f"(ours {r['umbra_light']:.4f}) | {p['pcf']['mae']:.4f} | "
-            f"{p['pcss']['mae']:.4f} | {r['denoised_mae']:.4f} |")
+            f"{p['pcss']['mae']:.4f} | {r['denoised_mae']:.4f} | " + (
+                f"{p['embree_c_36']['node_s']:.3f} ({r['speedup_vs_embree_c_36']:.2f}x) | "
+                f"{p['embree_c_36']['mae']:.4f} |" if "embree_c_36" in p else "n/a | n/a |"))
     return "\n".join(lines)
 
 
@@ -329,9 +379,10 @@ def main(argv=None) -> int:
     panels = os.path.join(args.docs or folder, "results")
     stages_list = (paper_stages(folder, args.quick) + [louvers_stage(folder)]
                    + [tree_stage(folder, args.quick)])
+    peer = build_embree_peer(folder)
     rows = []
     for st in stages_list:
-        rows.append(measure_stage(st, resolution, args.quick, panels))
+        rows.append(measure_stage(st, resolution, args.quick, panels, peer, folder))
         print(f"{st['name']}: MAE {rows[-1]['mae']:.4f}, node {rows[-1]['node_s']:.3f} s",
               flush=True)
     doc = {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
