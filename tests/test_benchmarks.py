@@ -27,6 +27,8 @@ def test_benchmark_quick_mode_writes_its_table(tmp_path):
                      "dense_tree"]
     for s in doc["stages"]:
         assert s["mdi_bytes"] == s["mdi_formula"]
-        assert set(s["peers"]) == {"nobuckets", "pcf", "pcss", "embree_36"}
+        # The C Embree peer is there when Embree's headers are installed.
+        required = {"nobuckets", "pcf", "pcss", "embree_36"}
+        assert required <= set(s["peers"]) <= required | {"embree_c_36"}
         assert 0.0 <= s["mae"] < 0.1
     assert len(doc["sweep"]) >= 2 and "| stage |" in r.stdout
