@@ -81,35 +81,46 @@ def _attributes(job: Job, result, frame) -> dict:
             "mdi:frame": "default" if frame is None else float(frame)}
 
 
-def write_outputs(job: Job, result, frame) -> list[str]:
-    """Write every requested file of one rendered frame; returns their paths."""
+def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
+    """(path, write) for every requested file of one rendered frame, the flat AOV first."""
     from . import exr
 
     attrs = _attributes(job, result, frame)
-    view = result.view
-    paths = []
-    aov = expand(job.outputs.aov, frame)
-    exr.write_flat_aov(aov, result.channels(), view.exr_world_to_camera(),
-                       view.exr_world_to_ndc(), attrs)
-    paths.append(aov)
-    if job.outputs.mdi or job.outputs.deep or job.outputs.deep_aov:
-        from . import deep
+    view, o = result.view, job.outputs
+    aov = expand(o.aov, frame)
+    out = [(aov, lambda: exr.write_flat_aov(aov, result.channels(), view.exr_world_to_camera(),
+                                            view.exr_world_to_ndc(), attrs))]
+    if not (o.mdi or o.deep or o.deep_aov):
+        return out
+    from . import deep
 
-        for lr in result.lights if job.outputs.mdi else ():
-            path = expand(job.outputs.mdi, frame, light=lr.light.name)
-            used = {f"mdi:settings:{k}": lr.stats[k] for k in ("samples", "resolution",
-                                                                "buckets")}
-            deep.write_mdi_exr(path, lr.mdi, lr.model, {**attrs, **used})
-            paths.append(path)
-        if job.outputs.deep:
-            path = expand(job.outputs.deep, frame)
-            deep.write_camera_deep(path, result.fragments, view, attrs)
-            paths.append(path)
-        if job.outputs.deep_aov:
-            path = expand(job.outputs.deep_aov, frame)
-            shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
-            deep.write_deep_aov(path, result.fragments, view, shadows)
-            paths.append(path)
+    for lr in result.lights if o.mdi else ():
+        used = {f"mdi:settings:{k}": lr.stats[k] for k in ("samples", "resolution", "buckets")}
+        path = expand(o.mdi, frame, light=lr.light.name)
+        out.append((path, lambda p=path, lr=lr, u=used: deep.write_mdi_exr(p, lr.mdi, lr.model,
+                                                                            {**attrs, **u})))
+    if o.deep:
+        path = expand(o.deep, frame)
+        out.append((path, lambda p=path: deep.write_camera_deep(p, result.fragments, view,
+                                                                 attrs)))
+    if o.deep_aov:
+        path = expand(o.deep_aov, frame)
+        shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
+        out.append((path, lambda p=path: deep.write_deep_aov(p, result.fragments, view,
+                                                              shadows)))
+    return out
+
+
+def write_outputs(job: Job, result, frame) -> list[str]:
+    """Write every requested file of one rendered frame, side by side (the deep writers spend
+    their time in OpenImageIO's compression, outside the GIL); returns their paths."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    writers = _writers(job, result, frame)
+    with ThreadPoolExecutor(max_workers=min(len(writers), 4)) as pool:
+        for fut in [pool.submit(write) for _, write in writers]:
+            fut.result()  # the first error, after every writer has finished or failed
+    paths = [p for p, _ in writers]
     if job.outputs.beauty or job.outputs.preview:
         paths += _previews(job, result, frame)
     return paths
