@@ -195,6 +195,8 @@ def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) ->
     in ``tiles`` bands of rows when > 1)."""
     job.outputs.check(list(job.frames))
     job = job.absolute()
+    if not os.path.exists(job.stage):  # once for the job, not once a frame
+        raise MdiCompError(f"stage not found: {job.stage}")
     if scheduler:
         from .farm import run_frames_on_dask
 
