@@ -11,11 +11,8 @@
 /* Ray (o, d) against the plane through p with normal n; returns 0 when parallel or behind. */
 static int ray_plane(const double o[3], const double d[3], const double p[3], const double n[3],
                      double out[3]) {
-    double den = mdi_dot3(d, n);
-    if (fabs(den) < 1e-12) return 0;
-    double r[3] = {p[0] - o[0], p[1] - o[1], p[2] - o[2]};
-    double t = mdi_dot3(r, n) / den;
-    if (!(t > 0)) return 0;
+    double t;
+    if (!mdi_ray_plane(o, d, p, n, &t) || !(t > 0)) return 0;
     for (int k = 0; k < 3; ++k) out[k] = o[k] + t * d[k];
     return 1;
 }
@@ -32,12 +29,9 @@ static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, d
 /* Depth of the receiver's tangent plane along the MDI ray through (px, py); NaN if parallel. */
 static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3],
                           double px, double py) {
-    double o[3], d[3], q[3];
+    double o[3], d[3], q[3], t;
     mdi_pixel_ray(light, px, py, o, d);
-    double den = mdi_dot3(d, nl);
-    if (fabs(den) < 1e-12) return NAN;
-    double r[3] = {pl[0] - o[0], pl[1] - o[1], pl[2] - o[2]};
-    double t = mdi_dot3(r, nl) / den;
+    if (!mdi_ray_plane(o, d, pl, nl, &t)) return NAN;
     for (int k = 0; k < 3; ++k) q[k] = o[k] + t * d[k];
     return light->perspective ? sqrt(mdi_dot3(q, q)) : -q[2];
 }

@@ -38,6 +38,26 @@ static inline double mdi_dot3(const double a[3], const double b[3]) {
 void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical, double ex[3],
                          double ey[3]);
 
+/* The bucket that holds depth d: floor((d - base) * inv_size), depths outside the range clamped
+ * into the end buckets. The rasteriser sets the bits and the node finds receivers with this one
+ * function (and deep.py's bucket_masks with the same arithmetic), so they agree at boundaries. */
+static inline int64_t mdi_bucket(double d, double base, double inv_size, int64_t nbuckets) {
+    double k = floor((d - base) * inv_size);
+    if (k < 0) return 0;
+    if (k > (double)(nbuckets - 1)) return nbuckets - 1;
+    return (int64_t)k;
+}
+
+/* The ray o + t d against the plane through p with normal n: 0 when (nearly) parallel, else 1
+ * and *t. */
+static inline int mdi_ray_plane(const double o[3], const double d[3], const double p[3],
+                                const double n[3], double *t) {
+    double den = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+    if (fabs(den) < 1e-12) return 0;
+    *t = ((p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]) / den;
+    return 1;
+}
+
 /* Invert a 4x4 matrix; returns 0 when singular. */
 int mdi_invert4(const double m[16], double out[16]);
 

@@ -207,10 +207,7 @@ typedef struct fill_ctx {
 } fill_ctx;
 
 static inline int64_t bucket_of(const fill_ctx *c, double d) {
-    double k = floor((d - c->base) * c->inv_size);
-    if (k < 0) return 0;
-    if (k > (double)(c->nbuckets - 1)) return c->nbuckets - 1;
-    return (int64_t)k;
+    return mdi_bucket(d, c->base, c->inv_size, c->nbuckets);
 }
 
 /* Bits lo..hi inclusive. */

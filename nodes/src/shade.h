@@ -16,10 +16,7 @@ typedef struct shade_ctx {
 } shade_ctx;
 
 static inline int64_t bucket_of(const mdi_image *m, double d) {
-    double k = floor((d - m->bucket_base) / m->bucket_size);
-    if (k < 0) return 0;
-    if (k > (double)(m->nbuckets - 1)) return m->nbuckets - 1;
-    return (int64_t)k;
+    return mdi_bucket(d, m->bucket_base, 1.0 / m->bucket_size, m->nbuckets);
 }
 
 static inline double boundary(const mdi_image *m, int64_t k) {
