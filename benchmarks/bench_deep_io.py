@@ -127,20 +127,32 @@ def rates(nbytes: int, samples: int, seconds: float) -> dict:
             "Msamples_per_s": samples / 1e6 / seconds}
 
 
-def bench_camera(folder: str, width: int, height: int, repeat: int) -> dict:
-    frags, view = synthetic_fragments(width, height)
-    samples = int(frags.nfrag.sum())
-    path = os.path.join(folder, "camera_deep.exr")
-    t_write, _ = best(lambda: deep.write_camera_deep(path, frags, view), repeat)
+def measure_file(name: str, size: str, channels: int, samples: int, path: str, write, read,
+                 repeat: int):
+    """Write then read ``path`` (best of ``repeat``), next to ``oiiotool`` copying the same file:
+    the row of the table and the object read back."""
+    t_write, _ = best(write, repeat)
     nbytes = os.path.getsize(path)
-    t_read, (back, _) = best(lambda: deep.read_camera_deep(path), repeat)
-    assert np.array_equal(back.nfrag, frags.nfrag)
-    out = {"file": "camera deep", "size": f"{width}x{height}", "samples": samples,
-           "channels": 12, "bytes": nbytes, "write": rates(nbytes, samples, t_write),
+    t_read, back = best(read, repeat)
+    out = {"file": name, "size": size, "samples": samples, "channels": channels,
+           "bytes": nbytes, "write": rates(nbytes, samples, t_write),
            "read": rates(nbytes, samples, t_read)}
     t_copy = oiiotool_copy(path, repeat)
     if t_copy is not None:
         out["oiiotool_copy"] = rates(nbytes, samples, t_copy)
+    return out, back
+
+
+def bench_camera(folder: str, width: int, height: int, repeat: int) -> dict:
+    frags, view = synthetic_fragments(width, height)
+    samples = int(frags.nfrag.sum())
+    path = os.path.join(folder, "camera_deep.exr")
+    out, (back, _) = measure_file(
+        "camera deep", f"{width}x{height}", 12, samples, path,
+        lambda: deep.write_camera_deep(path, frags, view), lambda: deep.read_camera_deep(path),
+        repeat)
+    assert np.array_equal(back.nfrag, frags.nfrag)
+    nbytes = out["bytes"]
     # The same 12 channels of float samples through the OpenEXR bindings.
     valid = frags.valid
     names = ["R", "G", "B", "A", "Z", "ZBack", "N.X", "N.Y", "N.Z", "P.X", "P.Y", "P.Z"]
@@ -156,17 +168,10 @@ def bench_camera(folder: str, width: int, height: int, repeat: int) -> dict:
 def bench_mdi(folder: str, resolution: int, repeat: int) -> dict:
     mdi, model = light_mdi(resolution)
     path = os.path.join(folder, "mdi.exr")
-    t_write, _ = best(lambda: deep.write_mdi_exr(path, mdi, model), repeat)
-    nbytes = os.path.getsize(path)
-    t_read, (back, _) = best(lambda: deep.read_mdi_exr(path), repeat)
+    out, (back, _) = measure_file(
+        "MDI", f"{resolution}x{resolution}", 3, int(mdi.depth.size), path,
+        lambda: deep.write_mdi_exr(path, mdi, model), lambda: deep.read_mdi_exr(path), repeat)
     assert np.array_equal(back.depth, mdi.depth) and np.array_equal(back.mask, mdi.mask)
-    samples = int(mdi.depth.size)
-    out = {"file": "MDI", "size": f"{resolution}x{resolution}", "samples": samples,
-           "channels": 3, "bytes": nbytes, "write": rates(nbytes, samples, t_write),
-           "read": rates(nbytes, samples, t_read)}
-    t_copy = oiiotool_copy(path, repeat)
-    if t_copy is not None:
-        out["oiiotool_copy"] = rates(nbytes, samples, t_copy)
     return out
 
 
