@@ -4,7 +4,8 @@
 
 Stages: the paper's poles-and-bush under the sun, 10x the sun's solid angle, 4x4 and 8x8 square
 lights and the four-lights (corners) filter (§3.3, §4.3); a dense tree of >= 1.2M triangles (the
-paper's bad case); a geometry sweep. For each: the node's seconds and the whole run's, rays per
+paper's bad case); a closed room under a light wider than it (the leak the paper's §5 names);
+a geometry sweep. For each: the node's seconds and the whole run's, rays per
 second, the MDI's bytes against PQ(R+8)+4S, layers, and MAE / RMSE / p99 / leaks / acne against
 ground truth (Embree distributed ray tracing, 256 stratified rays over the light's true shape),
 with the peers measured in the same run: Embree at the node's ray count, single-layer PCF and
@@ -105,6 +106,14 @@ def louvers_stage(folder: str) -> dict:
     path = os.path.join(folder, "louvers.usda")
     stages.louvers(path)
     return {"name": "louvers_fig1", "stage": path, "light": "square"}
+
+
+def room_stage(folder: str) -> dict:
+    import stages
+
+    path = os.path.join(folder, "closed_room.usda")
+    stages.closed_room(path)
+    return {"name": "closed_room", "stage": path, "light": "square"}
 
 
 def tree_stage(folder: str, quick: bool) -> dict:
@@ -220,6 +229,9 @@ def measure_stage(st: dict, resolution, quick: bool, panels: str, peer: str | No
     for method in PEERS:
         pres, plr, pwhole = run_ours(scene, st["light"], resolution, 36, method=method)
         row["peers"][method] = {"node_s": pres.seconds["shadow"], **figures(plr, pres, truth)}
+    # The paper's own ray test (two bits per boundary crossing, no slab sides).
+    pres, plr, _ = run_ours(scene, st["light"], resolution, 36, slab_sides=False)
+    row["peers"]["paper_3_2"] = {"node_s": pres.seconds["shadow"], **figures(plr, pres, truth)}
     t0 = time.perf_counter()  # one run: the Embree peer takes seconds, not milliseconds
     emb = trace_truth(scene, view, light, corners, spp=36 // (4 if corners else 1), subpixel=2,
                       seed=1, workers=1 if quick else 2)
@@ -291,9 +303,10 @@ def sweep(quick: bool, resolution) -> list[dict]:
 def table(rows: list[dict]) -> str:
     head = ("| stage | tris | node s | whole s | Mrays/s | MDI MB (=formula) | layers max/mean "
             "| MAE | RMSE | p99 | leaks % | acne % | Embree-36 s (x) | Embree-36 MAE | "
-            "nobuckets MAE / leaks % / umbra light | PCF MAE | PCSS MAE | denoised MAE | "
+            "nobuckets MAE / leaks % / umbra light | §3.2 rays MAE / leaks % / s | "
+            "PCF MAE | PCSS MAE | denoised MAE | "
             "Embree C-36 s (x) | Embree C-36 MAE |")
-    lines = [head, "|" + "---|" * 20]
+    lines = [head, "|" + "---|" * 21]
     for r in rows:
         p = r["peers"]
         lines.append(
@@ -305,7 +318,9 @@ def table(rows: list[dict]) -> str:
             f"{p['embree_36']['node_s']:.2f} ({r['speedup_vs_embree_36']:.1f}x) | "
             f"{p['embree_36']['mae']:.4f} | {p['nobuckets']['mae']:.4f} / "
             f"{100 * p['nobuckets']['leak_rate']:.3f} / {p['nobuckets']['umbra_light']:.4f} "
-            f"(ours {r['umbra_light']:.4f}) | {p['pcf']['mae']:.4f} | "
+            f"(ours {r['umbra_light']:.4f}) | {p['paper_3_2']['mae']:.4f} / "
+            f"{100 * p['paper_3_2']['leak_rate']:.3f} / {p['paper_3_2']['node_s']:.3f} | "
+            f"{p['pcf']['mae']:.4f} | "
             f"{p['pcss']['mae']:.4f} | {r['denoised_mae']:.4f} | " + (
                 f"{p['embree_c_36']['node_s']:.3f} ({r['speedup_vs_embree_c_36']:.2f}x) | "
                 f"{p['embree_c_36']['mae']:.4f} |" if "embree_c_36" in p else "n/a | n/a |"))
@@ -345,7 +360,10 @@ shape, 2x2 primary rays a pixel. Errors on interior pixels (fully covered, away 
 Leaks: truth >= 0.98 and ours <= 0.5; acne: truth <= 0.02 and ours >= 0.5.
 "Embree-36" is distributed ray tracing at the node's ray count (Embree through embreex, two
 processes), timed in the same run (its BVH
-build and primary rays counted); the ratio is its time over the node's.
+build and primary rays counted); the ratio is its time over the node's. "§3.2 rays" is the node
+with the paper's own ray test (two bits at each bucket-boundary crossing) instead of testing every
+voxel a ray passes through (the default, §5's "complete solution"): the closed room shows the leak
+it leaves under a light wider than the walls are apart.
 
 ## Stages
 
@@ -377,7 +395,7 @@ def main(argv=None) -> int:
     resolution = (64, 40) if args.quick else (256, 256)
     folder = tempfile.mkdtemp(prefix="mdi_bench_")
     panels = os.path.join(args.docs or folder, "results")
-    stages_list = (paper_stages(folder, args.quick) + [louvers_stage(folder)]
+    stages_list = (paper_stages(folder, args.quick) + [louvers_stage(folder), room_stage(folder)]
                    + [tree_stage(folder, args.quick)])
     peer = build_embree_peer(folder)
     rows = []

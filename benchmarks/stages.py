@@ -4,6 +4,7 @@
 - ``boxes_grazing``: boxes under a sun 8 degrees above the horizon.
 - ``tree``: a dense foliage tree (a trunk, branches and small leaves) under a 3 degree sun.
 - ``forest``: a PointInstancer of trees under an 8 x 8 square light.
+- ``closed_room``: a closed room under a rect light wider than it (the paper's §5 leak).
 - ``production``: a shot stage that pulls a 1.4M-triangle asset through payloads and references,
   with instanceable props and a MaterialX reference this USD cannot open.
 """
@@ -252,6 +253,34 @@ def louvers(path, tilt=25.0, spacing=0.3):
     cam.CreateVerticalApertureAttr(30.0)
     cam.CreateClippingRangeAttr(Gf.Vec2f(0.01, 100.0))
     cam.AddTranslateOp().Set(Gf.Vec3d(0.0, 2.0, 0.0))
+    cam.AddRotateXOp().Set(-90.0)
+    stage.GetRootLayer().Save()
+    return str(path)
+
+
+def closed_room(path, half=0.5, height=4.0, light_height=30.0, light_size=24.0):
+    """The paper's §5 leak as a stage: a closed room (floor, four walls, roof) under a rect light
+    wider than it; an orthographic camera inside looks down at the floor, which is all umbra.
+    Seen from the light the walls are steep and the rays toward the light's far side shallow,
+    so rays tested only at bucket boundaries, or against the depth pixels, step over them."""
+    from pxr import Gf, UsdGeom
+
+    stage = _stage(path)
+    a, h = half, height
+    quads = [[[-a, 0, -a], [-a, 0, a], [a, 0, a], [a, 0, -a]],
+             [[-a, h, -a], [a, h, -a], [a, h, a], [-a, h, a]]]
+    for s in (-a, a):
+        quads.append([[s, 0, -a], [s, 0, a], [s, h, a], [s, h, -a]])
+        quads.append([[-a, 0, s], [a, 0, s], [a, h, s], [-a, h, s]])
+    for i, q in enumerate(quads):
+        mesh(stage, f"/World/room/face{i}", q, [[0, 1, 2, 3]])
+    _rect(stage, (0.0, light_height, 0.0), (light_size, light_size))
+    cam = UsdGeom.Camera.Define(stage, "/World/camera")
+    cam.CreateProjectionAttr("orthographic")
+    cam.CreateHorizontalApertureAttr(20.0 * a * 0.96)
+    cam.CreateVerticalApertureAttr(20.0 * a * 0.96)
+    cam.CreateClippingRangeAttr(Gf.Vec2f(0.01, 100.0))
+    cam.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5, 0.0))
     cam.AddRotateXOp().Set(-90.0)
     stage.GetRootLayer().Save()
     return str(path)

@@ -49,6 +49,11 @@ class NodeSettings:
         ``mdi`` (the paper), or a baseline: ``nobuckets``, ``pcf``, ``pcss``.
     pcf_radius : float
         ``pcf``: filter half size added to the footprint, in MDI pixels.
+    slab_sides : bool
+        ``mdi``: test every voxel (layered depth pixel x bucket) a ray passes through, so that no
+        light slips through a wall steep in the MDI under a wide light (the paper's §5 "complete
+        solution"); False keeps the paper's §3.2 test of two bits per boundary crossing. The two
+        agree wherever a ray moves less than one MDI pixel per bucket.
     """
 
     samples: int = 36
@@ -59,6 +64,7 @@ class NodeSettings:
     weights: np.ndarray | None = None
     method: str = "mdi"
     pcf_radius: float = 1.5
+    slab_sides: bool = True
 
 
 def samples_per_axis(samples: int) -> int:
@@ -112,6 +118,7 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
         raise MdiCompError(f"--method {settings.method}: expected one of {', '.join(METHODS)}")
     prm["method"] = METHODS[settings.method]
     prm["pcf_radius"] = float(settings.pcf_radius)
+    prm["slab_sides"] = int(bool(settings.slab_sides))
     out = np.zeros(rcv.shape[0], np.float32)
     _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
                  mdi.bucket_size, mdi.view, prm, weights, np.ascontiguousarray(rcv),

@@ -36,6 +36,7 @@ class RenderOptions:
 
     Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them: ``extend`` sets the
     bits of every bucket a surface spans inside an MDI pixel (off: it measured no fewer leaks),
+    ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
     """
@@ -51,6 +52,7 @@ class RenderOptions:
     extend: bool = False
     fit_depth: bool = True
     method: str = "mdi"
+    slab_sides: bool = True
     refine: int = 0
     denoise: bool = False
     subpixel: int = SUBPIXEL
@@ -209,7 +211,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
-                            weights=image_weights_for(light, samples), method=opts.method)
+                            weights=image_weights_for(light, samples), method=opts.method,
+                            slab_sides=opts.slab_sides)
     if node:
         flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows)
     else:

@@ -179,3 +179,25 @@ def louvers_under_rect(tilt=25.0, spacing=0.3) -> Scene:
     cam = Camera("/cam", m, "orthographic", horizontal_aperture=30.0, vertical_aperture=30.0,
                  clipping_range=(0.01, 100.0))  # below the slats, looking down at the umbra
     return make_scene(tris, cam, [lt])
+
+
+def closed_room_under_rect(half=0.5, height=4.0, light_height=30.0, light_size=24.0) -> Scene:
+    """A closed room (floor, four walls, roof) under a light wider than it: the floor is in full
+    umbra. Seen from the light the walls are steep (about 0.06 of depth per MDI pixel) and the
+    rays toward the light's far side are shallow (tens of pixels per bucket), so a ray tested
+    only where it crosses bucket boundaries, or against the depth pixels themselves, steps over
+    the walls; only the roof (a tenth of the light) stops it. An orthographic camera inside
+    looks down at the floor."""
+    a, h = half, height
+    tris = quad([-a, 0, -a], [a, 0, -a], [a, 0, a], [-a, 0, a])
+    tris += quad([-a, h, -a], [a, h, -a], [a, h, a], [-a, h, a])
+    for s in (-a, a):
+        tris += quad([s, 0, -a], [s, 0, a], [s, h, a], [s, h, -a])
+        tris += quad([-a, 0, s], [a, 0, s], [a, h, s], [-a, h, s])
+    lt = rect("area", (0.0, light_height, 0.0), (0.0, 0.0, 0.0), light_size, light_size)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3], m[3, :3] = [1, 0, 0], [0, 0, -1], [0, 1, 0], [0.0, 0.5, 0.0]
+    ap = 20.0 * a * 0.96  # tenths of a unit: just inside the walls
+    cam = Camera("/cam", m, "orthographic", horizontal_aperture=ap, vertical_aperture=0.6 * ap,
+                 clipping_range=(0.01, 100.0))
+    return make_scene(tris, cam, [lt])

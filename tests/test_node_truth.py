@@ -61,6 +61,22 @@ def test_denoise_lowers_penumbra_error_at_few_samples(measure):
     assert (res.lights[0].flat[res.alpha == 0] == 0).all()
 
 
+def test_slab_sides_keep_a_wide_light_out_of_a_closed_room(measure):
+    """The paper's §5 leak, measured: under a light wider than a closed room, rays that move
+    tens of MDI pixels per bucket step over the steep walls when only the boundary crossings
+    (the paper's §3.2) or the depth pixels themselves (nobuckets) are tested. Testing every
+    voxel the ray passes keeps the floor dark (measured at 160 x 96: leaks 0 against 100 % for
+    both, MAE 0.022 against 0.76 and 0.83; the residual is the floor next to the walls, where a
+    ray meets the wall inside the receiver's own two buckets)."""
+    scene = scenes.closed_room_under_rect()
+    ours, _, truth = measure("closed_room", scene)
+    paper, _, _ = measure("closed_room", scene, slab_sides=False)
+    raw, _, _ = measure("closed_room", scene, method="nobuckets")
+    assert (truth["shadow"] >= 0.98).mean() > 0.99  # the whole floor is umbra
+    assert ours["leak_rate"] == 0.0 and ours["mae"] < 0.04
+    assert paper["leak_rate"] > 0.9 and raw["leak_rate"] > 0.9
+
+
 def test_buckets_keep_light_out_of_the_umbra_better_than_raw_depth_pixels(measure):
     """The paper's Fig. 1 claim, measured: under closed blinds of steep slats, rays tested
     against the depth pixels directly (nobuckets) let light into the umbra; the blocker images

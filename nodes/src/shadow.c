@@ -38,35 +38,127 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     return i < n && (double)d[i] < upper;
 }
 
-/* §3.2: step the ray from boundary to boundary toward the light, testing two bits a crossing.
- * `reach` is the OR of every bitmask the receiver's rays can touch; `live` the boundaries whose
- * own filter holds one of their two bits. */
+/* Where the ray of sample (sx, sy) toward light point (su, sv) crosses boundary k. */
+static inline void crossing(const shade_ctx *c, double sx, double sy, double su, double sv,
+                            double zs, int64_t k, const double *gx, const double *gy, double *x,
+                            double *y) {
+    if (c->prm->perspective) {
+        *x = sx + su * gx[k];
+        *y = sy + sv * gy[k];
+    } else {
+        double t = zs - boundary(c->mdi, k);
+        *x = sx + su * t * c->tan_x;
+        *y = sy + sv * t * c->tan_y;
+    }
+}
+
+/* Clip the segment a -> b to the rectangle [0, w] x [0, h] (Liang-Barsky); 0 when it misses. */
+static int clip_segment(double w, double h, double *ax, double *ay, double *bx, double *by) {
+    double t0 = 0.0, t1 = 1.0, dx = *bx - *ax, dy = *by - *ay;
+    const double p[4] = {-dx, dx, -dy, dy}, q[4] = {*ax, w - *ax, *ay, h - *ay};
+    for (int i = 0; i < 4; ++i) {
+        if (p[i] == 0.0) {
+            if (q[i] < 0.0) return 0;
+            continue;
+        }
+        double t = q[i] / p[i];
+        if (p[i] < 0.0) {
+            if (t > t1) return 0;
+            if (t > t0) t0 = t;
+        } else {
+            if (t < t0) return 0;
+            if (t < t1) t1 = t;
+        }
+    }
+    double x0 = *ax + t0 * dx, y0 = *ay + t0 * dy;
+    *bx = *ax + t1 * dx;
+    *by = *ay + t1 * dy;
+    *ax = x0;
+    *ay = y0;
+    return 1;
+}
+
+/* Is `bit` set in a layered depth pixel the segment a -> b passes through (a 2-D DDA)? */
+static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
+                     uint64_t bit) {
+    const uint64_t *mask = pyr->level[0];
+    int64_t w = pyr->width[0], h = pyr->height[0];
+    int64_t ix = (int64_t)floor(ax), iy = (int64_t)floor(ay);
+    int64_t ex = (int64_t)floor(bx), ey = (int64_t)floor(by);
+    double dx = bx - ax, dy = by - ay;
+    int64_t stx = dx > 0 ? 1 : -1, sty = dy > 0 ? 1 : -1;
+    double tdx = dx != 0.0 ? fabs(1.0 / dx) : INFINITY, tdy = dy != 0.0 ? fabs(1.0 / dy) : INFINITY;
+    double tx = dx > 0 ? ((double)ix + 1.0 - ax) * tdx : dx < 0 ? (ax - (double)ix) * tdx : INFINITY;
+    double ty = dy > 0 ? ((double)iy + 1.0 - ay) * tdy : dy < 0 ? (ay - (double)iy) * tdy : INFINITY;
+    int64_t steps = llabs(ex - ix) + llabs(ey - iy);
+    for (int64_t s = 0;; ++s) {
+        if (ix >= 0 && iy >= 0 && ix < w && iy < h && (mask[iy * w + ix] & bit)) return 1;
+        if (s == steps) return 0;
+        if (tx < ty) {
+            tx += tdx;
+            ix += stx;
+        } else {
+            ty += tdy;
+            iy += sty;
+        }
+    }
+}
+
+/* The same, culled by the OR pyramid: a segment whose bounding box holds no `bit` is skipped,
+ * a long one is halved until its pieces are short enough to walk. */
+static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
+                        uint64_t bit) {
+    int64_t x0 = (int64_t)floor(fmin(ax, bx)), x1 = (int64_t)floor(fmax(ax, bx));
+    int64_t y0 = (int64_t)floor(fmin(ay, by)), y1 = (int64_t)floor(fmax(ay, by));
+    if (!(or_pyramid_query(pyr, x0, y0, x1, y1) & bit)) return 0;
+    if ((x1 - x0) + (y1 - y0) <= 8) return walk_hits(pyr, ax, ay, bx, by, bit);
+    double mx = 0.5 * (ax + bx), my = 0.5 * (ay + by);
+    return segment_hits(pyr, ax, ay, mx, my, bit) || segment_hits(pyr, mx, my, bx, by, bit);
+}
+
+/* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
+ * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's), farthest first.
+ * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
+ * With slab sides, bit k is tested at every layered depth pixel of that run; without, only the
+ * paper's two bits at each crossing pixel. The two agree wherever a run stays within one pixel.
+ * `live` holds the buckets whose own filter holds their bit (the culling). */
 static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                       int64_t bs, uint64_t reach, uint64_t live, const double *gx,
-                       const double *gy) {
+                       int64_t bs, uint64_t live, const double *gx, const double *gy) {
     if (bs < 2) return 0;
     const mdi_image *m = c->mdi;
-    uint64_t bits = reach & ((1ULL << (bs - 1)) - 1); /* buckets 0 .. bs-2: not the receiver's */
-    if (!bits) return 0;
-    /* Boundary k (between buckets k-1 and k) matters iff bit k or k-1 survives the cull. */
-    uint64_t bounds = (bits | (bits << 1)) & ((1ULL << bs) - 1) & live;
+    uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
     const uint64_t *mask = c->pyr->level[0];
-    while (bounds) {
-        int k = 63 - __builtin_clzll(bounds);
-        bounds &= ~(1ULL << k);
-        double cx, cy;
-        if (c->prm->perspective) {
-            cx = sx + su * gx[k];
-            cy = sy + sv * gy[k];
-        } else {
-            double t = zs - boundary(m, k);
-            cx = sx + su * t * c->tan_x;
-            cy = sy + sv * t * c->tan_y;
+    double fw = (double)m->width, fh = (double)m->height;
+    int64_t far_k = -1;
+    double fx = 0.0, fy = 0.0;
+    while (todo) {
+        int k = 63 - __builtin_clzll(todo);
+        todo &= ~(1ULL << k);
+        uint64_t bit = 1ULL << k;
+        double nx, ny, ax, ay;
+        if (far_k != k + 1) crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &fx, &fy);
+        crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+        ax = fx;
+        ay = fy;
+        far_k = k; /* this run's near end is the next (nearer) bucket's far end */
+        fx = nx;
+        fy = ny;
+        if (!c->prm->slab_sides) {
+            /* The paper's test: bit k at the pixels of boundaries k + 1 and k. */
+            for (int e = 0; e < 2; ++e) {
+                double px = e ? nx : ax, py = e ? ny : ay;
+                if (!(px >= 0 && py >= 0 && px < fw && py < fh)) continue;
+                if (mask[(int64_t)py * m->width + (int64_t)px] & bit) return 1;
+            }
+            continue;
         }
-        int64_t ix = (int64_t)floor(cx), iy = (int64_t)floor(cy);
-        if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
-        uint64_t test = k > 0 ? (3ULL << (k - 1)) : 1ULL;
-        if (mask[iy * m->width + ix] & bits & test) return 1;
+        if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
+        /* A run on the right or bottom edge of the image clips to x = w: step inside. */
+        ax = fmin(ax, fw - 0.5);
+        nx = fmin(nx, fw - 0.5);
+        ay = fmin(ay, fh - 0.5);
+        ny = fmin(ny, fh - 0.5);
+        if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
     }
     return 0;
 }
@@ -103,7 +195,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     int64_t b = bucket_of(m, r->z);
-    double gx[64], gy[64], reach_x, reach_y, cx = 0.0, cy = 0.0;
+    double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
          * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
@@ -128,28 +220,32 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
                                       (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
     uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
-    /* Per boundary, the OR of its own filter (footprint + growth there): a boundary whose two
-     * bits are clear under its filter is never visited (the paper's culling, bucket by bucket). */
-    uint64_t bits = reach & upto_b, cand = (bits | (bits << 1)) & upto_b, live = 0;
+    /* Per bucket, the OR of its own filter (footprint + growth at its near boundary, which holds
+     * its whole run): a bucket whose bit is clear under its filter is never visited (the paper's
+     * culling, bucket by bucket). */
+    uint64_t cand = reach & upto_b, live = 0;
+    if (p->perspective)
+        for (int64_t k = 0; k <= b + 1 && k < 64; ++k) {
+            double dk = boundary(m, k), f = dk > 0 ? fmax(r->dist / dk - 1.0, 0.0) : 0.0;
+            gx[k] = cx * f;
+            gy[k] = cy * f;
+        }
     while (cand) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
-        double dk = boundary(m, k), hx, hy;
+        double hx, hy;
         if (p->perspective) {
-            double f = dk > 0 ? fmax(r->dist / dk - 1.0, 0.0) : 0.0;
-            gx[k] = cx * f;
-            gy[k] = cy * f;
             hx = gx[k];
             hy = gy[k];
         } else {
-            hx = fmax(r->z - dk, 0.0) * c->tan_x;
-            hy = fmax(r->z - dk, 0.0) * c->tan_y;
+            hx = fmax(r->z - boundary(m, k), 0.0) * c->tan_x;
+            hy = fmax(r->z - boundary(m, k), 0.0) * c->tan_y;
         }
         hx += r->fx + 1.0;
         hy += r->fy + 1.0;
         uint64_t q = or_pyramid_query(c->pyr, (int64_t)floor(r->x - hx), (int64_t)floor(r->y - hy),
                                       (int64_t)floor(r->x + hx), (int64_t)floor(r->y + hy));
-        if (q & (k > 0 ? (3ULL << (k - 1)) : 1ULL)) live |= 1ULL << k;
+        if (q & (1ULL << k)) live |= 1ULL << k;
     }
     light_axes axes = shade_axes(c, r);
     /* Nothing between the receiver and the light, and all of the light above its horizon. */
@@ -169,7 +265,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             int64_t bs = bucket_of(m, zs);
             int hit = (!all_above && !shade_above_horizon(c, r, &axes, s.su, s.sv)) ||
                       shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs) ||
-                      ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, reach, live, gx, gy);
+                      ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, live, gx, gy);
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }

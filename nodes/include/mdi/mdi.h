@@ -176,6 +176,10 @@ typedef struct mdi_shadow_params {
     uint64_t seed;
     int64_t method;          /* MDI_METHOD_* */
     double pcf_radius;       /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
+    int64_t slab_sides;      /* MDI_METHOD_MDI: 1 tests every voxel (layered depth pixel x bucket)
+                                the ray passes through, the sides of the slabs as well as their
+                                tops and bottoms (the paper's §5 "complete solution"); 0 tests the
+                                two bits at each boundary crossing only (the paper's §3.2) */
 } mdi_shadow_params;
 
 /* Shadow methods: the paper's, and the baselines it is measured against. */
@@ -195,7 +199,10 @@ enum {
  * bias in [bias_min, bias_max] (which may move it to bucket b - 1); the self-shadow z-test
  * against the real depths of buckets b and b - 1 at the sample's layered depth pixel (compared
  * with the receiver plane there); then the correlated ray toward the light point (u, v), stepping
- * boundary to boundary and testing the two bits of each crossing. A ray that leaves below the
+ * boundary to boundary and testing the two bits of each crossing (slab_sides = 0), or, by default,
+ * testing bit k at every layered depth pixel the ray passes while inside bucket k: the same test
+ * wherever a ray moves less than a pixel per bucket, and no light through a wall steep in the MDI
+ * that a ray moving many pixels per bucket would otherwise step over. A ray that leaves below the
  * receiver's tangent plane (its normal faces the camera) is shadowed by the receiver itself, as a
  * ray traced against the real surface would be. Culling ORs the bitmasks the
  * rays can reach (an OR pyramid). Returns sum(w * shadowed) / sum(w) over the rays of non-zero
