@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import MdiCompError
-from .scene import Camera
+from .scene import Camera, transform_points
 
 # OpenEXR NDC: (0, 0) top-left, (1, 1) bottom-right, applied after the GL projection.
 _GL_TO_EXR_NDC = np.array(
@@ -56,13 +56,13 @@ class View:
         sy = top - (np.asarray(py, np.float64) / self.height) * (top - bottom)
         n = sx.size
         if self.orthographic:
-            o = np.stack([sx.ravel(), sy.ravel(), np.zeros(n), np.ones(n)], axis=1)
-            d = np.tile([0.0, 0.0, -1.0, 0.0], (n, 1))
+            o = np.stack([sx.ravel(), sy.ravel(), np.zeros(n)], axis=1)
+            d = np.tile([0.0, 0.0, -1.0], (n, 1))
         else:
-            o = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-            d = np.stack([sx.ravel(), sy.ravel(), -np.ones(n), np.zeros(n)], axis=1)
-        o_w = (o @ self.camera_to_world)[:, :3]
-        d_w = (d @ self.camera_to_world)[:, :3]
+            o = np.zeros((n, 3))
+            d = np.stack([sx.ravel(), sy.ravel(), -np.ones(n)], axis=1)
+        o_w = transform_points(o, self.camera_to_world)
+        d_w = transform_points(d, self.camera_to_world, w=0.0)
         d_w /= np.linalg.norm(d_w, axis=1, keepdims=True)
         return o_w, d_w
 

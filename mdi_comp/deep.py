@@ -56,7 +56,7 @@ from .fragments import Fragments
 from .lights import LightModel
 from .mdi import MDI
 from .native import make_view
-from .scene import Light
+from .scene import Light, transform_points
 
 MAX_SAMPLES = 8
 """Largest K :func:`read_camera_deep` keeps per pixel; farther samples give their coverage to
@@ -998,8 +998,7 @@ def pixel_points(view: View, px: np.ndarray, py: np.ndarray, depth: np.ndarray) 
     sy = top - (np.asarray(py, np.float64) + 0.5) / view.height * (top - bottom)
     d = np.asarray(depth, np.float64)
     scale = np.ones_like(d) if view.orthographic else d
-    cam = np.stack([sx * scale, sy * scale, -d, np.ones_like(d)], axis=1)
-    return (cam @ view.camera_to_world)[:, :3]
+    return transform_points(np.stack([sx * scale, sy * scale, -d], axis=1), view.camera_to_world)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

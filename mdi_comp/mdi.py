@@ -16,6 +16,7 @@ from . import _core
 from .errors import MdiCompError
 from .lights import MAX_HALF_FOV_DEG, LightModel
 from .native import make_view
+from .scene import transform_points
 
 # Margin of the window around the geometry, in MDI pixels, and of the depth range, relative.
 _WINDOW_MARGIN_PX = 1.0
@@ -117,8 +118,7 @@ def fit_view(model: LightModel, triangles: np.ndarray, resolution: int,
 
 def view_depths(view: np.ndarray, points: np.ndarray) -> np.ndarray:
     """MDI depths of world-space ``points`` ((M, 3)): -z for parallel, |p| for perspective."""
-    w2l = view["world_to_view"].reshape(4, 4)
-    p = np.asarray(points, np.float64).reshape(-1, 3) @ w2l[:3, :3] + w2l[3, :3]
+    p = transform_points(points, view["world_to_view"].reshape(4, 4))
     return np.linalg.norm(p, axis=1) if view["perspective"] else -p[:, 2]
 
 

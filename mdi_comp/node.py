@@ -88,9 +88,9 @@ def receivers(frags: Fragments, view: View, mdi: MDI, nthreads: int = 1,
     return out
 
 
-def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
-          settings: NodeSettings, nthreads: int = 1) -> np.ndarray:
-    """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]."""
+def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np.ndarray,
+                                                                               np.ndarray]:
+    """The node's parameter struct and (n, n) filter weights for ``settings``."""
     n = samples_per_axis(settings.samples)
     if settings.weights is not None:
         weights = np.ascontiguousarray(settings.weights, np.float32)
@@ -110,6 +110,7 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     prm["n"] = n
     prm["perspective"] = int(model.perspective)
     prm["spherical"] = int(model.spherical)
+    prm["planar"] = int(model.planar)  # behind a rect or disk light: it emits only toward -Z
     prm["tan_half_angle"] = model.tan_half_angle
     prm["half_x"], prm["half_y"] = model.half_x, model.half_y
     prm["bias_min"], prm["bias_max"] = bmin, bmax
@@ -119,21 +120,40 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     prm["method"] = METHODS[settings.method]
     prm["pcf_radius"] = float(settings.pcf_radius)
     prm["slab_sides"] = int(bool(settings.slab_sides))
+    return prm, weights
+
+
+def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
+          settings: NodeSettings, nthreads: int = 1) -> np.ndarray:
+    """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]."""
+    prm, weights = node_params(mdi, model, settings)
     out = np.zeros(rcv.shape[0], np.float32)
     _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
                  mdi.bucket_size, mdi.view, prm, weights, np.ascontiguousarray(rcv),
                  np.ascontiguousarray(ids, np.uint64), out, nthreads)
-    if model.planar:
-        out[rcv["lz"] >= 0.0] = 1.0  # behind a rect or disk light: it emits only toward -Z
+    return out
+
+
+def shade_fragments(mdi: MDI, model: LightModel, frags: Fragments, view: View,
+                    settings: NodeSettings, nthreads: int = 1,
+                    valid: np.ndarray | None = None) -> np.ndarray:
+    """:func:`shade` of the fragments selected by ``valid`` (default: all valid ones), their
+    receivers made inside the kernel (the same numbers, without a receiver array)."""
+    valid = frags.valid if valid is None else valid
+    prm, weights = node_params(mdi, model, settings)
+    pos = np.ascontiguousarray(frags.position[valid], np.float32)
+    nrm = np.ascontiguousarray(frags.normal[valid], np.float32)
+    out = np.empty(pos.shape[0], np.float32)
+    _core.shadow_fragments(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
+                           mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights, pos, nrm,
+                           camera_view_struct(view), fragment_ids(frags, valid), out, nthreads)
     return out
 
 
 def fragment_ids(frags: Fragments, valid: np.ndarray | None = None) -> np.ndarray:
     """Stable receiver ids (pixel index * K + slot) of the selected fragments: the random numbers
     of a receiver depend on its pixel alone, whatever the tiling or thread count."""
-    h, w, k = frags.depth.shape
-    ids = np.arange(h * w * k, dtype=np.uint64).reshape(h, w, k)
-    return ids[frags.valid if valid is None else valid]
+    return np.flatnonzero(frags.valid if valid is None else valid).astype(np.uint64)
 
 
 def tile_mask(frags: Fragments, rows: tuple[int, int] | None) -> np.ndarray:
@@ -161,8 +181,7 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
         (H, W, K) float32 occluded fraction of each fragment (0 in unused slots).
     """
     valid = tile_mask(frags, rows)
-    rcv = receivers(frags, view, mdi, nthreads, valid)
-    s = shade(mdi, model, rcv, fragment_ids(frags, valid), settings, nthreads)
+    s = shade_fragments(mdi, model, frags, view, settings, nthreads, valid)
     per_fragment = np.zeros(frags.depth.shape, np.float32)
     per_fragment[valid] = s
     flat = (per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)

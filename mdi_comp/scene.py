@@ -14,6 +14,21 @@ import numpy as np
 LIGHT_KINDS = ("distant", "rect", "sphere", "disk")
 
 
+def transform_points(points: np.ndarray, matrix: np.ndarray, w: float = 1.0) -> np.ndarray:
+    """``[p, w] @ matrix`` (xyz) for ``(N, 3)`` points and a ``(4, 4)`` row-vector matrix.
+
+    Column by column, without BLAS: a BLAS ``(N, 3) @ (3, 3)`` leaves its worker threads spinning
+    for a while after it returns, and they take the cores from the node's threads. ``w = 0``
+    transforms directions.
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    m = np.asarray(matrix, np.float64)
+    out = np.empty((p.shape[0], 3))
+    for j in range(3):
+        out[:, j] = p[:, 0] * m[0, j] + p[:, 1] * m[1, j] + p[:, 2] * m[2, j] + w * m[3, j]
+    return out
+
+
 @dataclass
 class Camera:
     """A USD camera at one time code.

@@ -848,7 +848,8 @@ class _Geometry:
             return
         hom = np.concatenate([points, np.ones((len(points), 1))], axis=1)
         with np.errstate(invalid="ignore", over="ignore"):  # non-finite points: dropped below
-            world = (hom @ mats)[..., :3]  # (K, V, 3)
+            # einsum, not matmul: BLAS threads left spinning would take the node's cores.
+            world = np.einsum("vi,kij->kvj", hom, mats[:, :, :3])  # (K, V, 3)
         tris = world[:, tri]  # (K, T, 3, 3)
         flip = (np.linalg.det(mats[:, :3, :3]) < 0) != left
         if flip.any():

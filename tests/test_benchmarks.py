@@ -24,11 +24,11 @@ def test_benchmark_quick_mode_writes_its_table(tmp_path):
     doc = json.loads(out.read_text())
     names = [s["stage"] for s in doc["stages"]]
     assert names == ["sun", "sun_x10", "square_4x4", "square_8x8", "four_lights", "louvers_fig1",
-                     "dense_tree"]
+                     "closed_room", "dense_tree"]
     for s in doc["stages"]:
         assert s["mdi_bytes"] == s["mdi_formula"]
         # The C Embree peer is there when Embree's headers are installed.
-        required = {"nobuckets", "pcf", "pcss", "embree_36"}
+        required = {"nobuckets", "pcf", "pcss", "paper_3_2", "embree_36"}
         assert required <= set(s["peers"]) <= required | {"embree_c_36"}
         assert 0.0 <= s["mae"] < 0.1
     assert len(doc["sweep"]) >= 2 and "| stage |" in r.stdout

@@ -85,7 +85,7 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
     double x1 = 0, y1 = 0, d1 = 0;
     if (!mdi_project(v, p1, 1, &x1, &y1, &d1)) return 0;
     double len = hypot(x1 - sx, y1 - sy);
-    int steps = (int)fmin(4096.0, ceil(2.0 * len) + 8.0);
+    int steps = (int)mdi_min(4096.0, ceil(2.0 * len) + 8.0);
     double prev_d = zs;
     for (int s = 1; s <= steps; ++s) {
         double t1 = (double)s / steps, tm = (s - 0.5) / steps, q[3], qm[3];
@@ -96,8 +96,8 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
         double d = depth_of(v, q), px, py, pd;
         if (!mdi_project(v, qm, 1, &px, &py, &pd)) break;
         /* Only what lies in front of the receiver's own plane occludes (its z-test's rule). */
-        int64_t ix = (int64_t)floor(px), iy = (int64_t)floor(py);
-        if (depth_in(m, ix, iy, d, fmin(prev_d, plane_at(r, ix, iy) - bias))) return 1;
+        int64_t ix = mdi_ifloor(px), iy = mdi_ifloor(py);
+        if (depth_in(m, ix, iy, d, mdi_min(prev_d, plane_at(r, ix, iy) - bias))) return 1;
         prev_d = d;
     }
     return 0;
@@ -132,7 +132,7 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
             if (!shade_draw(c, r, rng, i, j, hx, hy, &s)) continue;
-            int64_t ix = (int64_t)floor(s.sx), iy = (int64_t)floor(s.sy);
+            int64_t ix = mdi_ifloor(s.sx), iy = mdi_ifloor(s.sy);
             int hit = !shade_above_horizon(c, r, a, s.su, s.sv) ||
                       nearest_depth(c->mdi, ix, iy) < plane_at(r, ix, iy) - s.bias;
             sum_w += s.w;
@@ -153,8 +153,8 @@ static void penumbra_at(const shade_ctx *c, const mdi_receiver *r, double d, dou
                         double *hy) {
     const mdi_shadow_params *p = c->prm;
     if (!p->perspective) {
-        *hx = fmax(r->z - d, 0.0) * c->tan_x;
-        *hy = fmax(r->z - d, 0.0) * c->tan_y;
+        *hx = mdi_max(r->z - d, 0.0) * c->tan_x;
+        *hy = mdi_max(r->z - d, 0.0) * c->tan_y;
         return;
     }
     mdi_growth_finite_exact(r, c->light, p->half_x, p->half_y, (int)p->spherical, d, 1.0, 1, hx,
@@ -176,8 +176,8 @@ float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
             double ju = mdi_rng_uniform(&rng), jv = mdi_rng_uniform(&rng);
-            int64_t ix = (int64_t)floor(r->x + (2.0 * (i + ju) / n - 1.0) * sx);
-            int64_t iy = (int64_t)floor(r->y + (2.0 * (j + jv) / n - 1.0) * sy);
+            int64_t ix = mdi_ifloor(r->x + (2.0 * (i + ju) / n - 1.0) * sx);
+            int64_t iy = mdi_ifloor(r->y + (2.0 * (j + jv) / n - 1.0) * sy);
             double d = nearest_depth(c->mdi, ix, iy);
             if (d < plane_at(r, ix, iy) - p->bias_max) {
                 sum += d;

@@ -7,11 +7,13 @@
 #define OR_PYRAMID_MAX_LEVELS 24
 
 /* Level 0 holds every layered depth pixel's bitmask widened to 64 bits; the cell (i, j) of level
- * l is the OR of the 2^l x 2^l block of level-0 masks it covers. */
+ * l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all` their AND (level 0
+ * is shared). */
 typedef struct or_pyramid {
     int levels;
     int64_t width[OR_PYRAMID_MAX_LEVELS], height[OR_PYRAMID_MAX_LEVELS];
     uint64_t *level[OR_PYRAMID_MAX_LEVELS];
+    uint64_t *all[OR_PYRAMID_MAX_LEVELS];
 } or_pyramid;
 
 mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads);
@@ -19,6 +21,39 @@ void or_pyramid_free(or_pyramid *p);
 
 /* A superset of the OR of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive, clipped to the
  * image): the level at which the rectangle spans at most 2 x 2 cells, those cells ORed. */
-uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1);
+static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
+                                        int64_t y1) {
+    int64_t W = p->width[0], H = p->height[0];
+    if (x0 < 0) x0 = 0;
+    if (y0 < 0) y0 = 0;
+    if (x1 >= W) x1 = W - 1;
+    if (y1 >= H) y1 = H - 1;
+    if (x0 > x1 || y0 > y1) return 0;
+    int l = 0;
+    while (l + 1 < p->levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
+    uint64_t v = 0;
+    const uint64_t *lv = p->level[l];
+    int64_t w = p->width[l];
+    for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
+        for (int64_t x = x0 >> l; x <= (x1 >> l); ++x) v |= lv[y * w + x];
+    return v;
+}
+
+/* A subset of the AND of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive): the AND of the
+ * same cells, 0 unless the rectangle lies inside the image. A bit set in it is set in every
+ * pixel of the rectangle. */
+static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
+                                         int64_t y1) {
+    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1)
+        return 0;
+    int l = 0;
+    while (l + 1 < p->levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
+    uint64_t v = ~0ULL;
+    const uint64_t *lv = p->all[l];
+    int64_t w = p->width[l];
+    for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
+        for (int64_t x = x0 >> l; x <= (x1 >> l); ++x) v &= lv[y * w + x];
+    return v;
+}
 
 #endif /* MDI_CULL_H */

@@ -36,9 +36,8 @@ static double plane_depth(const mdi_view *light, const double pl[3], const doubl
     return light->perspective ? sqrt(mdi_dot3(q, q)) : -q[2];
 }
 
-static void footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
-                          const double cam_to_world[16], const mdi_view *light,
-                          mdi_receiver *r) {
+void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
+                       const double cam_to_world[16], const mdi_view *light, mdi_receiver *r) {
     double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
     world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
     r->lx = pl[0];
@@ -92,7 +91,7 @@ mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
     if (!mdi_invert4(camera->world_to_view, c2w)) return MDI_ERR_ARGUMENT;
 #pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
     for (int64_t i = 0; i < n; ++i)
-        footprint_one(position + i * 3, normal + i * 3, camera, c2w, light, &out[i]);
+        mdi_footprint_one(position + i * 3, normal + i * 3, camera, c2w, light, &out[i]);
     return MDI_OK;
 }
 

@@ -17,6 +17,19 @@
 
 static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
 
+/* floor(x) as an integer, clamped to +-4e18 (NaN to the low end): inline, where floor() is a
+ * library call on baseline x86-64. */
+static inline int64_t mdi_ifloor(double x) {
+    if (!(x > -4.0e18)) return INT64_C(-4000000000000000000);
+    if (x > 4.0e18) return INT64_C(4000000000000000000);
+    int64_t i = (int64_t)x;
+    return i - (x < (double)i);
+}
+
+/* min / max of two non-NaN doubles, inline (fmin and fmax are calls that also order NaNs). */
+static inline double mdi_min(double a, double b) { return a < b ? a : b; }
+static inline double mdi_max(double a, double b) { return a > b ? a : b; }
+
 /* p' = p * M for a point (w = 1), row-vector convention. */
 static inline void mdi_xform_point(const double m[16], const double p[3], double out[3]) {
     for (int c = 0; c < 3; ++c)
@@ -119,5 +132,10 @@ static inline double mdi_rng_uniform(mdi_rng *r) {
     r->state += 0x9e3779b97f4a7c15ULL;
     return (double)(mdi_mix64(r->state) >> 11) * 0x1.0p-53;
 }
+
+/* footprint.c: fragment (position, normal) -> receiver in the MDI of `light`; c2w inverts the
+ * camera's world_to_view. What mdi_footprints does for each fragment. */
+void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
+                       const double c2w[16], const mdi_view *light, mdi_receiver *r);
 
 #endif /* MDI_INTERNAL_H */

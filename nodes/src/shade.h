@@ -13,6 +13,7 @@ typedef struct shade_ctx {
     const float *weights;
     const or_pyramid *pyr;
     double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
+    int any_weight;      /* some filter weight > 0 (else every receiver is 0) */
 } shade_ctx;
 
 static inline int64_t bucket_of(const mdi_image *m, double d) {

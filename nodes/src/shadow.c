@@ -24,7 +24,7 @@
 int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
                          double bias, int64_t bs) {
     const mdi_image *m = c->mdi;
-    int64_t ix = (int64_t)floor(sx), iy = (int64_t)floor(sy);
+    int64_t ix = mdi_ifloor(sx), iy = mdi_ifloor(sy);
     if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
     int64_t idx = iy * m->width + ix;
     uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
@@ -32,7 +32,7 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
     double upper = bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
     double plane = r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
-    upper = fmin(upper, plane - bias);
+    upper = mdi_min(upper, plane - bias);
     const float *d = m->depth + m->offset[idx];
     int32_t n = m->count[idx], i = lower_bound(d, n, lower);
     return i < n && (double)d[i] < upper;
@@ -83,8 +83,8 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
                      uint64_t bit) {
     const uint64_t *mask = pyr->level[0];
     int64_t w = pyr->width[0], h = pyr->height[0];
-    int64_t ix = (int64_t)floor(ax), iy = (int64_t)floor(ay);
-    int64_t ex = (int64_t)floor(bx), ey = (int64_t)floor(by);
+    int64_t ix = mdi_ifloor(ax), iy = mdi_ifloor(ay);
+    int64_t ex = mdi_ifloor(bx), ey = mdi_ifloor(by);
     double dx = bx - ax, dy = by - ay;
     int64_t stx = dx > 0 ? 1 : -1, sty = dy > 0 ? 1 : -1;
     double tdx = dx != 0.0 ? fabs(1.0 / dx) : INFINITY, tdy = dy != 0.0 ? fabs(1.0 / dy) : INFINITY;
@@ -108,8 +108,8 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
  * a long one is halved until its pieces are short enough to walk. */
 static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
                         uint64_t bit) {
-    int64_t x0 = (int64_t)floor(fmin(ax, bx)), x1 = (int64_t)floor(fmax(ax, bx));
-    int64_t y0 = (int64_t)floor(fmin(ay, by)), y1 = (int64_t)floor(fmax(ay, by));
+    int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
+    int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
     if (!(or_pyramid_query(pyr, x0, y0, x1, y1) & bit)) return 0;
     if ((x1 - x0) + (y1 - y0) <= 8) return walk_hits(pyr, ax, ay, bx, by, bit);
     double mx = 0.5 * (ax + bx), my = 0.5 * (ay + by);
@@ -127,10 +127,27 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
     if (bs < 2) return 0;
     const mdi_image *m = c->mdi;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
+    if (!todo) return 0;
     const uint64_t *mask = c->pyr->level[0];
-    double fw = (double)m->width, fh = (double)m->height;
+    int64_t w = m->width, h = m->height;
+    double fw = (double)w, fh = (double)h;
     int64_t far_k = -1;
     double fx = 0.0, fy = 0.0;
+    /* Bits owed by one layered depth pixel: runs that stay in a pixel (most of them, under a
+     * small light) are tested together, one read for several buckets. */
+    int64_t cur = -1;
+    uint64_t owed = 0;
+#define OWE(ix, iy, bits)                                                                         \
+    do {                                                                                          \
+        int64_t idx_ = ((ix) >= 0 && (iy) >= 0 && (ix) < w && (iy) < h) ? (iy) * w + (ix) : -1;   \
+        if (idx_ == cur) {                                                                        \
+            owed |= (bits);                                                                       \
+        } else {                                                                                  \
+            if (cur >= 0 && (mask[cur] & owed)) return 1;                                         \
+            cur = idx_;                                                                           \
+            owed = (bits);                                                                        \
+        }                                                                                         \
+    } while (0)
     while (todo) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
@@ -143,24 +160,26 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
         far_k = k; /* this run's near end is the next (nearer) bucket's far end */
         fx = nx;
         fy = ny;
-        if (!c->prm->slab_sides) {
-            /* The paper's test: bit k at the pixels of boundaries k + 1 and k. */
-            for (int e = 0; e < 2; ++e) {
-                double px = e ? nx : ax, py = e ? ny : ay;
-                if (!(px >= 0 && py >= 0 && px < fw && py < fh)) continue;
-                if (mask[(int64_t)py * m->width + (int64_t)px] & bit) return 1;
-            }
+        int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx),
+                iy1 = mdi_ifloor(ny);
+        int64_t span = llabs(ix1 - ix0) + llabs(iy1 - iy0);
+        if (!c->prm->slab_sides || span <= 1) {
+            /* The paper's test (bit k at the pixels of boundaries k + 1 and k), which is also
+             * every pixel of a run that reaches no further than a neighbour. */
+            OWE(ix0, iy0, bit);
+            OWE(ix1, iy1, bit);
             continue;
         }
         if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
         /* A run on the right or bottom edge of the image clips to x = w: step inside. */
-        ax = fmin(ax, fw - 0.5);
-        nx = fmin(nx, fw - 0.5);
-        ay = fmin(ay, fh - 0.5);
-        ny = fmin(ny, fh - 0.5);
+        ax = mdi_min(ax, fw - 0.5);
+        nx = mdi_min(nx, fw - 0.5);
+        ay = mdi_min(ay, fh - 0.5);
+        ny = mdi_min(ny, fh - 0.5);
         if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
     }
-    return 0;
+#undef OWE
+    return cur >= 0 && (mask[cur] & owed);
 }
 
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
@@ -191,6 +210,75 @@ int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_a
     return d[0] * r->nx + d[1] * r->ny + d[2] * r->nz > 0.0;
 }
 
+/* Half size of bucket k's filter: the footprint, the growth at boundary k, a pixel's margin.
+ * It holds every sample's crossing of boundary k, and so the whole run inside bucket k. */
+static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_t k,
+                               const double *gx, const double *gy, double *hx, double *hy) {
+    if (c->prm->perspective) {
+        *hx = gx[k];
+        *hy = gy[k];
+    } else {
+        *hx = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_x;
+        *hy = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_y;
+    }
+    *hx += r->fx + 1.0;
+    *hy += r->fy + 1.0;
+}
+
+/* Footprints wider than this many layered depth pixels skip the z-test's pre-check. */
+#define ZTEST_PRECHECK_PIXELS 36
+
+/* Could shade_self_shadowed hit for any sample? Over the footprint's layered depth pixels, is a
+ * depth of buckets b_lo - 1 .. b_hi (those of every bias) in front of the receiver plane less
+ * the smallest bias? A superset of every sample's own test, so a "no" skips them exactly. */
+static int self_shadow_possible(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo,
+                                int64_t b_hi) {
+    const mdi_image *m = c->mdi;
+    int64_t x0 = mdi_ifloor(r->x - r->fx), x1 = mdi_ifloor(r->x + r->fx);
+    int64_t y0 = mdi_ifloor(r->y - r->fy), y1 = mdi_ifloor(r->y + r->fy);
+    if ((x1 - x0 + 1) * (y1 - y0 + 1) > ZTEST_PRECHECK_PIXELS) return 1;
+    if (x0 < 0) x0 = 0;
+    if (y0 < 0) y0 = 0;
+    if (x1 >= m->width) x1 = m->width - 1;
+    if (y1 >= m->height) y1 = m->height - 1;
+    int64_t lo_bit = b_lo > 0 ? b_lo - 1 : 0;
+    uint64_t bits = (b_hi >= 63 ? ~0ULL : ((1ULL << (b_hi + 1)) - 1)) & ~((1ULL << lo_bit) - 1);
+    double lower = b_lo >= 2 ? boundary(m, b_lo - 1) : -INFINITY;
+    double upper = b_hi + 1 < m->nbuckets ? boundary(m, b_hi + 1) : INFINITY;
+    const uint64_t *mask = c->pyr->level[0];
+    for (int64_t iy = y0; iy <= y1; ++iy)
+        for (int64_t ix = x0; ix <= x1; ++ix) {
+            int64_t idx = iy * m->width + ix;
+            if (!(mask[idx] & bits)) continue;
+            double plane =
+                r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
+            double up = mdi_min(upper, plane - c->prm->bias_min);
+            const float *d = m->depth + m->offset[idx];
+            int32_t n = m->count[idx], i = lower_bound(d, n, lower);
+            if (i < n && (double)d[i] < up) return 1;
+        }
+    return 0;
+}
+
+/* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
+ * its bit in every layered depth pixel of its filter (the AND pyramid), each ray's run in
+ * bucket k starts on a set bit: the receiver is in umbra, exactly as the samples would say. */
+static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
+                         const double *gx, const double *gy) {
+    uint64_t todo = live & (b_lo >= 2 ? (1ULL << (b_lo - 1)) - 1 : 0);
+    while (todo) {
+        int k = 63 - __builtin_clzll(todo);
+        todo &= ~(1ULL << k);
+        double hx, hy;
+        filter_half(c, r, k, gx, gy, &hx, &hy);
+        uint64_t q = and_pyramid_query(c->pyr, mdi_ifloor(r->x - hx),
+                                       mdi_ifloor(r->y - hy), mdi_ifloor(r->x + hx),
+                                       mdi_ifloor(r->y + hy));
+        if (q & (1ULL << k)) return 1;
+    }
+    return 0;
+}
+
 float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
@@ -208,25 +296,27 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             cx = gmx / (r->dist / dm - 1.0);
             cy = gmy / (r->dist / dm - 1.0);
         }
-        double front = fmax(m->bucket_base, 1e-6 * r->dist);
-        reach_x = cx * fmax(r->dist / front - 1.0, 0.0);
-        reach_y = cy * fmax(r->dist / front - 1.0, 0.0);
+        double front = mdi_max(m->bucket_base, 1e-6 * r->dist);
+        reach_x = cx * mdi_max(r->dist / front - 1.0, 0.0);
+        reach_y = cy * mdi_max(r->dist / front - 1.0, 0.0);
     } else {
         double t = r->z - m->bucket_base;
         reach_x = t * c->tan_x;
         reach_y = t * c->tan_y;
     }
     double ex = r->fx + reach_x + 1.0, ey = r->fy + reach_y + 1.0;
-    uint64_t reach = or_pyramid_query(c->pyr, (int64_t)floor(r->x - ex), (int64_t)floor(r->y - ey),
-                                      (int64_t)floor(r->x + ex), (int64_t)floor(r->y + ey));
-    uint64_t upto_b = b >= 63 ? ~0ULL : ((1ULL << (b + 1)) - 1);
+    uint64_t reach = or_pyramid_query(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey),
+                                      mdi_ifloor(r->x + ex), mdi_ifloor(r->y + ey));
+    /* The samples' buckets after the bias, and the buckets their rays test: 0 .. b_hi - 2. */
+    int64_t b_lo = bucket_of(m, r->z - p->bias_max), b_hi = bucket_of(m, r->z - p->bias_min);
+    uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
     /* Per bucket, the OR of its own filter (footprint + growth at its near boundary, which holds
      * its whole run): a bucket whose bit is clear under its filter is never visited (the paper's
      * culling, bucket by bucket). */
-    uint64_t cand = reach & upto_b, live = 0;
+    uint64_t cand = reach & ray_buckets, live = 0;
     if (p->perspective)
         for (int64_t k = 0; k <= b + 1 && k < 64; ++k) {
-            double dk = boundary(m, k), f = dk > 0 ? fmax(r->dist / dk - 1.0, 0.0) : 0.0;
+            double dk = boundary(m, k), f = dk > 0 ? mdi_max(r->dist / dk - 1.0, 0.0) : 0.0;
             gx[k] = cx * f;
             gy[k] = cy * f;
         }
@@ -234,25 +324,19 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
         double hx, hy;
-        if (p->perspective) {
-            hx = gx[k];
-            hy = gy[k];
-        } else {
-            hx = fmax(r->z - boundary(m, k), 0.0) * c->tan_x;
-            hy = fmax(r->z - boundary(m, k), 0.0) * c->tan_y;
-        }
-        hx += r->fx + 1.0;
-        hy += r->fy + 1.0;
-        uint64_t q = or_pyramid_query(c->pyr, (int64_t)floor(r->x - hx), (int64_t)floor(r->y - hy),
-                                      (int64_t)floor(r->x + hx), (int64_t)floor(r->y + hy));
+        filter_half(c, r, k, gx, gy, &hx, &hy);
+        uint64_t q = or_pyramid_query(c->pyr, mdi_ifloor(r->x - hx), mdi_ifloor(r->y - hy),
+                                      mdi_ifloor(r->x + hx), mdi_ifloor(r->y + hy));
         if (q & (1ULL << k)) live |= 1ULL << k;
     }
     light_axes axes = shade_axes(c, r);
-    /* Nothing between the receiver and the light, and all of the light above its horizon. */
     int all_above = 1;
     for (int k = 0; k < 4 && all_above; ++k)
         all_above = shade_above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
-    if (!(reach & upto_b) && all_above) return 0.0f;
+    /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
+    int ztest = self_shadow_possible(c, r, b_lo, b_hi);
+    if (!live && !ztest && all_above) return 0.0f; /* nothing between it and the light */
+    if (umbra_certain(c, r, live, b_lo, gx, gy)) return c->any_weight ? 1.0f : 0.0f;
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
@@ -264,7 +348,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(m, zs);
             int hit = (!all_above && !shade_above_horizon(c, r, &axes, s.su, s.sv)) ||
-                      shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs) ||
+                      (ztest && shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs)) ||
                       ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, live, gx, gy);
             sum_w += s.w;
             if (hit) sum_s += s.w;
@@ -277,28 +361,73 @@ static int image_ok(const mdi_image *m) {
            m->bucket_size > 0 && m->offset && m->count && m->mask;
 }
 
-mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
-                      const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
-                      int64_t n, float *shadow, int nthreads) {
-    if (!image_ok(mdi) || !light || !params || !weights || params->n < 1 || params->n > 64 ||
-        !(params->bias_max >= params->bias_min) || params->bias_min < 0 || n < 0 ||
-        params->method < MDI_METHOD_MDI || params->method > MDI_METHOD_PCSS ||
-        !(params->pcf_radius >= 0) ||
-        (n > 0 && (!receivers || !ids || !shadow)) || light->width != mdi->width ||
-        light->height != mdi->height)
-        return MDI_ERR_ARGUMENT;
+static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *p,
+                     const float *weights) {
+    return image_ok(mdi) && light && p && weights && p->n >= 1 && p->n <= 64 &&
+           p->bias_max >= p->bias_min && p->bias_min >= 0 && p->method >= MDI_METHOD_MDI &&
+           p->method <= MDI_METHOD_PCSS && p->pcf_radius >= 0 && light->width == mdi->width &&
+           light->height == mdi->height;
+}
+
+/* Where the receivers come from: an array, or fragments made into receivers on the fly. */
+typedef struct receiver_source {
+    const mdi_receiver *receivers;
+    const float *position, *normal;
+    const mdi_view *camera, *light;
+    double cam_to_world[16];
+} receiver_source;
+
+static mdi_status run_node(const mdi_image *mdi, const mdi_view *light,
+                           const mdi_shadow_params *params, const float *weights,
+                           const receiver_source *src, const uint64_t *ids, int64_t n,
+                           float *shadow, int nthreads) {
     or_pyramid pyr;
     mdi_status st = or_pyramid_build(&pyr, mdi, nthreads);
     if (st != MDI_OK) return st;
+    int any_weight = 0;
+    for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi, light, params, weights, &pyr, params->tan_half_angle / light->pixel_x,
-                   params->tan_half_angle / light->pixel_y};
+                   params->tan_half_angle / light->pixel_y, any_weight};
     float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t) =
         params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
         : params->method == MDI_METHOD_PCF     ? shade_pcf
         : params->method == MDI_METHOD_PCSS    ? shade_pcss
                                                : shade_mdi;
 #pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
-    for (int64_t i = 0; i < n; ++i) shadow[i] = method(&c, &receivers[i], ids[i]);
+    for (int64_t i = 0; i < n; ++i) {
+        mdi_receiver made;
+        const mdi_receiver *r = src->receivers ? &src->receivers[i] : &made;
+        if (!src->receivers)
+            mdi_footprint_one(src->position + 3 * i, src->normal + 3 * i, src->camera,
+                              src->cam_to_world, src->light, &made);
+        /* Behind a planar light, which emits only toward its -Z. */
+        shadow[i] = params->planar && r->lz >= 0.0 ? 1.0f : method(&c, r, ids[i]);
+    }
     or_pyramid_free(&pyr);
     return MDI_OK;
+}
+
+mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
+                      const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
+                      int64_t n, float *shadow, int nthreads) {
+    if (!params_ok(mdi, light, params, weights) || n < 0 ||
+        (n > 0 && (!receivers || !ids || !shadow)))
+        return MDI_ERR_ARGUMENT;
+    receiver_source src = {.receivers = receivers};
+    return run_node(mdi, light, params, weights, &src, ids, n, shadow, nthreads);
+}
+
+mdi_status mdi_shadow_fragments(const mdi_image *mdi, const mdi_view *light,
+                                const mdi_shadow_params *params, const float *weights,
+                                const float *position, const float *normal,
+                                const mdi_view *camera, const uint64_t *ids, int64_t n,
+                                float *shadow, int nthreads) {
+    if (!params_ok(mdi, light, params, weights) || !camera || n < 0 ||
+        (n > 0 && (!position || !normal || !ids || !shadow)) || !(light->pixel_x > 0) ||
+        !(light->pixel_y > 0))
+        return MDI_ERR_ARGUMENT;
+    receiver_source src = {.position = position, .normal = normal, .camera = camera,
+                           .light = light};
+    if (!mdi_invert4(camera->world_to_view, src.cam_to_world)) return MDI_ERR_ARGUMENT;
+    return run_node(mdi, light, params, weights, &src, ids, n, shadow, nthreads);
 }

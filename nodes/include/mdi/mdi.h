@@ -180,6 +180,8 @@ typedef struct mdi_shadow_params {
                                 the ray passes through, the sides of the slabs as well as their
                                 tops and bottoms (the paper's §5 "complete solution"); 0 tests the
                                 two bits at each boundary crossing only (the paper's §3.2) */
+    int64_t planar;          /* finite light that emits only toward its -Z (RectLight, DiskLight):
+                                receivers with lz >= 0 are fully shadowed */
 } mdi_shadow_params;
 
 /* Shadow methods: the paper's, and the baselines it is measured against. */
@@ -211,6 +213,15 @@ enum {
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
                       int64_t n, float *shadow, int nthreads);
+
+/* The same node fed with fragments rather than receivers: fragment i (world position and normal,
+ * float[3] each) becomes its receiver as mdi_footprints would make it, on the fly, so that no
+ * receiver array is written or read. shadow[i] equals mdi_shadow's for that receiver. */
+mdi_status mdi_shadow_fragments(const mdi_image *mdi, const mdi_view *light,
+                                const mdi_shadow_params *params, const float *weights,
+                                const float *position, const float *normal,
+                                const mdi_view *camera, const uint64_t *ids, int64_t n,
+                                float *shadow, int nthreads);
 
 /* denoise.c ------------------------------------------------------------------------------- */
 
