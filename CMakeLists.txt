@@ -24,8 +24,8 @@ add_library(mdi_core STATIC
 target_include_directories(mdi_core PUBLIC nodes/include)
 set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  # -fno-fast-math keeps results identical across machines and thread counts.
-  target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math)
+  # -fno-fast-math and no FMA contraction keep results identical across machines and thread counts.
+  target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math -ffp-contract=off)
 endif()
 if(OpenMP_C_FOUND)
   target_link_libraries(mdi_core PUBLIC OpenMP::OpenMP_C)

@@ -134,38 +134,6 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     return out
 
 
-def shade_fragments(mdi: MDI, model: LightModel, frags: Fragments, view: View,
-                    settings: NodeSettings, nthreads: int = 1,
-                    valid: np.ndarray | None = None) -> np.ndarray:
-    """:func:`shade` of the fragments selected by ``valid`` (default: all valid ones), their
-    receivers made inside the kernel (the same numbers, without a receiver array)."""
-    valid = frags.valid if valid is None else valid
-    prm, weights = node_params(mdi, model, settings)
-    pos = np.ascontiguousarray(frags.position[valid], np.float32)
-    nrm = np.ascontiguousarray(frags.normal[valid], np.float32)
-    out = np.empty(pos.shape[0], np.float32)
-    _core.shadow_fragments(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
-                           mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights, pos, nrm,
-                           camera_view_struct(view), fragment_ids(frags, valid), out, nthreads)
-    return out
-
-
-def fragment_ids(frags: Fragments, valid: np.ndarray | None = None) -> np.ndarray:
-    """Stable receiver ids (pixel index * K + slot) of the selected fragments: the random numbers
-    of a receiver depend on its pixel alone, whatever the tiling or thread count."""
-    return np.flatnonzero(frags.valid if valid is None else valid).astype(np.uint64)
-
-
-def tile_mask(frags: Fragments, rows: tuple[int, int] | None) -> np.ndarray:
-    """The valid fragments of image rows [rows[0], rows[1]) (all rows when None)."""
-    valid = frags.valid
-    if rows is None:
-        return valid
-    band = np.zeros(valid.shape[0], bool)
-    band[max(rows[0], 0):rows[1]] = True
-    return valid & band[:, None, None]
-
-
 def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
                settings: NodeSettings, nthreads: int = 1,
                rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -180,9 +148,18 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
     per_fragment : numpy.ndarray
         (H, W, K) float32 occluded fraction of each fragment (0 in unused slots).
     """
-    valid = tile_mask(frags, rows)
-    s = shade_fragments(mdi, model, frags, view, settings, nthreads, valid)
-    per_fragment = np.zeros(frags.depth.shape, np.float32)
-    per_fragment[valid] = s
-    flat = (per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)
+    h, w, k = frags.depth.shape
+    y0, y1 = (0, h) if rows is None else (min(max(rows[0], 0), h), min(max(rows[1], 0), h))
+    y1 = max(y0, y1)
+    prm, weights = node_params(mdi, model, settings)
+    per_fragment = np.zeros((h, w, k), np.float32)
+    flat = np.zeros((h, w), np.float32)
+    f32 = np.float32
+    _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
+                       mdi.bucket_size, mdi.view, prm, weights, camera_view_struct(view), w, h, k,
+                       np.ascontiguousarray(frags.nfrag, np.int32),
+                       np.ascontiguousarray(frags.position, f32),
+                       np.ascontiguousarray(frags.normal, f32),
+                       np.ascontiguousarray(frags.coverage, f32), y0, y1, per_fragment, flat,
+                       nthreads)
     return flat, per_fragment

@@ -30,6 +30,25 @@ def test_identical_for_any_thread_count(name):
     assert one.tobytes() == two.tobytes() == five.tobytes()
 
 
+@pytest.mark.parametrize("name", ["fence_under_rect", "foliage", "closed_room_under_rect"])
+def test_image_kernel_equals_receiver_kernel(name):
+    """mdi_shadow_image (receivers made inside the kernel, the pipeline's path) gives the same
+    bits as mdi_footprints + mdi_shadow over a receiver array, fragment by fragment, and the flat
+    AOV is the coverage-weighted sum of the fragments in float32."""
+    from mdi_comp import node
+
+    result = run(scenes.closed_room_under_rect() if name.startswith("closed") else
+                 getattr(scenes, name)(), threads=2)
+    lr, frags = result.lights[0], result.fragments
+    valid = frags.valid
+    rcv = node.receivers(frags, result.view, lr.mdi, 2)
+    ids = np.flatnonzero(valid).astype(np.uint64)
+    alone = node.shade(lr.mdi, lr.model, rcv, ids, node.NodeSettings(), 2)
+    assert lr.per_fragment[valid].tobytes() == alone.tobytes()
+    flat = (lr.per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)
+    assert flat.tobytes() == lr.flat.tobytes()
+
+
 def test_seed_changes_noise_not_picture():
     scene = scenes.fence_under_rect()
     a = run(scene, seed=1).lights[0].flat

@@ -224,19 +224,23 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-static PyObject *py_shadow_fragments(PyObject *self, PyObject *args) {
+static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *opos, *onrm, *ocam, *oids,
-        *oout;
-    long long nbuckets;
+    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *ocam, *onf, *opos, *onrm,
+        *ocov, *opf, *oflat;
+    long long nbuckets, width, height, k, y0, y1;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets,
-                          &base, &size, &olight, &oprm, &ow, &opos, &onrm, &ocam, &oids, &oout,
-                          &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOLddOOOOLLLOOOOLLOOi", &ooff, &ocount, &omask, &odepth,
+                          &nbuckets, &base, &size, &olight, &oprm, &ow, &ocam, &width, &height, &k,
+                          &onf, &opos, &onrm, &ocov, &y0, &y1, &opf, &oflat, &nthreads))
         return NULL;
+    if (width < 0 || height < 0 || k < 1) {
+        PyErr_SetString(PyExc_ValueError, "shadow_image: bad image size");
+        return NULL;
+    }
     Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, light = {0}, prm = {0}, w = {0},
-              pos = {0}, nrm = {0}, cam = {0}, ids = {0}, out = {0};
+              cam = {0}, nf = {0}, pos = {0}, nrm = {0}, cov = {0}, pf = {0}, flat = {0};
     if (!get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
         !get_buffer(oprm, &prm, 0, sizeof(mdi_shadow_params), "params") ||
         !get_buffer(ocam, &cam, 0, sizeof(mdi_view), "camera")) {
@@ -245,30 +249,32 @@ static PyObject *py_shadow_fragments(PyObject *self, PyObject *args) {
     }
     const mdi_view *v = (const mdi_view *)light.buf;
     const mdi_shadow_params *p = (const mdi_shadow_params *)prm.buf;
-    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
+    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height), pix = (Py_ssize_t)(width * height);
+    Py_ssize_t slots = pix * (Py_ssize_t)k;
     if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
         !get_buffer(ocount, &count, 0, npix * 4, "count") ||
         !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
         !get_buffer(odepth, &depth, 0, -1, "depth") ||
         !get_buffer(ow, &w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights") ||
-        !get_buffer(opos, &pos, 0, -1, "position")) {
-        RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &pos);
-        return NULL;
-    }
-    Py_ssize_t n = pos.len / 12;
-    if (!get_buffer(onrm, &nrm, 0, n * 12, "normal") || !get_buffer(oids, &ids, 0, n * 8, "ids") ||
-        !get_buffer(oout, &out, 1, n * 4, "shadow")) {
-        RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &pos, &nrm, &ids, &out);
+        !get_buffer(onf, &nf, 0, pix * 4, "nfrag") ||
+        !get_buffer(opos, &pos, 0, slots * 12, "position") ||
+        !get_buffer(onrm, &nrm, 0, slots * 12, "normal") ||
+        !get_buffer(ocov, &cov, 0, slots * 4, "coverage") ||
+        !get_buffer(opf, &pf, 1, slots * 4, "per_fragment") ||
+        !get_buffer(oflat, &flat, 1, pix * 4, "flat")) {
+        RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &nf, &pos, &nrm, &cov, &pf,
+                &flat);
         return NULL;
     }
     mdi_image img = {v->width, v->height, nbuckets, base, size, (const int32_t *)off.buf,
                      (const int32_t *)count.buf, mask.buf, (const float *)depth.buf};
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_shadow_fragments(
-        &img, v, p, (const float *)w.buf, (const float *)pos.buf, (const float *)nrm.buf,
-        (const mdi_view *)cam.buf, (const uint64_t *)ids.buf, n, (float *)out.buf, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &pos, &nrm,
-                                 &ids, &out);
+    Py_BEGIN_ALLOW_THREADS st = mdi_shadow_image(
+        &img, v, p, (const float *)w.buf, (const mdi_view *)cam.buf, width, height, k,
+        (const int32_t *)nf.buf, (const float *)pos.buf, (const float *)nrm.buf,
+        (const float *)cov.buf, y0, y1, (float *)pf.buf, (float *)flat.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &nf, &pos,
+                                 &nrm, &cov, &pf, &flat);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
 }
@@ -351,8 +357,8 @@ static PyMethodDef methods[] = {
     {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},
     {"footprints", py_footprints, METH_VARARGS, "Fragments -> MDI receivers with footprints."},
     {"shadow", py_shadow, METH_VARARGS, "The node: occluded fraction per receiver."},
-    {"shadow_fragments", py_shadow_fragments, METH_VARARGS,
-     "The node fed with fragments (receivers made on the fly)."},
+    {"shadow_image", py_shadow_image, METH_VARARGS,
+     "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},
     {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},

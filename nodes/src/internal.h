@@ -55,10 +55,10 @@ void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical,
  * into the end buckets. The rasteriser sets the bits and the node finds receivers with this one
  * function (and deep.py's bucket_masks with the same arithmetic), so they agree at boundaries. */
 static inline int64_t mdi_bucket(double d, double base, double inv_size, int64_t nbuckets) {
-    double k = floor((d - base) * inv_size);
+    int64_t k = mdi_ifloor((d - base) * inv_size);
     if (k < 0) return 0;
-    if (k > (double)(nbuckets - 1)) return nbuckets - 1;
-    return (int64_t)k;
+    if (k > nbuckets - 1) return nbuckets - 1;
+    return k;
 }
 
 /* The ray o + t d against the plane through p with normal n: 0 when (nearly) parallel, else 1

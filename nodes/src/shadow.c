@@ -104,6 +104,9 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
     }
 }
 
+/* Runs at most this many pixel steps long are walked without asking the OR pyramid first. */
+#define SHORT_RUN 4
+
 /* The same, culled by the OR pyramid: a segment whose bounding box holds no `bit` is skipped,
  * a long one is halved until its pieces are short enough to walk. */
 static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
@@ -170,12 +173,20 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
             OWE(ix1, iy1, bit);
             continue;
         }
-        if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
-        /* A run on the right or bottom edge of the image clips to x = w: step inside. */
-        ax = mdi_min(ax, fw - 0.5);
-        nx = mdi_min(nx, fw - 0.5);
-        ay = mdi_min(ay, fh - 0.5);
-        ny = mdi_min(ny, fh - 0.5);
+        int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
+                     ix1 < w && iy1 < h;
+        if (inside && span <= SHORT_RUN) {
+            if (walk_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+            continue;
+        }
+        if (!inside) {
+            if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
+            /* A run on the right or bottom edge of the image clips to x = w: step inside. */
+            ax = mdi_min(ax, fw - 0.5);
+            nx = mdi_min(nx, fw - 0.5);
+            ay = mdi_min(ay, fh - 0.5);
+            ny = mdi_min(ny, fh - 0.5);
+        }
         if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
     }
 #undef OWE
@@ -369,42 +380,33 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
            light->height == mdi->height;
 }
 
-/* Where the receivers come from: an array, or fragments made into receivers on the fly. */
-typedef struct receiver_source {
-    const mdi_receiver *receivers;
-    const float *position, *normal;
-    const mdi_view *camera, *light;
-    double cam_to_world[16];
-} receiver_source;
-
-static mdi_status run_node(const mdi_image *mdi, const mdi_view *light,
-                           const mdi_shadow_params *params, const float *weights,
-                           const receiver_source *src, const uint64_t *ids, int64_t n,
-                           float *shadow, int nthreads) {
+/* The node's per-call state: the OR/AND pyramid and the method. */
+typedef struct node_run {
+    shade_ctx c;
     or_pyramid pyr;
-    mdi_status st = or_pyramid_build(&pyr, mdi, nthreads);
+    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t);
+} node_run;
+
+static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view *light,
+                             const mdi_shadow_params *params, const float *weights,
+                             int nthreads) {
+    mdi_status st = or_pyramid_build(&run->pyr, mdi, nthreads);
     if (st != MDI_OK) return st;
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
-    shade_ctx c = {mdi, light, params, weights, &pyr, params->tan_half_angle / light->pixel_x,
+    shade_ctx c = {mdi, light, params, weights, &run->pyr, params->tan_half_angle / light->pixel_x,
                    params->tan_half_angle / light->pixel_y, any_weight};
-    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t) =
-        params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
-        : params->method == MDI_METHOD_PCF     ? shade_pcf
-        : params->method == MDI_METHOD_PCSS    ? shade_pcss
-                                               : shade_mdi;
-#pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
-    for (int64_t i = 0; i < n; ++i) {
-        mdi_receiver made;
-        const mdi_receiver *r = src->receivers ? &src->receivers[i] : &made;
-        if (!src->receivers)
-            mdi_footprint_one(src->position + 3 * i, src->normal + 3 * i, src->camera,
-                              src->cam_to_world, src->light, &made);
-        /* Behind a planar light, which emits only toward its -Z. */
-        shadow[i] = params->planar && r->lz >= 0.0 ? 1.0f : method(&c, r, ids[i]);
-    }
-    or_pyramid_free(&pyr);
+    run->c = c;
+    run->method = params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
+                  : params->method == MDI_METHOD_PCF     ? shade_pcf
+                  : params->method == MDI_METHOD_PCSS    ? shade_pcss
+                                                         : shade_mdi;
     return MDI_OK;
+}
+
+/* One receiver's occluded fraction; behind a planar light (it emits only toward -Z) it is 1. */
+static inline float node_shade(const node_run *run, const mdi_receiver *r, uint64_t id) {
+    return run->c.prm->planar && r->lz >= 0.0 ? 1.0f : run->method(&run->c, r, id);
 }
 
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
@@ -413,21 +415,50 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
     if (!params_ok(mdi, light, params, weights) || n < 0 ||
         (n > 0 && (!receivers || !ids || !shadow)))
         return MDI_ERR_ARGUMENT;
-    receiver_source src = {.receivers = receivers};
-    return run_node(mdi, light, params, weights, &src, ids, n, shadow, nthreads);
+    node_run run;
+    mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
+    if (st != MDI_OK) return st;
+#pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
+    for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i]);
+    or_pyramid_free(&run.pyr);
+    return MDI_OK;
 }
 
-mdi_status mdi_shadow_fragments(const mdi_image *mdi, const mdi_view *light,
-                                const mdi_shadow_params *params, const float *weights,
-                                const float *position, const float *normal,
-                                const mdi_view *camera, const uint64_t *ids, int64_t n,
-                                float *shadow, int nthreads) {
-    if (!params_ok(mdi, light, params, weights) || !camera || n < 0 ||
-        (n > 0 && (!position || !normal || !ids || !shadow)) || !(light->pixel_x > 0) ||
-        !(light->pixel_y > 0))
+mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
+                            const mdi_shadow_params *params, const float *weights,
+                            const mdi_view *camera, int64_t width, int64_t height, int64_t k,
+                            const int32_t *nfrag, const float *position, const float *normal,
+                            const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
+                            float *flat, int nthreads) {
+    if (!params_ok(mdi, light, params, weights) || !camera || width < 0 || height < 0 || k < 1 ||
+        y0 < 0 || y1 > height || y0 > y1 || !(light->pixel_x > 0) || !(light->pixel_y > 0))
         return MDI_ERR_ARGUMENT;
-    receiver_source src = {.position = position, .normal = normal, .camera = camera,
-                           .light = light};
-    if (!mdi_invert4(camera->world_to_view, src.cam_to_world)) return MDI_ERR_ARGUMENT;
-    return run_node(mdi, light, params, weights, &src, ids, n, shadow, nthreads);
+    if (y0 == y1 || width == 0) return MDI_OK;
+    if (!nfrag || !position || !normal || !coverage || !per_fragment || !flat)
+        return MDI_ERR_ARGUMENT;
+    double c2w[16];
+    if (!mdi_invert4(camera->world_to_view, c2w)) return MDI_ERR_ARGUMENT;
+    node_run run;
+    mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
+    if (st != MDI_OK) return st;
+    int64_t first = y0 * width, last = y1 * width;
+#pragma omp parallel for schedule(dynamic, 32) num_threads(mdi_threads(nthreads))
+    for (int64_t px = first; px < last; ++px) {
+        int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+        float sum = 0.0f;
+        for (int64_t s = 0; s < k; ++s) {
+            int64_t i = px * k + s;
+            float value = 0.0f;
+            if (s < used) {
+                mdi_receiver r;
+                mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light, &r);
+                value = node_shade(&run, &r, (uint64_t)i);
+            }
+            per_fragment[i] = value;
+            sum += value * coverage[i];
+        }
+        flat[px] = sum;
+    }
+    or_pyramid_free(&run.pyr);
+    return MDI_OK;
 }

@@ -214,14 +214,19 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
                       int64_t n, float *shadow, int nthreads);
 
-/* The same node fed with fragments rather than receivers: fragment i (world position and normal,
- * float[3] each) becomes its receiver as mdi_footprints would make it, on the fly, so that no
- * receiver array is written or read. shadow[i] equals mdi_shadow's for that receiver. */
-mdi_status mdi_shadow_fragments(const mdi_image *mdi, const mdi_view *light,
-                                const mdi_shadow_params *params, const float *weights,
-                                const float *position, const float *normal,
-                                const mdi_view *camera, const uint64_t *ids, int64_t n,
-                                float *shadow, int nthreads);
+/* The same node over an image of fragments (the camera pass's layout), for image rows
+ * [y0, y1): pixel (x, y) holds nfrag[y W + x] <= K fragments in slots k < nfrag, with world
+ * position and normal (float[3]) and coverage at slot index i = (y W + x) K + k. Each fragment
+ * becomes its receiver as mdi_footprints would make it, on the fly (no receiver array), with
+ * receiver id i. Writes, for the rows' pixels only, per_fragment[i] (its occluded fraction, 0 in
+ * empty slots; equal to mdi_shadow's) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot
+ * order, of coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha). */
+mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
+                            const mdi_shadow_params *params, const float *weights,
+                            const mdi_view *camera, int64_t width, int64_t height, int64_t k,
+                            const int32_t *nfrag, const float *position, const float *normal,
+                            const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
+                            float *flat, int nthreads);
 
 /* denoise.c ------------------------------------------------------------------------------- */
 
