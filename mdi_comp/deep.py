@@ -39,7 +39,6 @@ MdiCompError line naming the file before any pixel is read.
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import itertools
 import os
@@ -345,41 +344,27 @@ def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
                 state: int) -> None:
     """Write a deep scanline EXR through :func:`atomic_path`.
 
-    The samples go in with OpenImageIO's ``DeepData`` (one C-level call per sample value), the
-    header with the OpenEXR bindings: OpenImageIO's EXR writer drops double-typed attributes
-    (``M44d``, ``V2d``, ``double``), so the file it writes is copied chunk for chunk (no
-    re-compression) under the full header: our ``attributes`` as they are, the caller's
-    ``extra`` through :func:`_attr`, and a typed ``deepImageState``.
+    The samples go in through :mod:`mdi_comp.exr_deep` (numpy slices and zlib in threads: the
+    bindings' deep paths take one call per sample or one object per pixel), the header with the
+    OpenEXR bindings, which copy the file chunk for chunk (no re-compression) under the full
+    header: our ``attributes`` as they are, the caller's ``extra`` through :func:`_attr`, and a
+    typed ``deepImageState``.
     """
-    import OpenImageIO as oiio
+    from .exr_deep import write_deep_scanline
 
     height, width = shape
     counts = np.asarray(counts, np.int64).reshape(-1)
-    spec = oiio.ImageSpec(width, height, len(channels), oiio.FLOAT)
-    spec.channelnames = tuple(c.name for c in channels)
-    spec.channelformats = tuple(oiio.TypeDesc(c.type) for c in channels)
-    spec.deep = True
-    spec.attribute("compression", "zips")
-    deep = oiio.DeepData()
-    deep.init(spec)
-    collections.deque(map(deep.set_samples, range(counts.size), counts.tolist()), maxlen=0)
-    pix = _pixel_of_sample(counts)
-    pix_l, smp_l = pix.tolist(), (np.arange(pix.size) - _starts(counts)[pix]).tolist()
-    for i, c in enumerate(channels):
-        setter = deep.set_deep_value_uint if c.type == "uint" else deep.set_deep_value
-        collections.deque(map(setter, pix_l, itertools.repeat(i, pix.size), smp_l,
-                              np.asarray(c.values).tolist()), maxlen=0)
     header = {**attributes, **{k: _attr(v) for k, v in (extra or {}).items()}}
     folder = os.path.dirname(os.path.abspath(path))
     with atomic_path(path) as tmp:
         fd, pixels = tempfile.mkstemp(prefix=".pixels.", suffix=".exr", dir=folder)
         os.close(fd)
         try:
-            out = oiio.ImageOutput.create(pixels)
-            if out is None or not out.open(pixels, spec) or not out.write_deep_image(deep) \
-                    or not out.close():
-                why = out.geterror() if out is not None else oiio.geterror()
-                raise MdiCompError(f"cannot write {path}: {_one_line(why)}")
+            try:
+                write_deep_scanline(pixels, width, height, counts,
+                                    [(c.name, c.type, c.values) for c in channels])
+            except OSError as exc:
+                raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
             _rewrite_header(pixels, tmp, header, state, path)
         finally:
             with contextlib.suppress(OSError):

@@ -1,0 +1,221 @@
+"""The speed targets, each a ratio measured in one run on this machine.
+
+    python benchmarks/speed.py [--quick] [--json PATH] [--docs DIR]
+
+At 960x540, 36 rays per receiver, 32 buckets, MDI 1024^2, all cores unless a row says otherwise:
+
+- node seconds (``--stats`` ``seconds.shadow``) against Embree distributed ray tracing in C on
+  all cores at the same 36 rays per pixel (BVH build and primary rays counted), on a 60k-triangle
+  foliage tree under a 3 degree sun and on the 1.4M-triangle production shot under its square
+  light, with the MAE of both against ground truth (the same C peer at 16 x 16 = 256 stratified
+  rays over the light's true shape; embreex at 256 rays when Embree's headers are missing);
+- the node at 1, 2 threads;
+- node seconds against triangle count (the same geometry subdivided, 10k .. 10M) and the MDI
+  rasteriser's triangles per second;
+- the share of USD reading and of EXR writing in a whole ``mdi-comp STAGE`` run (the default
+  shot folder: flat AOV, camera deep, deep AOV and every light's MDI).
+
+Writes a JSON file and docs/speed.md; prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import run as bench  # noqa: E402
+import stages  # noqa: E402
+
+from mdi_comp.camera import make_view  # noqa: E402
+from mdi_comp.examples.build import poles_and_bush  # noqa: E402
+from mdi_comp.metrics import compare  # noqa: E402
+from mdi_comp.native import default_threads  # noqa: E402
+from mdi_comp.pipeline import RenderOptions, render_scene  # noqa: E402
+from mdi_comp.stage import read_scene  # noqa: E402
+
+SAMPLES = 36
+
+
+def node_seconds(scene, resolution, threads, repeats):
+    """(min node seconds over ``repeats`` runs, the last result)."""
+    best, res = float("inf"), None
+    for _ in range(repeats):
+        res = render_scene(scene, RenderOptions(resolution=resolution, samples=SAMPLES,
+                                                buckets=32, mdi_resolution=1024,
+                                                threads=threads))
+        best = min(best, res.seconds["shadow"])
+    return best, res
+
+
+def interior(alpha: np.ndarray) -> np.ndarray:
+    """Fully covered pixels whose 8 neighbours are too (one primary ray a pixel in the peer
+    against 4 x 4 sub-samples here: silhouettes are left out), away from the border."""
+    full = np.asarray(alpha) > 0.999
+    m = full.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            m &= np.roll(np.roll(full, dy, 0), dx, 1)
+    m[:2] = m[-2:] = False
+    m[:, :2] = m[:, -2:] = False
+    return m
+
+
+def truth_of(peer, scene, view, light, folder):
+    """Ground truth: the C peer at 256 stratified rays, else embreex at 256."""
+    if peer:
+        return bench.embree_c(peer, scene, view, light, 16, folder)[1]
+    from mdi_comp.groundtruth import trace_shadow
+
+    return trace_shadow(scene, view, light, spp=256, subpixel=1, workers=2)["shadow"]
+
+
+def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
+    t0 = time.perf_counter()
+    scene = read_scene(path)
+    load = time.perf_counter() - t0
+    scene.lights = [lt for lt in scene.lights if lt.name == light_name]
+    light = scene.lights[0]
+    all_cores = default_threads()
+    node, res = node_seconds(scene, resolution, all_cores, repeats)
+    node_1, _ = node_seconds(scene, resolution, 1, repeats)
+    view = make_view(scene.camera, *resolution)
+    truth = truth_of(peer, scene, view, light, folder)
+    mask = interior(res.alpha)
+    row = {"stage": name, "triangles": int(scene.triangles.shape[0]), "light": light.kind,
+           "resolution": list(resolution), "load_s": load, "node_s": node,
+           "node_1_thread_s": node_1, "threads": all_cores,
+           "thread_speedup": node_1 / max(node, 1e-9),
+           "mae": compare(res.lights[0].flat, truth, mask)["mae"],
+           "truth": "embree_c_256" if peer else "embreex_256"}
+    if peer:
+        secs = min(bench.embree_c(peer, scene, view, light, 6, folder)[0]
+                   for _ in range(repeats))
+        shadow = bench.embree_c(peer, scene, view, light, 6, folder)[1]
+        row.update(embree_c_36_s=secs, embree_c_36_mae=compare(shadow, truth, mask)["mae"],
+                   speedup_vs_embree_c_36=secs / max(node, 1e-9))
+    return row
+
+
+def sweep(quick, resolution, repeats):
+    """Node seconds and MDI rasterisation against triangle count."""
+    folder = tempfile.mkdtemp(prefix="mdi_speed_sweep_")
+    path = os.path.join(folder, "sweep.usda")
+    poles_and_bush(path, leaves=5000)  # ~10k triangles
+    base = read_scene(path)
+    rows = []
+    for level in (0, 1) if quick else (0, 1, 2, 3, 4, 5):  # ~10k .. ~10M triangles
+        sc = bench.sweep_scene(base, level)
+        node, res = node_seconds(sc, resolution, None, repeats)
+        mdi_s = res.seconds["mdi"]
+        rows.append({"triangles": int(sc.triangles.shape[0]), "node_s": node, "mdi_s": mdi_s,
+                     "mdi_tris_per_s": sc.triangles.shape[0] / max(mdi_s, 1e-9)})
+    for r in rows:
+        r["node_ratio_to_10k"] = r["node_s"] / max(rows[0]["node_s"], 1e-9)
+    return rows
+
+
+def whole_run(name, path, resolution, folder):
+    """One ``mdi-comp STAGE`` run with the default shot folder: USD and EXR shares."""
+    out, stats = os.path.join(folder, f"{name}_mdi"), os.path.join(folder, f"{name}.json")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "mdi_comp", path, "--resolution",
+                    f"{resolution[0]}x{resolution[1]}", "--output-dir", out, "--stats", stats,
+                    "-q"], check=True)
+    wall = time.perf_counter() - t0
+    with open(stats) as f:
+        sec = json.load(f)["frames"][0]["seconds"]
+    total = sec["total"]
+    return {"stage": name, "wall_s": wall, "total_s": total, "load_s": sec["load"],
+            "write_s": sec["write"], "node_s": sec["shadow"], "load_share": sec["load"] / total,
+            "write_share": sec["write"] / total}
+
+
+def tables(doc) -> str:
+    lines = ["| stage | tris | light | node s (all cores) | Embree C-36 s | node speed-up | "
+             "node MAE | Embree C-36 MAE | node 1 thread s | threads speed-up | truth |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in doc["versus_embree"]:
+        e = (f"{r['embree_c_36_s']:.3f} | {r['speedup_vs_embree_c_36']:.2f}x"
+             if "embree_c_36_s" in r else "n/a | n/a")
+        em = f"{r['embree_c_36_mae']:.4f}" if "embree_c_36_mae" in r else "n/a"
+        lines.append(f"| {r['stage']} | {r['triangles']:,} | {r['light']} | {r['node_s']:.3f} | "
+                     f"{e} | {r['mae']:.4f} | {em} | {r['node_1_thread_s']:.3f} | "
+                     f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
+    lines += ["", "| triangles | node s | node / node@10k | MDI s | MDI Mtris/s |",
+              "|---|---|---|---|---|"]
+    for r in doc["sweep"]:
+        lines.append(f"| {r['triangles']:,} | {r['node_s']:.3f} | {r['node_ratio_to_10k']:.2f} |"
+                     f" {r['mdi_s']:.3f} | {r['mdi_tris_per_s'] / 1e6:.1f} |")
+    lines += ["", "| stage (whole run, shot folder) | total s | USD read s (share) | "
+              "EXR write s (share) | node s |", "|---|---|---|---|---|"]
+    for r in doc["whole_run"]:
+        lines.append(f"| {r['stage']} | {r['total_s']:.2f} | {r['load_s']:.2f} "
+                     f"({100 * r['load_share']:.0f} %) | {r['write_s']:.2f} "
+                     f"({100 * r['write_share']:.0f} %) | {r['node_s']:.3f} |")
+    return "\n".join(lines)
+
+
+def write_docs(path, doc) -> None:
+    text = f"""# Speed
+
+Regenerated by `python benchmarks/speed.py` on {doc['machine']} ({doc['date']}); every figure
+was measured in that one run. 960x540, 36 rays per receiver, 32 buckets, MDI 1024²; timings are
+the minimum of {doc['repeats']} runs. "Embree C-36" is distributed ray tracing in C with Embree 3
+on all cores at 36 rays a pixel (`benchmarks/peers/embree_drt.c`, its BVH build and primary rays
+counted); the speed-up is its time over the node's (`--stats` `seconds.shadow`). Errors are MAE
+on fully covered interior pixels against the ground truth named in the last column.
+
+{tables(doc)}
+"""
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny sizes: checks the script runs")
+    ap.add_argument("--json", default=os.path.join(HERE, "results", "speed.json"))
+    ap.add_argument("--docs", default=os.path.join(os.path.dirname(HERE), "docs"),
+                    help="folder of speed.md ('' to skip)")
+    args = ap.parse_args(argv)
+    resolution = (96, 54) if args.quick else (960, 540)
+    repeats = 1 if args.quick else 3
+    folder = tempfile.mkdtemp(prefix="mdi_speed_")
+    tree = os.path.join(folder, "tree60k.usda")
+    stages.tree(tree, leaves=2000 if args.quick else 60_000, angle=3.0)
+    shot = stages.production(os.path.join(folder, "production"),
+                             triangles=20_000 if args.quick else 1_400_000)
+    peer = bench.build_embree_peer(folder)
+    doc = {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
+                      f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+           "quick": args.quick, "repeats": repeats, "resolution": list(resolution)}
+    doc["versus_embree"] = [
+        versus_embree("tree_60k_sun3", tree, "sun", resolution, peer, folder, repeats),
+        versus_embree("production_square", shot, "square", resolution, peer, folder, repeats)]
+    doc["sweep"] = sweep(args.quick, resolution, repeats)
+    example = os.path.join(folder, "poles_and_bush.usda")
+    poles_and_bush(example)
+    doc["whole_run"] = [whole_run("poles_and_bush", example, resolution, folder),
+                        whole_run("production", shot, resolution, folder)]
+    print(tables(doc))
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, "w") as f:
+        json.dump(doc, f, indent=2)
+    if args.docs and not args.quick:
+        write_docs(os.path.join(args.docs, "speed.md"), doc)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""The bulk deep scanline writer, read back by both OpenEXR readers we ship with."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mdi_comp.exr_deep import write_deep_scanline
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_samples_come_back_through_openimageio(tmp_path, threads):
+    import OpenImageIO as oiio
+
+    rng = np.random.default_rng(3)
+    w, h = 37, 23
+    counts = rng.integers(0, 5, w * h)
+    counts[:w] = 0  # an empty first line
+    counts[-1] = 9
+    n = int(counts.sum())
+    z = (rng.random(n) * 10).astype(np.float32)
+    a = rng.random(n).astype(np.float16)
+    u = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32)
+    path = str(tmp_path / "d.exr")
+    write_deep_scanline(path, w, h, counts, [("Z", "float", z), ("A", "half", a),
+                                             ("mdi.mask", "uint", u)], threads=threads)
+    inp = oiio.ImageInput.open(path)
+    spec = inp.spec()
+    dd = inp.read_native_deep_image()
+    inp.close()
+    assert spec.deep and spec.get_string_attribute("compression") == "zips"
+    assert spec.channelnames == ("A", "Z", "mdi.mask")  # OpenEXR lists channels by name
+    got_counts = np.array([dd.samples(p) for p in range(w * h)])
+    assert np.array_equal(got_counts, counts)
+    pix = np.repeat(np.arange(w * h), counts)
+    smp = np.arange(n) - np.concatenate([[0], np.cumsum(counts)[:-1]])[pix]
+    back_z = np.array([dd.deep_value(p, 1, s) for p, s in zip(pix, smp, strict=True)])
+    back_a = np.array([dd.deep_value(p, 0, s) for p, s in zip(pix, smp, strict=True)])
+    back_u = np.array([dd.deep_value_uint(p, 2, s) for p, s in zip(pix, smp, strict=True)])
+    assert np.array_equal(back_z.astype(np.float32), z)
+    assert np.array_equal(back_a.astype(np.float16), a)
+    assert np.array_equal(back_u, u)
+
+
+def test_openexr_bindings_read_it(tmp_path):
+    import OpenEXR
+
+    counts = np.array([0, 1, 2, 3, 0, 1], np.int64)
+    z = np.arange(7, dtype=np.float32)
+    path = str(tmp_path / "d.exr")
+    write_deep_scanline(path, 3, 2, counts, [("Z", "float", z)])
+    f = OpenEXR.File(path, separate_channels=True)
+    px = f.channels()["Z"].pixels
+    assert px.shape == (2, 3)
+    flat = [v for row in px for cell in row if cell is not None for v in np.atleast_1d(cell)]
+    assert np.array_equal(np.asarray(flat, np.float32), z)
+    assert f.header()["type"] == OpenEXR.deepscanline
