@@ -32,3 +32,24 @@ def test_benchmark_quick_mode_writes_its_table(tmp_path):
         assert required <= set(s["peers"]) <= required | {"embree_c_36"}
         assert 0.0 <= s["mae"] < 0.1
     assert len(doc["sweep"]) >= 2 and "| stage |" in r.stdout
+
+
+def test_speed_benchmark_quick_mode_writes_its_table(tmp_path):
+    """benchmarks/speed.py --quick: every row of the speed table is measured (tiny sizes)."""
+    import mdi_comp
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    script = os.path.join(root, "benchmarks", "speed.py")
+    out = tmp_path / "speed.json"
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    r = subprocess.run([sys.executable, script, "--quick", "--json", str(out), "--docs", ""],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert [r["stage"] for r in doc["versus_embree"]] == ["tree_60k_sun3", "production_square"]
+    for row in doc["versus_embree"]:
+        assert row["node_s"] > 0 and 0.0 <= row["mae"] < 0.2
+    assert len(doc["sweep"]) == 2 and doc["sweep"][0]["node_ratio_to_10k"] == 1.0
+    for row in doc["whole_run"]:
+        assert 0.0 < row["load_share"] < 1.0 and 0.0 < row["write_share"] < 1.0
+    assert "| stage |" in r.stdout

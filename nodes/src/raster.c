@@ -60,10 +60,11 @@ static void scan(raster_tri *t, const double X[3], const double Y[3], const doub
                  raster_visit visit, void *ctx) {
     double area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0]);
     if (!(fabs(area) > 1e-14)) return; /* edge-on or degenerate: covers no pixel centre */
-    double xmin = fmin(X[0], fmin(X[1], X[2])), xmax = fmax(X[0], fmax(X[1], X[2]));
-    double ymin = fmin(Y[0], fmin(Y[1], Y[2])), ymax = fmax(Y[0], fmax(Y[1], Y[2]));
-    int64_t i0 = (int64_t)ceil(xmin - 0.5), i1 = (int64_t)floor(xmax - 0.5);
-    int64_t j0 = (int64_t)ceil(ymin - 0.5), j1 = (int64_t)floor(ymax - 0.5);
+    double xmin = mdi_min(X[0], mdi_min(X[1], X[2])), xmax = mdi_max(X[0], mdi_max(X[1], X[2]));
+    double ymin = mdi_min(Y[0], mdi_min(Y[1], Y[2])), ymax = mdi_max(Y[0], mdi_max(Y[1], Y[2]));
+    if (!(xmin == xmin && xmax == xmax && ymin == ymin && ymax == ymax)) return; /* NaN */
+    int64_t i0 = -mdi_ifloor(0.5 - xmin), i1 = mdi_ifloor(xmax - 0.5);
+    int64_t j0 = -mdi_ifloor(0.5 - ymin), j1 = mdi_ifloor(ymax - 0.5);
     if (i0 < 0) i0 = 0;
     if (j0 < 0) j0 = 0;
     if (i1 >= t->width) i1 = t->width - 1;
@@ -100,7 +101,7 @@ static void scan(raster_tri *t, const double X[3], const double Y[3], const doub
             }
         }
         if (empty || lo > hi) continue;
-        int64_t a = (int64_t)ceil(lo - 0.5), b = (int64_t)floor(hi - 0.5);
+        int64_t a = -mdi_ifloor(0.5 - lo), b = mdi_ifloor(hi - 0.5);
         if (a < i0) a = i0;
         if (b > i1) b = i1;
         for (int64_t i = a; i <= b; ++i) {
@@ -141,8 +142,8 @@ void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int6
         X[k] = px;
         Y[k] = py;
         Q[k] = view->perspective ? 1.0 / (-poly[k][2]) : -poly[k][2];
-        dmin = fmin(dmin, d);
-        dmax = fmax(dmax, d);
+        dmin = mdi_min(dmin, d);
+        dmax = mdi_max(dmax, d);
     }
     t.depth_min = dmin;
     t.depth_max = dmax;

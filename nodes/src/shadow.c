@@ -293,7 +293,6 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
 float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
-    int64_t b = bucket_of(m, r->z);
     double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
@@ -325,12 +324,17 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
      * its whole run): a bucket whose bit is clear under its filter is never visited (the paper's
      * culling, bucket by bucket). */
     uint64_t cand = reach & ray_buckets, live = 0;
-    if (p->perspective)
-        for (int64_t k = 0; k <= b + 1 && k < 64; ++k) {
+    if (p->perspective) {
+        /* The growth at the boundaries the rays of candidate buckets k use: k and k + 1. */
+        uint64_t need = cand | (cand << 1);
+        while (need) {
+            int k = __builtin_ctzll(need);
+            need &= need - 1;
             double dk = boundary(m, k), f = dk > 0 ? mdi_max(r->dist / dk - 1.0, 0.0) : 0.0;
             gx[k] = cx * f;
             gy[k] = cy * f;
         }
+    }
     while (cand) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
