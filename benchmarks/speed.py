@@ -10,8 +10,8 @@ At 960x540, 36 rays per receiver, 32 buckets, MDI 1024^2, all cores unless a row
   light, with the MAE of both against ground truth (the same C peer at 16 x 16 = 256 stratified
   rays over the light's true shape; embreex at 256 rays when Embree's headers are missing);
 - the node at 1, 2 threads;
-- node seconds against triangle count (the same geometry subdivided, 10k .. 10M) and the MDI
-  rasteriser's triangles per second;
+- node seconds against triangle count (the same geometry subdivided, 10k .. 10M, under the sun)
+  and the MDI rasteriser's triangles per second (its two passes, and with the window fit);
 - the share of USD reading and of EXR writing in a whole ``mdi-comp STAGE`` run (the default
   shot folder: flat AOV, camera deep, deep AOV and every light's MDI).
 
@@ -107,19 +107,38 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
     return row
 
 
+def raster_seconds(scene, light, repeats):
+    """(fit_view seconds, build_mdi seconds): the MDI's window, then its two raster passes."""
+    from mdi_comp.lights import light_model
+    from mdi_comp.mdi import build_mdi, fit_view
+
+    model = light_model(light, 0.5 * (scene.bounds[0] + scene.bounds[1]))
+    fit = build = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        view = fit_view(model, scene.triangles, 1024, default_threads())
+        t1 = time.perf_counter()
+        build_mdi(scene.triangles, view, 32, False, default_threads())
+        fit, build = min(fit, t1 - t0), min(build, time.perf_counter() - t1)
+    return fit, build
+
+
 def sweep(quick, resolution, repeats):
-    """Node seconds and MDI rasterisation against triangle count."""
+    """Node seconds and MDI rasterisation against triangle count (the sun light)."""
     folder = tempfile.mkdtemp(prefix="mdi_speed_sweep_")
     path = os.path.join(folder, "sweep.usda")
     poles_and_bush(path, leaves=5000)  # ~10k triangles
     base = read_scene(path)
+    base.lights = [lt for lt in base.lights if lt.name == "sun"]
     rows = []
     for level in (0, 1) if quick else (0, 1, 2, 3, 4, 5):  # ~10k .. ~10M triangles
         sc = bench.sweep_scene(base, level)
-        node, res = node_seconds(sc, resolution, None, repeats)
-        mdi_s = res.seconds["mdi"]
-        rows.append({"triangles": int(sc.triangles.shape[0]), "node_s": node, "mdi_s": mdi_s,
-                     "mdi_tris_per_s": sc.triangles.shape[0] / max(mdi_s, 1e-9)})
+        node, _ = node_seconds(sc, resolution, None, repeats)
+        fit, build = raster_seconds(sc, sc.lights[0], repeats)
+        n = sc.triangles.shape[0]
+        rows.append({"triangles": int(n), "node_s": node, "fit_s": fit, "raster_s": build,
+                     "raster_tris_per_s": n / max(build, 1e-9),
+                     "mdi_tris_per_s": n / max(fit + build, 1e-9)})
     for r in rows:
         r["node_ratio_to_10k"] = r["node_s"] / max(rows[0]["node_s"], 1e-9)
     return rows
@@ -152,11 +171,12 @@ def tables(doc) -> str:
         lines.append(f"| {r['stage']} | {r['triangles']:,} | {r['light']} | {r['node_s']:.3f} | "
                      f"{e} | {r['mae']:.4f} | {em} | {r['node_1_thread_s']:.3f} | "
                      f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
-    lines += ["", "| triangles | node s | node / node@10k | MDI s | MDI Mtris/s |",
-              "|---|---|---|---|---|"]
+    lines += ["", "| triangles | node s | node / node@10k | MDI window s | MDI raster s | "
+              "raster Mtris/s | window + raster Mtris/s |", "|---|---|---|---|---|---|---|"]
     for r in doc["sweep"]:
         lines.append(f"| {r['triangles']:,} | {r['node_s']:.3f} | {r['node_ratio_to_10k']:.2f} |"
-                     f" {r['mdi_s']:.3f} | {r['mdi_tris_per_s'] / 1e6:.1f} |")
+                     f" {r['fit_s']:.3f} | {r['raster_s']:.3f} | "
+                     f"{r['raster_tris_per_s'] / 1e6:.1f} | {r['mdi_tris_per_s'] / 1e6:.1f} |")
     lines += ["", "| stage (whole run, shot folder) | total s | USD read s (share) | "
               "EXR write s (share) | node s |", "|---|---|---|---|---|"]
     for r in doc["whole_run"]:

@@ -127,6 +127,16 @@ static inline mdi_rng mdi_rng_seed(uint64_t seed, uint64_t id) {
     return r;
 }
 
+/* Three uniform doubles in [0, 1) of 21 bits each from one draw (a sample's u and v jitter and
+ * its depth bias: one mix instead of three). */
+static inline void mdi_rng_uniform3(mdi_rng *r, double *a, double *b, double *c) {
+    r->state += 0x9e3779b97f4a7c15ULL;
+    uint64_t z = mdi_mix64(r->state);
+    *a = (double)(z & 0x1FFFFFULL) * 0x1.0p-21;
+    *b = (double)((z >> 21) & 0x1FFFFFULL) * 0x1.0p-21;
+    *c = (double)(z >> 43) * 0x1.0p-21;
+}
+
 /* Uniform double in [0, 1). */
 static inline double mdi_rng_uniform(mdi_rng *r) {
     r->state += 0x9e3779b97f4a7c15ULL;

@@ -316,12 +316,13 @@ mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *vie
                 sy = fmax(-screen_limit, fmin(screen_limit, sy / w));
                 d = sqrt(mdi_dot3(v, v));
             }
-            l[0] = fmin(l[0], sx);
-            l[1] = fmax(l[1], sx);
-            l[2] = fmin(l[2], sy);
-            l[3] = fmax(l[3], sy);
-            l[4] = fmin(l[4], d);
-            l[5] = fmax(l[5], d);
+            /* As fmin/fmax do, a NaN never replaces a bound (comparisons with it are false). */
+            if (sx < l[0]) l[0] = sx;
+            if (sx > l[1]) l[1] = sx;
+            if (sy < l[2]) l[2] = sy;
+            if (sy > l[3]) l[3] = sy;
+            if (d < l[4]) l[4] = d;
+            if (d > l[5]) l[5] = d;
         }
 #pragma omp critical
         for (int k = 0; k < 6; k += 2) {

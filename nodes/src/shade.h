@@ -14,6 +14,7 @@ typedef struct shade_ctx {
     const or_pyramid *pyr;
     double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
     int any_weight;      /* some filter weight > 0 (else every receiver is 0) */
+    double inv_n;        /* 1 / n: cell size of the n x n samples in [0, 1] */
 } shade_ctx;
 
 static inline int64_t bucket_of(const mdi_image *m, double d) {
@@ -49,16 +50,17 @@ typedef struct shade_sample {
     double su, sv, sx, sy, bias, w;
 } shade_sample;
 
-/* Draw sample (i, j). Every sample's three numbers are drawn, used or not, so that the streams
- * never shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
+/* Draw sample (i, j). Every sample's numbers are drawn, used or not, so that the streams never
+ * shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
 static inline int shade_draw(const shade_ctx *c, const mdi_receiver *r, mdi_rng *rng, int64_t i,
                              int64_t j, double hx, double hy, shade_sample *s) {
     const mdi_shadow_params *p = c->prm;
-    double ju = mdi_rng_uniform(rng), jv = mdi_rng_uniform(rng), jb = mdi_rng_uniform(rng);
+    double ju, jv, jb;
+    mdi_rng_uniform3(rng, &ju, &jv, &jb);
     s->w = c->weights[j * p->n + i];
     if (!(s->w > 0)) return 0;
-    s->su = 2.0 * (((double)i + ju) / (double)p->n) - 1.0;
-    s->sv = 2.0 * (((double)j + jv) / (double)p->n) - 1.0;
+    s->su = 2.0 * (((double)i + ju) * c->inv_n) - 1.0;
+    s->sv = 2.0 * (((double)j + jv) * c->inv_n) - 1.0;
     s->sx = r->x + s->su * hx;
     s->sy = r->y + s->sv * hy;
     s->bias = p->bias_min + jb * (p->bias_max - p->bias_min);

@@ -124,13 +124,10 @@ static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, 
  * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
  * With slab sides, bit k is tested at every layered depth pixel of that run; without, only the
  * paper's two bits at each crossing pixel. The two agree wherever a run stays within one pixel.
- * `live` holds the buckets whose own filter holds their bit (the culling). */
-static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                       int64_t bs, uint64_t live, const double *gx, const double *gy) {
-    if (bs < 2) return 0;
+ * This walks the buckets of `todo` one by one. */
+static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
+                           double zs, uint64_t todo, const double *gx, const double *gy) {
     const mdi_image *m = c->mdi;
-    uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
-    if (!todo) return 0;
     const uint64_t *mask = c->pyr->level[0];
     int64_t w = m->width, h = m->height;
     double fw = (double)w, fh = (double)h;
@@ -191,6 +188,45 @@ static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, doub
     }
 #undef OWE
     return cur >= 0 && (mask[cur] & owed);
+}
+
+/* Rays whose path crosses more than this many pixels are first split by bucket ranges, each
+ * culled by the OR of its bounding box (a ray-level hierarchy: a lit ray through sparse geometry
+ * costs a few queries instead of a run per bucket). */
+#define RAY_SPLIT_PIXELS 8
+
+/* The buckets `todo` (a contiguous-ish set) of one ray, culled by the OR pyramid over the
+ * bounding box of the ray's path through them, halved until short. The same answer as
+ * ray_buckets_hit over `todo`: a cull only skips buckets whose bit is nowhere on the path. */
+static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
+                         double zs, uint64_t todo, const double *gx, const double *gy) {
+    if (!todo) return 0;
+    int lo = __builtin_ctzll(todo), hi = 63 - __builtin_clzll(todo);
+    double ax, ay, bx, by;
+    crossing(c, sx, sy, su, sv, zs, hi + 1, gx, gy, &ax, &ay);
+    crossing(c, sx, sy, su, sv, zs, lo, gx, gy, &bx, &by);
+    int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
+    int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
+    if (lo == hi || (x1 - x0) + (y1 - y0) <= RAY_SPLIT_PIXELS)
+        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    uint64_t q = or_pyramid_query(c->pyr, x0, y0, x1, y1) & todo;
+    if (!q) return 0;
+    /* Every bucket may be there (dense geometry): halving would only add queries. */
+    if (q == todo) return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    /* Halve by bucket index; the far half (nearer the receiver) first. */
+    int mid = (lo + hi + 1) / 2;
+    uint64_t far = q & ~((1ULL << mid) - 1), near = q & ((1ULL << mid) - 1);
+    return ray_range_hit(c, sx, sy, su, sv, zs, far, gx, gy) ||
+           ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
+}
+
+/* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
+ * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's). `live` holds the
+ * buckets whose own filter holds their bit (the culling). */
+static int ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
+                       int64_t bs, uint64_t live, const double *gx, const double *gy) {
+    if (bs < 2) return 0;
+    return ray_range_hit(c, sx, sy, su, sv, zs, live & ((1ULL << (bs - 1)) - 1), gx, gy);
 }
 
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
@@ -399,7 +435,7 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi, light, params, weights, &run->pyr, params->tan_half_angle / light->pixel_x,
-                   params->tan_half_angle / light->pixel_y, any_weight};
+                   params->tan_half_angle / light->pixel_y, any_weight, 1.0 / (double)params->n};
     run->c = c;
     run->method = params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
                   : params->method == MDI_METHOD_PCF     ? shade_pcf
