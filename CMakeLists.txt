@@ -20,7 +20,8 @@ add_library(mdi_core STATIC
   nodes/src/cull.c
   nodes/src/shadow.c
   nodes/src/baselines.c
-  nodes/src/denoise.c)
+  nodes/src/denoise.c
+  nodes/src/exr_zip.c)
 target_include_directories(mdi_core PUBLIC nodes/include)
 set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")

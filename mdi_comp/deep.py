@@ -44,6 +44,7 @@ import itertools
 import os
 import struct
 import tempfile
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -757,10 +758,16 @@ def coverage_to_alpha(coverage: np.ndarray) -> np.ndarray:
     ``A_i = c_i / (1 - sum_{j<i} c_j)`` along the last axis (nearest first), clipped to [0, 1].
     """
     c = np.asarray(coverage, np.float64)
-    remaining = 1.0 - (np.cumsum(c, axis=-1) - c)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(remaining > 1e-9, c / remaining, np.where(c > 0, 1.0, 0.0))
-    return np.clip(a, 0.0, 1.0).astype(np.float32)
+    out = np.empty(c.shape, np.float32)
+    cum = np.zeros(c.shape[:-1])
+    for s in range(c.shape[-1]):  # slot by slot: numpy's cumsum along a short last axis is slow
+        cs = c[..., s]
+        cum += cs
+        remaining = 1.0 - (cum - cs)  # the same sums as 1 - (cumsum(c) - c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = np.where(remaining > 1e-9, cs / remaining, np.where(cs > 0, 1.0, 0.0))
+        out[..., s] = np.clip(a, 0.0, 1.0)
+    return out
 
 
 def _visible(alpha: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -791,17 +798,30 @@ class _CameraSamples:
         return dense.reshape((h * w * k,) + dense.shape[3:])[self.index]
 
 
+_SAMPLES_LOCK = threading.Lock()
+
+
 def _camera_samples(frags: Fragments) -> _CameraSamples:
-    """Flat slot indices of the fragments sorted by depth within each pixel, and their alpha."""
+    """Flat slot indices of the fragments sorted by depth within each pixel, and their alpha
+    (computed once per Fragments: the camera deep and the deep AOV share them)."""
+    with _SAMPLES_LOCK:  # the two writers may ask at once, from their threads
+        cached = frags.__dict__.get("_deep_samples")
+        if cached is None:
+            cached = frags.__dict__["_deep_samples"] = _sorted_samples(frags)
+    return cached
+
+
+def _sorted_samples(frags: Fragments) -> _CameraSamples:
     h, w, k = frags.depth.shape
     valid = frags.valid
     depth = np.where(valid, frags.depth, np.inf)
     if np.all(depth[..., 1:] >= depth[..., :-1]):  # nearest first already: the usual case
-        order = np.broadcast_to(np.arange(k), (h, w, k))
+        coverage = np.where(valid, frags.coverage, 0.0)
+        index = np.flatnonzero(valid)
     else:
         order = np.argsort(depth, axis=2, kind="stable")
-    coverage = np.where(valid, np.take_along_axis(frags.coverage, order, axis=2), 0.0)
-    index = (np.arange(h * w)[:, None] * k + order.reshape(h * w, k)).reshape(h, w, k)[valid]
+        coverage = np.where(valid, np.take_along_axis(frags.coverage, order, axis=2), 0.0)
+        index = (np.arange(h * w)[:, None] * k + order.reshape(h * w, k)).reshape(h, w, k)[valid]
     alpha = coverage_to_alpha(coverage)[valid]
     counts = frags.nfrag.reshape(-1).astype(np.int64)
     return _CameraSamples(counts, index, alpha)

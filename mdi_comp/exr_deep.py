@@ -4,8 +4,10 @@ Neither binding installed with mdi-comp has a bulk path for deep samples: OpenIm
 ``DeepData`` takes one call per sample value and OpenEXR's takes one Python object per pixel, so a
 1024² MDI of millions of samples spent seconds in the GIL. This module lays the file out itself,
 as the OpenEXR file layout document specifies it (single part, ``deepscanline``, one scanline a
-chunk, ZIPS: the OpenEXR byte interleave and delta predictor, then zlib), with the samples moved
-by numpy slicing and the scanlines compressed in threads (``zlib`` releases the GIL).
+chunk, ZIPS: the OpenEXR byte interleave and delta predictor, then a zlib stream), with the
+samples moved by numpy slicing and the scanlines compressed in threads by libdeflate (the
+``deflate`` package; OpenEXR 3.2+ compresses with libdeflate too: the same streams, 2.3x faster
+than the ``zlib`` module at the same size, and it releases the GIL).
 
 It writes only the attributes a deep scanline file needs; :mod:`mdi_comp.deep` then copies its
 chunks under the full header with the OpenEXR bindings, which also checks what this wrote.
@@ -15,10 +17,12 @@ from __future__ import annotations
 
 import os
 import struct
-import zlib
 from concurrent.futures import ThreadPoolExecutor
 
+import deflate
 import numpy as np
+
+from . import _core
 
 MAGIC = 20000630
 VERSION_DEEP = 2 | 0x800  # file format 2, "non-image" (deep) bit
@@ -60,18 +64,26 @@ def _header(width: int, height: int, channels, max_samples: int) -> bytes:
     return struct.pack("<ii", MAGIC, VERSION_DEEP) + b"".join(attrs) + b"\0"
 
 
-def _zip(raw: bytes) -> bytes:
-    """OpenEXR's ZIP(S) packing: bytes split even/odd, delta-coded, deflated; the raw bytes when
-    that is no smaller (the reader tells the two apart by size)."""
-    if not raw:
-        return raw
-    b = np.frombuffer(raw, np.uint8)
-    t = np.concatenate([b[0::2], b[1::2]])
-    d = np.empty_like(t)
-    d[0] = t[0]
-    d[1:] = t[1:] - t[:-1] + np.uint8(128)  # wraps modulo 256, as OpenEXR's predictor does
-    packed = zlib.compress(d.tobytes(), ZIP_LEVEL)
-    return packed if len(packed) < len(raw) else raw
+def _packed_lines(raw: bytes, offsets: np.ndarray, threads: int) -> list[bytes]:
+    """OpenEXR's ZIP(S) packing of each byte run ``raw[offsets[l]:offsets[l+1]]``: the reorder
+    and predictor for all runs in one native call, then a zlib stream per run (in threads); a
+    run's raw bytes where that is no smaller (readers tell the two apart by size)."""
+    predicted = np.empty(len(raw), np.uint8)
+    _core.exr_zip_predict(raw, offsets, predicted, threads)
+    view = memoryview(predicted)
+
+    def pack(lo: int, hi: int) -> list[bytes]:
+        out = []
+        for a, b in zip(offsets[lo:hi].tolist(), offsets[lo + 1:hi + 1].tolist(), strict=True):
+            packed = deflate.zlib_compress(view[a:b], ZIP_LEVEL) if b > a else b""
+            out.append(packed if len(packed) < b - a else raw[a:b])
+        return out
+
+    n = len(offsets) - 1
+    starts = range(0, n, LINES_PER_TASK)
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        parts = pool.map(lambda lo: pack(lo, min(lo + LINES_PER_TASK, n)), starts)
+        return [p for part in parts for p in part]
 
 
 def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, channels,
@@ -100,19 +112,21 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     np.cumsum(line_samples, out=line_start[1:])
     cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4")
 
-    def chunk(y: int) -> bytes:
-        a, b = int(line_start[y]), int(line_start[y + 1])
-        data = b"".join(v[a:b].tobytes() for _, _, v in channels)
-        table, packed = _zip(cumulative[y].tobytes()), _zip(data)
-        return struct.pack("<iQQQ", y, len(table), len(packed), len(data)) + table + packed
-
-    def block(y0: int) -> list[bytes]:
-        return [chunk(y) for y in range(y0, min(y0 + LINES_PER_TASK, height))]
-
-    head = _header(width, height, channels, int(counts.max(initial=0)))
+    # Every line's sample data (its channels one after the other), and every line's table of
+    # cumulative counts, each as one buffer with line offsets.
+    data = b"".join(v[a:b].tobytes() for a, b in zip(line_start[:-1].tolist(),
+                                                      line_start[1:].tolist(), strict=True)
+                    for _, _, v in channels)
+    item = sum(v.itemsize for _, _, v in channels)
+    data_off = line_start * item
+    table_off = np.arange(height + 1, dtype=np.int64) * (4 * width)
     workers = threads or os.cpu_count() or 1
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        chunks = [c for b in pool.map(block, range(0, height, LINES_PER_TASK)) for c in b]
+    tables = _packed_lines(cumulative.tobytes(), table_off, workers)
+    packed = _packed_lines(data, data_off, workers)
+    head = _header(width, height, channels, int(counts.max(initial=0)))
+    chunks = [struct.pack("<iQQQ", y, len(tables[y]), len(packed[y]),
+                          int(data_off[y + 1] - data_off[y])) + tables[y] + packed[y]
+              for y in range(height)]
     offsets = np.zeros(height, "<u8")
     pos = len(head) + 8 * height
     for y, c in enumerate(chunks):

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 
 from .errors import MdiCompError
 from .frames import check_pattern, expand
+from .native import default_threads
 from .pipeline import RenderOptions, render_frame
 
 
@@ -113,11 +114,13 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
 
 def write_outputs(job: Job, result, frame) -> list[str]:
     """Write every requested file of one rendered frame, side by side (the deep writers spend
-    their time in OpenImageIO's compression, outside the GIL); returns their paths."""
+    their time in zlib, outside the GIL); returns their paths."""
     from concurrent.futures import ThreadPoolExecutor
 
     writers = _writers(job, result, frame)
-    with ThreadPoolExecutor(max_workers=min(len(writers), 4)) as pool:
+    # As many files at once as cores: each also compresses its scanlines on every core.
+    cores = job.options.threads or default_threads()
+    with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
         for fut in [pool.submit(write) for _, write in writers]:
             fut.result()  # the first error, after every writer has finished or failed
     paths = [p for p, _ in writers]

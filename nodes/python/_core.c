@@ -279,6 +279,32 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_exr_zip_predict(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *oin, *ooff, *oout;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOi", &oin, &ooff, &oout, &nthreads)) return NULL;
+    Py_buffer in = {0}, off = {0}, out = {0};
+    if (!get_buffer(oin, &in, 0, -1, "in") || !get_buffer(ooff, &off, 0, -1, "offsets") ||
+        !get_buffer(oout, &out, 1, in.len, "out")) {
+        RELEASE(&in, &off, &out);
+        return NULL;
+    }
+    int64_t nlines = (int64_t)(off.len / 8) - 1;
+    const int64_t *o = (const int64_t *)off.buf;
+    if (nlines < 0 || (nlines > 0 && o[nlines] > (int64_t)in.len)) {
+        RELEASE(&in, &off, &out);
+        PyErr_SetString(PyExc_ValueError, "exr_zip_predict: offsets past the buffer");
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_exr_zip_predict((const uint8_t *)in.buf, o, nlines,
+                                                    (uint8_t *)out.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&in, &off, &out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_filter_weights(PyObject *self, PyObject *args) {
     (void)self;
     int kind, n;
@@ -360,6 +386,8 @@ static PyMethodDef methods[] = {
     {"shadow_image", py_shadow_image, METH_VARARGS,
      "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
+    {"exr_zip_predict", py_exr_zip_predict, METH_VARARGS,
+     "OpenEXR's ZIP pre-pass (reorder + predictor) of many byte runs."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},
     {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},
     {NULL, NULL, 0, NULL}};

@@ -239,6 +239,14 @@ mdi_status mdi_denoise(const float *shadow, const float *alpha, const float *dep
                        const float *normal, int64_t width, int64_t height, int iterations,
                        double sigma_depth, double sigma_value, float *out, int nthreads);
 
+/* exr_zip.c ------------------------------------------------------------------------------ */
+
+/* OpenEXR's ZIP / ZIPS pre-pass (byte reorder, then delta predictor) of nlines byte runs:
+ * line l is in[offsets[l] .. offsets[l+1]) and goes to the same range of out (offsets has
+ * nlines + 1 non-decreasing entries). What a zlib stream of each line is then made from. */
+mdi_status mdi_exr_zip_predict(const uint8_t *in, const int64_t *offsets, int64_t nlines,
+                               uint8_t *out, int nthreads);
+
 #ifdef __cplusplus
 }
 #endif
