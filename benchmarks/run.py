@@ -385,13 +385,28 @@ it leaves under a light wider than the walls are apart.
         f.write(text)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_args(argv, description: str, json_name: str, docs_help: str) -> argparse.Namespace:
+    """The options every benchmark script takes: --quick, --json PATH, --docs DIR."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--quick", action="store_true", help="tiny sizes: checks the script runs")
-    ap.add_argument("--json", default=os.path.join(HERE, "results", "results.json"))
+    ap.add_argument("--json", default=os.path.join(HERE, "results", json_name))
     ap.add_argument("--docs", default=os.path.join(os.path.dirname(HERE), "docs"),
-                    help="folder of results.md and results/*.png ('' to skip)")
-    args = ap.parse_args(argv)
+                    help=f"folder of {docs_help} ('' to skip)")
+    return ap.parse_args(argv)
+
+
+def save(args: argparse.Namespace, doc: dict, write_docs, page: str) -> None:
+    """The JSON document at --json, and (full runs only) the docs page under --docs."""
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, "w") as f:
+        json.dump(doc, f, indent=2)
+    if args.docs and not args.quick:
+        write_docs(os.path.join(args.docs, page), doc)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv, __doc__.splitlines()[0], "results.json",
+                      "results.md and results/*.png")
     resolution = (64, 40) if args.quick else (256, 256)
     folder = tempfile.mkdtemp(prefix="mdi_bench_")
     panels = os.path.join(args.docs or folder, "results")
@@ -412,11 +427,7 @@ def main(argv=None) -> int:
     print(curve_table(rows))
     print()
     print(sweep_table(doc["sweep"]))
-    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(doc, f, indent=2)
-    if args.docs and not args.quick:
-        write_docs(os.path.join(args.docs, "results.md"), doc)
+    save(args, doc, write_docs, "results.md")
     return 0
 
 

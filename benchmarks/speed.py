@@ -20,7 +20,6 @@ Writes a JSON file and docs/speed.md; prints the tables.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -203,12 +202,7 @@ on fully covered interior pixels against the ground truth named in the last colu
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="tiny sizes: checks the script runs")
-    ap.add_argument("--json", default=os.path.join(HERE, "results", "speed.json"))
-    ap.add_argument("--docs", default=os.path.join(os.path.dirname(HERE), "docs"),
-                    help="folder of speed.md ('' to skip)")
-    args = ap.parse_args(argv)
+    args = bench.parse_args(argv, __doc__.splitlines()[0], "speed.json", "speed.md")
     resolution = (96, 54) if args.quick else (960, 540)
     repeats = 1 if args.quick else 3
     folder = tempfile.mkdtemp(prefix="mdi_speed_")
@@ -229,11 +223,7 @@ def main(argv=None) -> int:
     doc["whole_run"] = [whole_run("poles_and_bush", example, resolution, folder),
                         whole_run("production", shot, resolution, folder)]
     print(tables(doc))
-    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(doc, f, indent=2)
-    if args.docs and not args.quick:
-        write_docs(os.path.join(args.docs, "speed.md"), doc)
+    bench.save(args, doc, write_docs, "speed.md")
     return 0
 
 

@@ -446,8 +446,10 @@ def _sample_state(z: np.ndarray, counts: np.ndarray) -> int:
     """TIDY unless two samples of a pixel share a depth (then only SORTED)."""
     if z.size < 2:
         return _TIDY
-    pix = _pixel_of_sample(counts)
-    return _SORTED if np.any((z[1:] == z[:-1]) & (pix[1:] == pix[:-1])) else _TIDY
+    same = z[1:] == z[:-1]
+    first = _starts(counts)[counts > 0]  # a pixel's first sample is not its neighbour's twin
+    same[first[first > 0] - 1] = False
+    return _SORTED if same.any() else _TIDY
 
 
 # ---------------------------------------------------------------------------------------------
@@ -580,16 +582,13 @@ def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: floa
     numpy.ndarray
         (Q, P) uint32 (N = 32) or uint64 (N = 64).
     """
-    dtype = np.uint64 if nbuckets == 64 else np.uint32
-    mask = np.zeros(count.shape, dtype)
-    flat_count = count.reshape(-1)
-    nonempty = flat_count > 0
-    if depth.size:
-        k = np.floor((depth.astype(np.float64) - base) * (1.0 / size))
-        k = np.clip(k, 0, nbuckets - 1).astype(np.uint64)
-        bits = np.left_shift(np.uint64(1), k)
-        starts = _starts(flat_count.astype(np.int64))[nonempty]
-        mask.reshape(-1)[nonempty] = np.bitwise_or.reduceat(bits, starts).astype(dtype)
+    from . import _core
+    from .native import default_threads
+
+    mask = np.zeros(count.shape, np.uint64 if nbuckets == 64 else np.uint32)
+    _core.bucket_masks(np.ascontiguousarray(depth, np.float32),
+                       np.ascontiguousarray(count, np.int32), int(nbuckets), float(base),
+                       float(size), mask, default_threads())
     return mask
 
 
@@ -655,7 +654,7 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)
     channels = [_Channel("Z", depth), _Channel("ZBack", depth),
-                _Channel("A", np.ones(depth.size, np.float32), "half")]
+                _Channel("A", np.ones(depth.size, np.float16), "half")]
     mask = np.asarray(mdi.mask)
     if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,
                                              mdi.bucket_size)):

@@ -10,18 +10,23 @@ import sys
 import pytest
 
 
-def test_benchmark_quick_mode_writes_its_table(tmp_path):
-    pytest.importorskip("embreex")
+def run_quick(script: str, tmp_path):
+    """Run benchmarks/<script> --quick; returns (its JSON document, its stdout)."""
     import mdi_comp
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    script = os.path.join(root, "benchmarks", "run.py")
     out = tmp_path / "bench.json"
     env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
-    r = subprocess.run([sys.executable, script, "--quick", "--json", str(out), "--docs", ""],
+    r = subprocess.run([sys.executable, os.path.join(root, "benchmarks", script), "--quick",
+                        "--json", str(out), "--docs", ""],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
-    doc = json.loads(out.read_text())
+    return json.loads(out.read_text()), r.stdout
+
+
+def test_benchmark_quick_mode_writes_its_table(tmp_path):
+    pytest.importorskip("embreex")
+    doc, stdout = run_quick("run.py", tmp_path)
     names = [s["stage"] for s in doc["stages"]]
     assert names == ["sun", "sun_x10", "square_4x4", "square_8x8", "four_lights", "louvers_fig1",
                      "closed_room", "dense_tree"]
@@ -31,25 +36,16 @@ def test_benchmark_quick_mode_writes_its_table(tmp_path):
         required = {"nobuckets", "pcf", "pcss", "paper_3_2", "embree_36"}
         assert required <= set(s["peers"]) <= required | {"embree_c_36"}
         assert 0.0 <= s["mae"] < 0.1
-    assert len(doc["sweep"]) >= 2 and "| stage |" in r.stdout
+    assert len(doc["sweep"]) >= 2 and "| stage |" in stdout
 
 
 def test_speed_benchmark_quick_mode_writes_its_table(tmp_path):
     """benchmarks/speed.py --quick: every row of the speed table is measured (tiny sizes)."""
-    import mdi_comp
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    script = os.path.join(root, "benchmarks", "speed.py")
-    out = tmp_path / "speed.json"
-    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
-    r = subprocess.run([sys.executable, script, "--quick", "--json", str(out), "--docs", ""],
-                       capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
-    assert r.returncode == 0, r.stderr[-2000:]
-    doc = json.loads(out.read_text())
+    doc, stdout = run_quick("speed.py", tmp_path)
     assert [r["stage"] for r in doc["versus_embree"]] == ["tree_60k_sun3", "production_square"]
     for row in doc["versus_embree"]:
         assert row["node_s"] > 0 and 0.0 <= row["mae"] < 0.2
     assert len(doc["sweep"]) == 2 and doc["sweep"][0]["node_ratio_to_10k"] == 1.0
     for row in doc["whole_run"]:
         assert 0.0 < row["load_share"] < 1.0 and 0.0 < row["write_share"] < 1.0
-    assert "| stage |" in r.stdout
+    assert "| stage |" in stdout

@@ -305,6 +305,41 @@ static PyObject *py_exr_zip_predict(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *odepth, *ocount, *omask;
+    long long nbuckets;
+    double base, size;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOLddOi", &odepth, &ocount, &nbuckets, &base, &size, &omask,
+                          &nthreads))
+        return NULL;
+    Py_buffer depth = {0}, count = {0}, mask = {0};
+    if (!get_buffer(odepth, &depth, 0, -1, "depth") || !get_buffer(ocount, &count, 0, -1, "count")) {
+        RELEASE(&depth, &count);
+        return NULL;
+    }
+    Py_ssize_t npix = count.len / 4;
+    if (!get_buffer(omask, &mask, 1, npix * (nbuckets == 64 ? 8 : 4), "mask")) {
+        RELEASE(&depth, &count, &mask);
+        return NULL;
+    }
+    int64_t total = 0;
+    for (Py_ssize_t p = 0; p < npix; ++p) total += ((const int32_t *)count.buf)[p];
+    if (total * 4 != (int64_t)depth.len) {
+        RELEASE(&depth, &count, &mask);
+        PyErr_SetString(PyExc_ValueError, "bucket_masks: counts do not add up to the depths");
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_bucket_masks((const float *)depth.buf,
+                                                 (const int32_t *)count.buf, npix, nbuckets, base,
+                                                 size, mask.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&depth, &count, &mask);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_filter_weights(PyObject *self, PyObject *args) {
     (void)self;
     int kind, n;
@@ -386,6 +421,7 @@ static PyMethodDef methods[] = {
     {"shadow_image", py_shadow_image, METH_VARARGS,
      "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
+    {"bucket_masks", py_bucket_masks, METH_VARARGS, "Bucket bitmasks from sorted depths."},
     {"exr_zip_predict", py_exr_zip_predict, METH_VARARGS,
      "OpenEXR's ZIP pre-pass (reorder + predictor) of many byte runs."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},

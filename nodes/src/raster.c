@@ -222,8 +222,11 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
     int64_t idx = j * t->width + i;
     int32_t slot = MDI_ATOMIC_ADD(&ctx->cursor[idx], 1);
     if (slot >= ctx->count[idx]) return; /* count from another view: reported after the pass */
-    ctx->depth[ctx->offset[idx] + slot] = (float)d;
-    int64_t lo = bucket_of(ctx, d), hi = lo;
+    /* The bucket of the depth as stored (a float), so that the bitmasks can be rebuilt from
+     * the depths alone (a deep EXR reader) without a per-sample mask channel. */
+    float stored = (float)d;
+    ctx->depth[ctx->offset[idx] + slot] = stored;
+    int64_t lo = bucket_of(ctx, (double)stored), hi = lo;
     if (ctx->extend) {
         /* The surface's depth over the pixel's square, from its plane at the four corners,
          * kept within the triangle's own depth range: a steep wall becomes a solid column. */
@@ -295,6 +298,41 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     }
     free(cursor);
     return bad ? MDI_ERR_ARGUMENT : MDI_OK;
+}
+
+mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
+                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
+                            int nthreads) {
+    if (npix < 0 || !count || !mask || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
+        return MDI_ERR_ARGUMENT;
+    int64_t *start = (int64_t *)malloc(sizeof(int64_t) * (size_t)(npix + 1));
+    if (!start) return MDI_ERR_MEMORY;
+    start[0] = 0;
+    for (int64_t p = 0; p < npix; ++p) {
+        if (count[p] < 0) {
+            free(start);
+            return MDI_ERR_ARGUMENT;
+        }
+        start[p + 1] = start[p] + count[p];
+    }
+    if (start[npix] > 0 && !depth) {
+        free(start);
+        return MDI_ERR_ARGUMENT;
+    }
+    double inv = 1.0 / bucket_size;
+    int wide = nbuckets == 64;
+#pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
+    for (int64_t p = 0; p < npix; ++p) {
+        uint64_t bits = 0;
+        for (int64_t i = start[p]; i < start[p + 1]; ++i)
+            bits |= 1ULL << mdi_bucket((double)depth[i], bucket_base, inv, nbuckets);
+        if (wide)
+            ((uint64_t *)mask)[p] = bits;
+        else
+            ((uint32_t *)mask)[p] = (uint32_t)bits;
+    }
+    free(start);
+    return MDI_OK;
 }
 
 mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *view,

@@ -68,6 +68,13 @@ typedef struct mdi_image {
 
 /* raster.c --------------------------------------------------------------------------------- */
 
+/* The bitmasks that depths alone give (what mdi_raster_fill sets without MDI_RASTER_EXTEND, when
+ * no depth rounded across a boundary on its way to float): for each of npix layered depth
+ * pixels in order, holding count[p] consecutive depths, bit mdi_bucket(depth) of each. */
+mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
+                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
+                            int nthreads);
+
 /* Bounds of the triangles' vertices as `view` sees them, ignoring its window: out[0..5] =
  * screen x min/max, screen y min/max (perspective: x/-z, y/-z, clamped to +-screen_limit, only
  * vertices with -z > near_clip), depth min/max (-z, or Euclidean for perspective). Returns
