@@ -13,7 +13,7 @@ At 960x540, 36 rays per receiver, 32 buckets, MDI 1024^2, all cores unless a row
 - node seconds against triangle count (the same geometry subdivided, 10k .. 10M, under the sun)
   and the MDI rasteriser's triangles per second (its two passes, and with the window fit);
 - the share of USD reading and of EXR writing in a whole ``mdi-comp STAGE`` run (the default
-  shot folder: flat AOV, camera deep, deep AOV and every light's MDI).
+  shot folder: flat AOV, camera deep, deep AOV and every light's MDI; the fastest of 3 runs).
 
 Writes a JSON file and docs/speed.md; prints the tables.
 """
@@ -143,20 +143,24 @@ def sweep(quick, resolution, repeats):
     return rows
 
 
-def whole_run(name, path, resolution, folder):
-    """One ``mdi-comp STAGE`` run with the default shot folder: USD and EXR shares."""
-    out, stats = os.path.join(folder, f"{name}_mdi"), os.path.join(folder, f"{name}.json")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "mdi_comp", path, "--resolution",
-                    f"{resolution[0]}x{resolution[1]}", "--output-dir", out, "--stats", stats,
-                    "-q"], check=True)
-    wall = time.perf_counter() - t0
-    with open(stats) as f:
-        sec = json.load(f)["frames"][0]["seconds"]
-    total = sec["total"]
-    return {"stage": name, "wall_s": wall, "total_s": total, "load_s": sec["load"],
-            "write_s": sec["write"], "node_s": sec["shadow"], "load_share": sec["load"] / total,
-            "write_share": sec["write"] / total}
+def whole_run(name, path, resolution, folder, repeats):
+    """``mdi-comp STAGE`` with the default shot folder: USD and EXR shares of the fastest of
+    ``repeats`` runs (each a fresh process)."""
+    best = None
+    for k in range(repeats):
+        out = os.path.join(folder, f"{name}_{k}_mdi")
+        stats = os.path.join(folder, f"{name}_{k}.json")
+        subprocess.run([sys.executable, "-m", "mdi_comp", path, "--resolution",
+                        f"{resolution[0]}x{resolution[1]}", "--output-dir", out, "--stats", stats,
+                        "-q"], check=True)
+        with open(stats) as f:
+            sec = json.load(f)["frames"][0]["seconds"]
+        if best is None or sec["total"] < best["total"]:
+            best = sec
+    total = best["total"]
+    return {"stage": name, "total_s": total, "load_s": best["load"], "write_s": best["write"],
+            "node_s": best["shadow"], "load_share": best["load"] / total,
+            "write_share": best["write"] / total}
 
 
 def tables(doc) -> str:
@@ -220,8 +224,8 @@ def main(argv=None) -> int:
     doc["sweep"] = sweep(args.quick, resolution, repeats)
     example = os.path.join(folder, "poles_and_bush.usda")
     poles_and_bush(example)
-    doc["whole_run"] = [whole_run("poles_and_bush", example, resolution, folder),
-                        whole_run("production", shot, resolution, folder)]
+    doc["whole_run"] = [whole_run("poles_and_bush", example, resolution, folder, repeats),
+                        whole_run("production", shot, resolution, folder, repeats)]
     print(tables(doc))
     bench.save(args, doc, write_docs, "speed.md")
     return 0

@@ -120,8 +120,12 @@ def write_outputs(job: Job, result, frame) -> list[str]:
     writers = _writers(job, result, frame)
     # As many files at once as cores: each also compresses its scanlines on every core.
     cores = job.options.threads or default_threads()
+    # The longest first (the camera deep, then the MDIs), the flat AOV last: a shorter frame.
+    order = writers[1:] + writers[:1]
+    if job.outputs.deep:
+        order.sort(key=lambda pw: pw[0] != expand(job.outputs.deep, frame))
     with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
-        for fut in [pool.submit(write) for _, write in writers]:
+        for fut in [pool.submit(write) for _, write in order]:
             fut.result()  # the first error, after every writer has finished or failed
     paths = [p for p, _ in writers]
     if job.outputs.beauty or job.outputs.preview:
