@@ -19,6 +19,7 @@ add_library(mdi_core STATIC
   nodes/src/weights.c
   nodes/src/cull.c
   nodes/src/shadow.c
+  nodes/src/ray.c
   nodes/src/baselines.c
   nodes/src/denoise.c
   nodes/src/exr_zip.c)

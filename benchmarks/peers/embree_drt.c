@@ -106,7 +106,7 @@ static int light_ray(const params *P, const double p[3], double u, double v, dou
         for (int k = 0; k < 3; ++k) q[k] = c[k] + lx * ax[k] + ly * ay[k];
         double to[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
         if (dot(to, az) >= 0) return 0; /* behind the emitting side: no light */
-    } else { /* sphere: the cone it subtends */
+    } else {                            /* sphere: the cone it subtends */
         double w[3] = {c[0] - p[0], c[1] - p[1], c[2] - p[2]}, e1[3], e2[3], x, y;
         double dist = sqrt(dot(w, w)), r = P->radius;
         normalize(w);

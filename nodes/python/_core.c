@@ -28,11 +28,11 @@ static PyObject *status_error(mdi_status st) {
     return NULL;
 }
 
-#define RELEASE(...)                                                                               \
-    do {                                                                                           \
-        Py_buffer *bufs_[] = {__VA_ARGS__};                                                        \
-        for (size_t i_ = 0; i_ < sizeof bufs_ / sizeof bufs_[0]; ++i_)                             \
-            if (bufs_[i_]->obj) PyBuffer_Release(bufs_[i_]);                                       \
+#define RELEASE(...)                                                   \
+    do {                                                               \
+        Py_buffer *bufs_[] = {__VA_ARGS__};                            \
+        for (size_t i_ = 0; i_ < sizeof bufs_ / sizeof bufs_[0]; ++i_) \
+            if (bufs_[i_]->obj) PyBuffer_Release(bufs_[i_]);           \
     } while (0)
 
 static PyObject *py_raster_count(PyObject *self, PyObject *args) {
@@ -106,10 +106,10 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_raster_fill(
-        (const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
-        (const int32_t *)count.buf, nbuckets, base, size, flags, mask.buf, (float *)depth.buf,
-        depth.len / 4, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_raster_fill((const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
+                        (const int32_t *)count.buf, nbuckets, base, size, flags, mask.buf,
+                        (float *)depth.buf, depth.len / 4, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
@@ -143,8 +143,8 @@ static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
             RELEASE(&tris, &view, &col);
             return NULL;
         }
-    mdi_fragments out = {(float *)b[0].buf, (float *)b[1].buf, (float *)b[2].buf,
-                         (float *)b[3].buf, (float *)b[4].buf, (int32_t *)b[5].buf,
+    mdi_fragments out = {(float *)b[0].buf,  (float *)b[1].buf, (float *)b[2].buf,
+                         (float *)b[3].buf,  (float *)b[4].buf, (int32_t *)b[5].buf,
                          (int32_t *)b[6].buf};
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st = mdi_camera_pass((const float *)tris.buf, (const float *)col.buf,
@@ -172,9 +172,9 @@ static PyObject *py_footprints(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_footprints(
-        (const float *)pos.buf, (const float *)nrm.buf, n, (const mdi_view *)cam.buf,
-        (const mdi_view *)light.buf, (mdi_receiver *)out.buf, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_footprints((const float *)pos.buf, (const float *)nrm.buf, n, (const mdi_view *)cam.buf,
+                       (const mdi_view *)light.buf, (mdi_receiver *)out.buf, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&pos, &nrm, &cam, &light, &out);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
@@ -186,8 +186,8 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
     long long nbuckets;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets,
-                          &base, &size, &olight, &oprm, &ow, &orcv, &oids, &oout, &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets, &base,
+                          &size, &olight, &oprm, &ow, &orcv, &oids, &oout, &nthreads))
         return NULL;
     Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, light = {0}, prm = {0}, w = {0},
               rcv = {0}, ids = {0}, out = {0};
@@ -213,8 +213,15 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
         RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv, &ids, &out);
         return NULL;
     }
-    mdi_image img = {v->width, v->height, nbuckets, base, size, (const int32_t *)off.buf,
-                     (const int32_t *)count.buf, mask.buf, (const float *)depth.buf};
+    mdi_image img = {v->width,
+                     v->height,
+                     nbuckets,
+                     base,
+                     size,
+                     (const int32_t *)off.buf,
+                     (const int32_t *)count.buf,
+                     mask.buf,
+                     (const float *)depth.buf};
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st =
         mdi_shadow(&img, v, p, (const float *)w.buf, (const mdi_receiver *)rcv.buf,
@@ -226,8 +233,8 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
 
 static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *ocam, *onf, *opos, *onrm,
-        *ocov, *opf, *oflat;
+    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *ocam, *onf, *opos, *onrm, *ocov,
+        *opf, *oflat;
     long long nbuckets, width, height, k, y0, y1;
     double base, size;
     int nthreads;
@@ -266,8 +273,15 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
                 &flat);
         return NULL;
     }
-    mdi_image img = {v->width, v->height, nbuckets, base, size, (const int32_t *)off.buf,
-                     (const int32_t *)count.buf, mask.buf, (const float *)depth.buf};
+    mdi_image img = {v->width,
+                     v->height,
+                     nbuckets,
+                     base,
+                     size,
+                     (const int32_t *)off.buf,
+                     (const int32_t *)count.buf,
+                     mask.buf,
+                     (const float *)depth.buf};
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st = mdi_shadow_image(
         &img, v, p, (const float *)w.buf, (const mdi_view *)cam.buf, width, height, k,
@@ -298,8 +312,8 @@ static PyObject *py_exr_zip_predict(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_exr_zip_predict((const uint8_t *)in.buf, o, nlines,
-                                                    (uint8_t *)out.buf, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_exr_zip_predict((const uint8_t *)in.buf, o, nlines, (uint8_t *)out.buf, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&in, &off, &out);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
@@ -315,7 +329,8 @@ static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
                           &nthreads))
         return NULL;
     Py_buffer depth = {0}, count = {0}, mask = {0};
-    if (!get_buffer(odepth, &depth, 0, -1, "depth") || !get_buffer(ocount, &count, 0, -1, "count")) {
+    if (!get_buffer(odepth, &depth, 0, -1, "depth") ||
+        !get_buffer(ocount, &count, 0, -1, "count")) {
         RELEASE(&depth, &count);
         return NULL;
     }
@@ -332,9 +347,9 @@ static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_bucket_masks((const float *)depth.buf,
-                                                 (const int32_t *)count.buf, npix, nbuckets, base,
-                                                 size, mask.buf, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_bucket_masks((const float *)depth.buf, (const int32_t *)count.buf, npix, nbuckets, base,
+                         size, mask.buf, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&depth, &count, &mask);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
@@ -389,8 +404,8 @@ static PyObject *py_denoise(PyObject *self, PyObject *args) {
     long long w, h;
     int iters, nthreads;
     double sz, sv;
-    if (!PyArg_ParseTuple(args, "OOOOLLiddOi", &os, &oa, &oz, &on, &w, &h, &iters, &sz, &sv,
-                          &oout, &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOLLiddOi", &os, &oa, &oz, &on, &w, &h, &iters, &sz, &sv, &oout,
+                          &nthreads))
         return NULL;
     Py_buffer s = {0}, a = {0}, z = {0}, n = {0}, out = {0};
     Py_ssize_t np_ = (Py_ssize_t)(w * h) * 4;
@@ -402,9 +417,9 @@ static PyObject *py_denoise(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_denoise((const float *)s.buf, (const float *)a.buf,
-                                            (const float *)z.buf, (const float *)n.buf, w, h,
-                                            iters, sz, sv, (float *)out.buf, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_denoise((const float *)s.buf, (const float *)a.buf, (const float *)z.buf,
+                    (const float *)n.buf, w, h, iters, sz, sv, (float *)out.buf, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&s, &a, &z, &n, &out);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
@@ -428,9 +443,15 @@ static PyMethodDef methods[] = {
     {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},
     {NULL, NULL, 0, NULL}};
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_core",
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
+                                    "_core",
                                     "The native core of mdi-comp (see nodes/include/mdi/mdi.h).",
-                                    -1, methods, NULL, NULL, NULL, NULL};
+                                    -1,
+                                    methods,
+                                    NULL,
+                                    NULL,
+                                    NULL,
+                                    NULL};
 
 PyMODINIT_FUNC PyInit__core(void) {
     PyObject *m = PyModule_Create(&module);

@@ -126,8 +126,7 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
     for (int i = 0; i < ng; ++i) {
         const float *t = c->tris + g[i].tri * 9;
         tri_normal(t, g[i].nrm);
-        hit_on_plane(c, t, g[i].nrm, sx[i] / g[i].n / s, sy[i] / g[i].n / s, g[i].p,
-                     &g[i].depth);
+        hit_on_plane(c, t, g[i].nrm, sx[i] / g[i].n / s, sy[i] / g[i].n / s, g[i].p, &g[i].depth);
         /* Face the camera. */
         double eye[3] = {0, 0, 0}, ew[3], toward[3];
         if (c->cam->perspective) {
@@ -157,11 +156,11 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
         int m = 0;
         for (int i = 1; i < nf; ++i)
             if (g[i].n < g[m].n) m = i;
-        int into = m == 0 ? 1
-                   : m == nf - 1
-                       ? m - 1
-                       : (g[m].depth - g[m - 1].depth <= g[m + 1].depth - g[m].depth ? m - 1
-                                                                                      : m + 1);
+        int into =
+            m == 0 ? 1
+            : m == nf - 1
+                ? m - 1
+                : (g[m].depth - g[m - 1].depth <= g[m + 1].depth - g[m].depth ? m - 1 : m + 1);
         merge(&g[into], &g[m], 0);
         memmove(&g[m], &g[m + 1], sizeof(frag) * (size_t)(nf - m - 1));
         --nf;
@@ -173,9 +172,8 @@ mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris
                            const mdi_view *camera, int subpixel, int max_frags,
                            const mdi_fragments *out, int nthreads) {
     if (!camera || !out || subpixel < 1 || subpixel > 8 || max_frags < 1 || max_frags > 64 ||
-        ntris < 0 || (ntris > 0 && !tris) || ntris > (int64_t)UINT32_MAX - 1 ||
-        camera->width < 1 || camera->height < 1 || !(camera->pixel_x > 0) ||
-        !(camera->pixel_y > 0))
+        ntris < 0 || (ntris > 0 && !tris) || ntris > (int64_t)UINT32_MAX - 1 || camera->width < 1 ||
+        camera->height < 1 || !(camera->pixel_x > 0) || !(camera->pixel_y > 0))
         return MDI_ERR_ARGUMENT;
     pixel_ctx pc = {tris, colors, camera, {0}, subpixel};
     if (!mdi_invert4(camera->world_to_view, pc.cam_to_world)) return MDI_ERR_ARGUMENT;

@@ -44,8 +44,7 @@ static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t
  * pixel of the rectangle. */
 static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
                                          int64_t y1) {
-    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1)
-        return 0;
+    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
     int l = 0;
     while (l + 1 < p->levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
     uint64_t v = ~0ULL;

@@ -17,8 +17,8 @@ static int ray_plane(const double o[3], const double d[3], const double p[3], co
     return 1;
 }
 
-static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y,
-                         double *z, double pl[3]) {
+static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y, double *z,
+                         double pl[3]) {
     mdi_xform_point(light->world_to_view, pw, pl);
     if (!mdi_project(light, pl, 1, x, y, z)) {
         *x = *y = -1e30;
@@ -27,8 +27,8 @@ static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, d
 }
 
 /* Depth of the receiver's tangent plane along the MDI ray through (px, py); NaN if parallel. */
-static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3],
-                          double px, double py) {
+static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3], double px,
+                          double py) {
     double o[3], d[3], q[3], t;
     mdi_pixel_ray(light, px, py, o, d);
     if (!mdi_ray_plane(o, d, pl, nl, &t)) return NAN;
@@ -113,7 +113,7 @@ static void shell_crossing(const mdi_view *light, const double p[3], const doubl
 }
 
 void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical, double ex[3],
-                            double ey[3]) {
+                         double ey[3]) {
     ex[0] = ax;
     ex[1] = ex[2] = 0.0;
     ey[1] = ay;

@@ -122,7 +122,7 @@ void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int6
         double p[3] = {tri[k * 3 + 0], tri[k * 3 + 1], tri[k * 3 + 2]};
         mdi_xform_point(view->world_to_view, p, v[k]);
     }
-    int n = clip_near((const double(*)[3])v, 3, view->near_clip, poly);
+    int n = clip_near((const double (*)[3])v, 3, view->near_clip, poly);
     if (n < 3) return;
     raster_tri t;
     t.perspective = (int)view->perspective;
@@ -173,8 +173,8 @@ static int view_ok(const mdi_view *v) {
            v->width <= (1 << 20) && v->height <= (1 << 20);
 }
 
-mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view,
-                            int32_t *count, double *depth_min, double *depth_max, int nthreads) {
+mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view, int32_t *count,
+                            double *depth_min, double *depth_max, int nthreads) {
     if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !count) return MDI_ERR_ARGUMENT;
     int64_t npix = view->width * view->height;
     memset(count, 0, sizeof(int32_t) * (size_t)npix);
@@ -281,7 +281,15 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
     int32_t *cursor = (int32_t *)calloc((size_t)npix, sizeof(int32_t));
     if (!cursor) return MDI_ERR_MEMORY;
-    fill_ctx base = {offset, count, cursor, depth, mask, wide, nbuckets, bucket_base, 1.0 / bucket_size,
+    fill_ctx base = {offset,
+                     count,
+                     cursor,
+                     depth,
+                     mask,
+                     wide,
+                     nbuckets,
+                     bucket_base,
+                     1.0 / bucket_size,
                      (flags & MDI_RASTER_EXTEND) != 0};
     int bad = 0;
 #pragma omp parallel num_threads(mdi_threads(nthreads))

@@ -9,7 +9,7 @@ typedef struct raster_tri {
     int perspective, euclidean;
     double x_left, y_top, pixel_x, pixel_y;
     int64_t width, height;
-    int64_t index;              /* the triangle's index in the input array */
+    int64_t index;               /* the triangle's index in the input array */
     double depth_min, depth_max; /* over its (clipped) vertices */
     struct {
         double a, b, c;

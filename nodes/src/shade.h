@@ -71,6 +71,11 @@ static inline int shade_draw(const shade_ctx *c, const mdi_receiver *r, mdi_rng 
 int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
                         double bias, int64_t bs);
 
+/* ray.c: is the ray of a sample (bucket bs, depth zs) toward light point (su, sv) blocked in
+ * buckets 0 .. bs - 2 of `live`? gx, gy: the growth at each boundary (finite lights). */
+int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
+                      int64_t bs, uint64_t live, const double *gx, const double *gy);
+
 /* The light's half axes as receiver r sees them (a direction offset for parallel lights). */
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
 

@@ -5,10 +5,14 @@
 
 const char *mdi_status_string(mdi_status status) {
     switch (status) {
-    case MDI_OK: return "ok";
-    case MDI_ERR_ARGUMENT: return "invalid argument";
-    case MDI_ERR_MEMORY: return "out of memory";
-    case MDI_ERR_OVERFLOW: return "too many depth pixels for 32-bit offsets";
+        case MDI_OK:
+            return "ok";
+        case MDI_ERR_ARGUMENT:
+            return "invalid argument";
+        case MDI_ERR_MEMORY:
+            return "out of memory";
+        case MDI_ERR_OVERFLOW:
+            return "too many depth pixels for 32-bit offsets";
     }
     return "unknown status";
 }

@@ -10,14 +10,17 @@
 /* Is (s, t) in [-1, 1]^2 inside the filter shape for n samples per axis? */
 static int inside(mdi_filter f, int n, double s, double t) {
     switch (f) {
-    case MDI_FILTER_DISK: return s * s + t * t <= 1.0;
-    case MDI_FILTER_BOX: return 1;
-    case MDI_FILTER_CORNERS: {
-        /* The paper's 8 x 8 filter with 3 x 3 corners: corner squares 3/8 of the side. */
-        double c = 1.0 - 2.0 * 3.0 / 8.0;
-        return fabs(s) >= c && fabs(t) >= c;
-    }
-    case MDI_FILTER_LINE: return fabs(t) <= 1.0 / n; /* one cell-high row through the centre */
+        case MDI_FILTER_DISK:
+            return s * s + t * t <= 1.0;
+        case MDI_FILTER_BOX:
+            return 1;
+        case MDI_FILTER_CORNERS: {
+            /* The paper's 8 x 8 filter with 3 x 3 corners: corner squares 3/8 of the side. */
+            double c = 1.0 - 2.0 * 3.0 / 8.0;
+            return fabs(s) >= c && fabs(t) >= c;
+        }
+        case MDI_FILTER_LINE:
+            return fabs(t) <= 1.0 / n; /* one cell-high row through the centre */
     }
     return 0;
 }

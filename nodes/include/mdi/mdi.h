@@ -85,8 +85,8 @@ mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *vie
 /* Count the depth pixels of every layered depth pixel: for each triangle (tris[T][3][3], world
  * space) and each pixel whose centre it covers (edges inclusive), count[py * P + px] += 1. Also
  * returns the nearest and farthest depth written (+inf / -inf when nothing was). */
-mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view,
-                            int32_t *count, double *depth_min, double *depth_max, int nthreads);
+mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view, int32_t *count,
+                            double *depth_min, double *depth_max, int nthreads);
 
 /* Fill the depth array and the bucket bitmasks. offset/count come from mdi_raster_count (offset
  * the exclusive prefix sum of count, -1 where count is 0); depth has S entries; mask is zeroed
@@ -125,21 +125,21 @@ mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris
 
 /* A receiver as the node sees it (the paper's "pixel3D" and "pixelsize"), in MDI pixels. */
 typedef struct mdi_receiver {
-    double x, y;        /* MDI pixel coordinates of the surface point */
-    double z;           /* its MDI depth */
-    double fx, fy;      /* half extents of the camera pixel's footprint (>= 0.5) */
-    double gx, gy;      /* receiver-plane depth gradient per MDI pixel (for the z-test) */
-    double dist;        /* perspective: |p| (= z); parallel: unused */
-    double lx, ly, lz;  /* light-space position, for the finite-light filter growth */
-    double nx, ny, nz;  /* light-space unit normal, facing the camera (the horizon test) */
+    double x, y;       /* MDI pixel coordinates of the surface point */
+    double z;          /* its MDI depth */
+    double fx, fy;     /* half extents of the camera pixel's footprint (>= 0.5) */
+    double gx, gy;     /* receiver-plane depth gradient per MDI pixel (for the z-test) */
+    double dist;       /* perspective: |p| (= z); parallel: unused */
+    double lx, ly, lz; /* light-space position, for the finite-light filter growth */
+    double nx, ny, nz; /* light-space unit normal, facing the camera (the horizon test) */
 } mdi_receiver;
 
 /* Transform n fragments (world position and normal) into the MDI of `light`: position, depth,
  * the camera pixel's footprint (its corners through `camera`, met on the fragment's tangent
  * plane, transformed into the MDI, bounding box) and the receiver-plane gradient. */
 mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
-                          const mdi_view *camera, const mdi_view *light,
-                          mdi_receiver *out, int nthreads);
+                          const mdi_view *camera, const mdi_view *light, mdi_receiver *out,
+                          int nthreads);
 
 /* Per-boundary filter growth (half size, MDI pixels) of the ray volume from a receiver toward a
  * finite light of half size (ax, ay) at the boundary depth d_k, for k = 0 .. nb-1 with
@@ -174,21 +174,21 @@ mdi_status mdi_filter_weights(mdi_filter filter, int n, float *weights);
 /* shadow.c --------------------------------------------------------------------------------- */
 
 typedef struct mdi_shadow_params {
-    int64_t n;               /* samples per axis: n x n jittered samples and rays */
-    int64_t perspective;     /* light kind: 0 parallel, 1 finite */
-    int64_t spherical;       /* finite light that faces every receiver (SphereLight) */
-    double tan_half_angle;   /* parallel: tan of the cone half-angle */
-    double half_x, half_y;   /* finite: half size of the light along light x and y */
+    int64_t n;                 /* samples per axis: n x n jittered samples and rays */
+    int64_t perspective;       /* light kind: 0 parallel, 1 finite */
+    int64_t spherical;         /* finite light that faces every receiver (SphereLight) */
+    double tan_half_angle;     /* parallel: tan of the cone half-angle */
+    double half_x, half_y;     /* finite: half size of the light along light x and y */
     double bias_min, bias_max; /* depth bias range, scene units, toward the light */
     uint64_t seed;
-    int64_t method;          /* MDI_METHOD_* */
-    double pcf_radius;       /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
-    int64_t slab_sides;      /* MDI_METHOD_MDI: 1 tests every voxel (layered depth pixel x bucket)
-                                the ray passes through, the sides of the slabs as well as their
-                                tops and bottoms (the paper's §5 "complete solution"); 0 tests the
-                                two bits at each boundary crossing only (the paper's §3.2) */
-    int64_t planar;          /* finite light that emits only toward its -Z (RectLight, DiskLight):
-                                receivers with lz >= 0 are fully shadowed */
+    int64_t method;     /* MDI_METHOD_* */
+    double pcf_radius;  /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
+    int64_t slab_sides; /* MDI_METHOD_MDI: 1 tests every voxel (layered depth pixel x bucket)
+                           the ray passes through, the sides of the slabs as well as their
+                           tops and bottoms (the paper's §5 "complete solution"); 0 tests the
+                           two bits at each boundary crossing only (the paper's §3.2) */
+    int64_t planar;     /* finite light that emits only toward its -Z (RectLight, DiskLight):
+                           receivers with lz >= 0 are fully shadowed */
 } mdi_shadow_params;
 
 /* Shadow methods: the paper's, and the baselines it is measured against. */

@@ -1,0 +1,208 @@
+/* ray.c: a correlated shadow ray through the MDI's buckets (§3.2), and through the sides of its
+ * voxel-like slabs (§5).
+ *
+ * The ray of a sample at (sx, sy), depth zs, toward light point (su, sv) crosses boundary k at
+ * (sx + su g_k, sy + sv g_k) (parallel: g_k = (zs - d_k) tan, finite: the receiver's growth); in
+ * bucket k it runs between its crossings of boundaries k + 1 and k, a straight segment on the MDI
+ * screen. The paper tests bits k-1 and k at each crossing pixel; with slab sides every layered
+ * depth pixel of each run is tested for bit k (a 2-D DDA), which is the same test wherever a run
+ * stays inside a pixel. */
+#include <math.h>
+#include <stdlib.h>
+
+#include "shade.h"
+
+/* Where the ray of sample (sx, sy) toward light point (su, sv) crosses boundary k. */
+static inline void crossing(const shade_ctx *c, double sx, double sy, double su, double sv,
+                            double zs, int64_t k, const double *gx, const double *gy, double *x,
+                            double *y) {
+    if (c->prm->perspective) {
+        *x = sx + su * gx[k];
+        *y = sy + sv * gy[k];
+    } else {
+        double t = zs - boundary(c->mdi, k);
+        *x = sx + su * t * c->tan_x;
+        *y = sy + sv * t * c->tan_y;
+    }
+}
+
+/* Clip the segment a -> b to the rectangle [0, w] x [0, h] (Liang-Barsky); 0 when it misses. */
+static int clip_segment(double w, double h, double *ax, double *ay, double *bx, double *by) {
+    double t0 = 0.0, t1 = 1.0, dx = *bx - *ax, dy = *by - *ay;
+    const double p[4] = {-dx, dx, -dy, dy}, q[4] = {*ax, w - *ax, *ay, h - *ay};
+    for (int i = 0; i < 4; ++i) {
+        if (p[i] == 0.0) {
+            if (q[i] < 0.0) return 0;
+            continue;
+        }
+        double t = q[i] / p[i];
+        if (p[i] < 0.0) {
+            if (t > t1) return 0;
+            if (t > t0) t0 = t;
+        } else {
+            if (t < t0) return 0;
+            if (t < t1) t1 = t;
+        }
+    }
+    double x0 = *ax + t0 * dx, y0 = *ay + t0 * dy;
+    *bx = *ax + t1 * dx;
+    *by = *ay + t1 * dy;
+    *ax = x0;
+    *ay = y0;
+    return 1;
+}
+
+/* Is `bit` set in a layered depth pixel the segment a -> b passes through (a 2-D DDA)? */
+static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
+                     uint64_t bit) {
+    const uint64_t *mask = pyr->level[0];
+    int64_t w = pyr->width[0], h = pyr->height[0];
+    int64_t ix = mdi_ifloor(ax), iy = mdi_ifloor(ay);
+    int64_t ex = mdi_ifloor(bx), ey = mdi_ifloor(by);
+    double dx = bx - ax, dy = by - ay;
+    int64_t stx = dx > 0 ? 1 : -1, sty = dy > 0 ? 1 : -1;
+    double tdx = dx != 0.0 ? fabs(1.0 / dx) : INFINITY, tdy = dy != 0.0 ? fabs(1.0 / dy) : INFINITY;
+    double tx = dx > 0   ? ((double)ix + 1.0 - ax) * tdx
+                : dx < 0 ? (ax - (double)ix) * tdx
+                         : INFINITY;
+    double ty = dy > 0   ? ((double)iy + 1.0 - ay) * tdy
+                : dy < 0 ? (ay - (double)iy) * tdy
+                         : INFINITY;
+    int64_t steps = llabs(ex - ix) + llabs(ey - iy);
+    for (int64_t s = 0;; ++s) {
+        if (ix >= 0 && iy >= 0 && ix < w && iy < h && (mask[iy * w + ix] & bit)) return 1;
+        if (s == steps) return 0;
+        if (tx < ty) {
+            tx += tdx;
+            ix += stx;
+        } else {
+            ty += tdy;
+            iy += sty;
+        }
+    }
+}
+
+/* Runs at most this many pixel steps long are walked without asking the OR pyramid first. */
+#define SHORT_RUN 4
+
+/* The same, culled by the OR pyramid: a segment whose bounding box holds no `bit` is skipped,
+ * a long one is halved until its pieces are short enough to walk. */
+static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
+                        uint64_t bit) {
+    int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
+    int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
+    if (!(or_pyramid_query(pyr, x0, y0, x1, y1) & bit)) return 0;
+    if ((x1 - x0) + (y1 - y0) <= 8) return walk_hits(pyr, ax, ay, bx, by, bit);
+    double mx = 0.5 * (ax + bx), my = 0.5 * (ay + by);
+    return segment_hits(pyr, ax, ay, mx, my, bit) || segment_hits(pyr, mx, my, bx, by, bit);
+}
+
+/* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
+ * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's), farthest first.
+ * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
+ * With slab sides, bit k is tested at every layered depth pixel of that run; without, only the
+ * paper's two bits at each crossing pixel. The two agree wherever a run stays within one pixel.
+ * This walks the buckets of `todo` one by one. */
+static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
+                           double zs, uint64_t todo, const double *gx, const double *gy) {
+    const mdi_image *m = c->mdi;
+    const uint64_t *mask = c->pyr->level[0];
+    int64_t w = m->width, h = m->height;
+    double fw = (double)w, fh = (double)h;
+    int64_t far_k = -1;
+    double fx = 0.0, fy = 0.0;
+    /* Bits owed by one layered depth pixel: runs that stay in a pixel (most of them, under a
+     * small light) are tested together, one read for several buckets. */
+    int64_t cur = -1;
+    uint64_t owed = 0;
+#define OWE(ix, iy, bits)                                                                       \
+    do {                                                                                        \
+        int64_t idx_ = ((ix) >= 0 && (iy) >= 0 && (ix) < w && (iy) < h) ? (iy) * w + (ix) : -1; \
+        if (idx_ == cur) {                                                                      \
+            owed |= (bits);                                                                     \
+        } else {                                                                                \
+            if (cur >= 0 && (mask[cur] & owed)) return 1;                                       \
+            cur = idx_;                                                                         \
+            owed = (bits);                                                                      \
+        }                                                                                       \
+    } while (0)
+    while (todo) {
+        int k = 63 - __builtin_clzll(todo);
+        todo &= ~(1ULL << k);
+        uint64_t bit = 1ULL << k;
+        double nx, ny, ax, ay;
+        if (far_k != k + 1) crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &fx, &fy);
+        crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+        ax = fx;
+        ay = fy;
+        far_k = k; /* this run's near end is the next (nearer) bucket's far end */
+        fx = nx;
+        fy = ny;
+        int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx),
+                iy1 = mdi_ifloor(ny);
+        int64_t span = llabs(ix1 - ix0) + llabs(iy1 - iy0);
+        if (!c->prm->slab_sides || span <= 1) {
+            /* The paper's test (bit k at the pixels of boundaries k + 1 and k), which is also
+             * every pixel of a run that reaches no further than a neighbour. */
+            OWE(ix0, iy0, bit);
+            OWE(ix1, iy1, bit);
+            continue;
+        }
+        int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
+                     ix1 < w && iy1 < h;
+        if (inside && span <= SHORT_RUN) {
+            if (walk_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+            continue;
+        }
+        if (!inside) {
+            if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
+            /* A run on the right or bottom edge of the image clips to x = w: step inside. */
+            ax = mdi_min(ax, fw - 0.5);
+            nx = mdi_min(nx, fw - 0.5);
+            ay = mdi_min(ay, fh - 0.5);
+            ny = mdi_min(ny, fh - 0.5);
+        }
+        if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+    }
+#undef OWE
+    return cur >= 0 && (mask[cur] & owed);
+}
+
+/* Rays whose path crosses more than this many pixels are first split by bucket ranges, each
+ * culled by the OR of its bounding box (a ray-level hierarchy: a lit ray through sparse geometry
+ * costs a few queries instead of a run per bucket). */
+#define RAY_SPLIT_PIXELS 8
+
+/* The buckets `todo` (a contiguous-ish set) of one ray, culled by the OR pyramid over the
+ * bounding box of the ray's path through them, halved until short. The same answer as
+ * ray_buckets_hit over `todo`: a cull only skips buckets whose bit is nowhere on the path. */
+static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
+                         uint64_t todo, const double *gx, const double *gy) {
+    if (!todo) return 0;
+    int lo = __builtin_ctzll(todo), hi = 63 - __builtin_clzll(todo);
+    double ax, ay, bx, by;
+    crossing(c, sx, sy, su, sv, zs, hi + 1, gx, gy, &ax, &ay);
+    crossing(c, sx, sy, su, sv, zs, lo, gx, gy, &bx, &by);
+    int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
+    int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
+    if (lo == hi || (x1 - x0) + (y1 - y0) <= RAY_SPLIT_PIXELS)
+        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    uint64_t q = or_pyramid_query(c->pyr, x0, y0, x1, y1) & todo;
+    if (!q) return 0;
+    /* Every bucket may be there (dense geometry): halving would only add queries. */
+    if (q == todo) return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    /* Halve by bucket index; the far half (nearer the receiver) first. */
+    int mid = (lo + hi + 1) / 2;
+    uint64_t far = q & ~((1ULL << mid) - 1), near = q & ((1ULL << mid) - 1);
+    return ray_range_hit(c, sx, sy, su, sv, zs, far, gx, gy) ||
+           ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
+}
+
+/* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
+ * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's). `live` holds the
+ * buckets whose own filter holds their bit (the culling). */
+int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
+                      int64_t bs, uint64_t live, const double *gx, const double *gy) {
+    if (bs < 2) return 0;
+    return ray_range_hit(c, sx, sy, su, sv, zs, live & ((1ULL << (bs - 1)) - 1), gx, gy);
+}
