@@ -130,6 +130,7 @@ def sweep(quick, resolution, repeats):
     base = read_scene(path)
     base.lights = [lt for lt in base.lights if lt.name == "sun"]
     rows = []
+    node_seconds(base, resolution, None, 1)  # warm-up: the first renders after a peer run lag
     for level in (0, 1) if quick else (0, 1, 2, 3, 4, 5):  # ~10k .. ~10M triangles
         sc = bench.sweep_scene(base, level)
         node, _ = node_seconds(sc, resolution, None, repeats)
