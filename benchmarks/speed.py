@@ -117,7 +117,7 @@ def raster_seconds(scene, light, repeats):
         t0 = time.perf_counter()
         view = fit_view(model, scene.triangles, 1024, default_threads())
         t1 = time.perf_counter()
-        build_mdi(scene.triangles, view, 32, False, default_threads())
+        build_mdi(scene.triangles, view, 32, default_threads())
         fit, build = min(fit, t1 - t0), min(build, time.perf_counter() - t1)
     return fit, build
 

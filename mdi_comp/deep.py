@@ -566,7 +566,7 @@ def _light_view(mdi: MDI) -> View:
 
 def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: float,
                  size: float) -> np.ndarray:
-    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them without ``extend``.
+    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them.
 
     Parameters
     ----------
@@ -647,9 +647,10 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     -----
     Channels ``Z`` = ``ZBack`` (float, the MDI depth: planar for parallel MDIs, Euclidean from
     the light centre for perspective ones) and ``A`` = 1 (half). Rows are MDI rows, row 0 at the
-    top. When the bitmasks cannot be recomputed from the depths (``extend``, or a depth that
-    rounded across a bucket boundary), they are stored per sample in ``mdi.mask`` (and
-    ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
+    top. The rasteriser's bitmasks are those of the depths as stored; when an MDI's are not (one
+    edited by hand, or read from a file written by an earlier mdi-comp), they are stored per
+    sample in ``mdi.mask`` (and ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr`
+    gives back identical arrays.
     """
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)

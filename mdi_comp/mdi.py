@@ -122,15 +122,13 @@ def view_depths(view: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p, axis=1) if view["perspective"] else -p[:, 2]
 
 
-def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, extend: bool = True,
-              nthreads: int = 1, receiver_depths: np.ndarray | None = None) -> MDI:
+def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthreads: int = 1,
+              receiver_depths: np.ndarray | None = None) -> MDI:
     """Rasterise ``triangles`` ((T, 3, 3) float32, world space) into the MDI of ``view``.
 
     The buckets span the geometry's depth range, cut short at the farthest receiver when
     ``receiver_depths`` are given: nothing beyond the last receiver can shadow it, and thinner
     buckets round occluders less (the paper's shadow growth is one bucket at most).
-    ``extend`` also sets the bits of every bucket a surface spans inside a pixel, so that a steep
-    wall is a solid column of buckets rather than one sample per pixel (fewer light leaks).
     """
     if nbuckets not in (32, 64):
         raise MdiCompError(f"--buckets {nbuckets}: must be 32 or 64")
@@ -158,5 +156,5 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, exten
     mask = np.zeros((h, w), np.uint64 if nbuckets == 64 else np.uint32)
     depth = np.zeros(total, np.float32)
     _core.raster_fill(tris, view, offset, count, nbuckets, base, size,
-                      _core.RASTER_EXTEND if extend else 0, mask, depth, nthreads)
+                      mask, depth, nthreads)
     return MDI(view, nbuckets, base, size, offset, count, mask, depth)

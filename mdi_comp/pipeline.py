@@ -34,8 +34,7 @@ MAX_FRAGMENTS = 4
 class RenderOptions:
     """What a run was asked for; None means "not given" (the schema, then the default, decide).
 
-    Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them: ``extend`` sets the
-    bits of every bucket a surface spans inside an MDI pixel (off: it measured no fewer leaks),
+    Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them:
     ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
@@ -49,7 +48,6 @@ class RenderOptions:
     samples: int | None = None
     seed: int = 0
     threads: int | None = None
-    extend: bool = False
     fit_depth: bool = True
     method: str = "mdi"
     slab_sides: bool = True
@@ -205,7 +203,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     casters = scene.triangles
     if light.shadow_excluded:  # light linking: these prims cast no shadow for this light
         casters = casters[~np.isin(scene.prim_ids, np.asarray(light.shadow_excluded))]
-    mdi = build_mdi(casters, mview, buckets, opts.extend, opts.nthreads,
+    mdi = build_mdi(casters, mview, buckets, opts.nthreads,
                     receiver_depths=view_depths(mview, receivers) if opts.fit_depth else None)
     t1 = _time.perf_counter()
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),

@@ -101,19 +101,24 @@ def test_mdi_round_trip(which, request, tmp_path):
                                                     else "parallel")
 
 
-def test_mdi_extended_64_bucket_masks_survive(fence, tmp_path):
-    """Masks that depths alone cannot give (``extend``) are stored, and come back identical."""
+def test_mdi_masks_follow_the_stored_depths_and_edited_ones_survive(fence, tmp_path):
+    """The rasteriser's bitmasks are those of the depths as stored (a reader rebuilds them);
+    masks that depths alone cannot give (set by hand, 64 buckets) are stored per sample and
+    come back identical."""
     sc = scenes.fence_under_rect()
     model = light_model(sc.lights[0], 0.5 * (sc.bounds[0] + sc.bounds[1]))
     view = fit_view(model, sc.triangles, 128)
     frags = fence.fragments
-    mdi = build_mdi(sc.triangles, view, 64, True, 2,
+    mdi = build_mdi(sc.triangles, view, 64, 2,
                     receiver_depths=view_depths(view, frags.position[frags.valid]))
-    assert not np.array_equal(mdi.mask, deep.bucket_masks(mdi.depth, mdi.count, 64,
-                                                          mdi.bucket_base, mdi.bucket_size))
-    deep.write_mdi_exr(str(tmp_path / "l.exr"), mdi, model)
+    assert np.array_equal(mdi.mask, deep.bucket_masks(mdi.depth, mdi.count, 64,
+                                                      mdi.bucket_base, mdi.bucket_size))
+    mask = mdi.mask.copy()
+    mask[mdi.count > 0] |= np.uint64(1) << np.uint64(40)  # a bit the depths do not give
+    edited = dataclasses.replace(mdi, mask=mask)
+    deep.write_mdi_exr(str(tmp_path / "l.exr"), edited, model)
     back, _ = deep.read_mdi_exr(str(tmp_path / "l.exr"))
-    assert_same_mdi(mdi, back)
+    assert_same_mdi(edited, back)
 
 
 def test_mdi_settings_travel(fence, tmp_path):

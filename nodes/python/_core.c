@@ -86,9 +86,9 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth;
     long long nbuckets;
     double base, size;
-    int flags, nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddiOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
-                          &size, &flags, &omask, &odepth, &nthreads))
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOLddOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
+                          &size, &omask, &odepth, &nthreads))
         return NULL;
     Py_buffer tris = {0}, view = {0}, off = {0}, count = {0}, mask = {0}, depth = {0};
     if (!get_buffer(otris, &tris, 0, -1, "tris") ||
@@ -108,7 +108,7 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st =
         mdi_raster_fill((const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
-                        (const int32_t *)count.buf, nbuckets, base, size, flags, mask.buf,
+                        (const int32_t *)count.buf, nbuckets, base, size, mask.buf,
                         (float *)depth.buf, depth.len / 4, nthreads);
     Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth);
     if (st != MDI_OK) return status_error(st);
@@ -459,6 +459,5 @@ PyMODINIT_FUNC PyInit__core(void) {
     PyModule_AddIntConstant(m, "SIZEOF_VIEW", (long)sizeof(mdi_view));
     PyModule_AddIntConstant(m, "SIZEOF_RECEIVER", (long)sizeof(mdi_receiver));
     PyModule_AddIntConstant(m, "SIZEOF_SHADOW_PARAMS", (long)sizeof(mdi_shadow_params));
-    PyModule_AddIntConstant(m, "RASTER_EXTEND", MDI_RASTER_EXTEND);
     return m;
 }

@@ -53,8 +53,6 @@ static inline double depth_at(const raster_tri *t, double px, double py) {
     return w * sqrt(1.0 + sx * sx + sy * sy);
 }
 
-double raster_depth(const raster_tri *t, double px, double py) { return depth_at(t, px, py); }
-
 /* Scan one projected triangle (pixel coordinates X, Y; interpolant q per vertex). */
 static void scan(raster_tri *t, const double X[3], const double Y[3], const double q[3],
                  raster_visit visit, void *ctx) {
@@ -134,7 +132,6 @@ void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int6
     t.width = view->width;
     t.height = view->height;
     t.index = tri_index;
-    double dmin = DBL_MAX, dmax = -DBL_MAX;
     double X[4], Y[4], Q[4];
     for (int k = 0; k < n; ++k) {
         double px = 0, py = 0, d = 0;
@@ -142,11 +139,7 @@ void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int6
         X[k] = px;
         Y[k] = py;
         Q[k] = view->perspective ? 1.0 / (-poly[k][2]) : -poly[k][2];
-        dmin = mdi_min(dmin, d);
-        dmax = mdi_max(dmax, d);
     }
-    t.depth_min = dmin;
-    t.depth_max = dmax;
     for (int k = 1; k + 1 < n; ++k) {
         double x3[3] = {X[0], X[k], X[k + 1]}, y3[3] = {Y[0], Y[k], Y[k + 1]};
         double q3[3] = {Q[0], Q[k], Q[k + 1]};
@@ -204,17 +197,10 @@ typedef struct fill_ctx {
     int wide; /* 64-bit masks */
     int64_t nbuckets;
     double base, inv_size;
-    int extend;
 } fill_ctx;
 
 static inline int64_t bucket_of(const fill_ctx *c, double d) {
     return mdi_bucket(d, c->base, c->inv_size, c->nbuckets);
-}
-
-/* Bits lo..hi inclusive. */
-static inline uint64_t bit_range(int64_t lo, int64_t hi) {
-    uint64_t upper = hi >= 63 ? ~0ULL : ((1ULL << (hi + 1)) - 1);
-    return upper & ~((1ULL << lo) - 1);
 }
 
 static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
@@ -226,22 +212,7 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
      * the depths alone (a deep EXR reader) without a per-sample mask channel. */
     float stored = (float)d;
     ctx->depth[ctx->offset[idx] + slot] = stored;
-    int64_t lo = bucket_of(ctx, (double)stored), hi = lo;
-    if (ctx->extend) {
-        /* The surface's depth over the pixel's square, from its plane at the four corners,
-         * kept within the triangle's own depth range: a steep wall becomes a solid column. */
-        double px = (double)i + 0.5, py = (double)j + 0.5, e0 = d, e1 = d;
-        for (int k = 0; k < 4; ++k) {
-            double cd = raster_depth(t, px + ((k & 1) ? 0.5 : -0.5), py + ((k & 2) ? 0.5 : -0.5));
-            if (cd < e0) e0 = cd;
-            if (cd > e1) e1 = cd;
-        }
-        e0 = fmax(e0, t->depth_min);
-        e1 = fmin(e1, t->depth_max);
-        if (e0 < d) lo = bucket_of(ctx, e0);
-        if (e1 > d) hi = bucket_of(ctx, e1);
-    }
-    uint64_t bits = bit_range(lo, hi);
+    uint64_t bits = 1ULL << bucket_of(ctx, (double)stored);
     if (ctx->wide)
         MDI_ATOMIC_OR(&((uint64_t *)ctx->mask)[idx], bits);
     else
@@ -271,8 +242,8 @@ static void sort_depths(float *d, int32_t n) {
 
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
                            const int32_t *offset, const int32_t *count, int64_t nbuckets,
-                           double bucket_base, double bucket_size, int flags, void *mask,
-                           float *depth, int64_t ndepth, int nthreads) {
+                           double bucket_base, double bucket_size, void *mask, float *depth,
+                           int64_t ndepth, int nthreads) {
     if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !offset || !count || !mask ||
         (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0) || (ndepth > 0 && !depth))
         return MDI_ERR_ARGUMENT;
@@ -281,16 +252,8 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
     int32_t *cursor = (int32_t *)calloc((size_t)npix, sizeof(int32_t));
     if (!cursor) return MDI_ERR_MEMORY;
-    fill_ctx base = {offset,
-                     count,
-                     cursor,
-                     depth,
-                     mask,
-                     wide,
-                     nbuckets,
-                     bucket_base,
-                     1.0 / bucket_size,
-                     (flags & MDI_RASTER_EXTEND) != 0};
+    fill_ctx base = {offset,   count,       cursor,           depth, mask, wide,
+                     nbuckets, bucket_base, 1.0 / bucket_size};
     int bad = 0;
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {

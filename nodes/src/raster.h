@@ -9,8 +9,7 @@ typedef struct raster_tri {
     int perspective, euclidean;
     double x_left, y_top, pixel_x, pixel_y;
     int64_t width, height;
-    int64_t index;               /* the triangle's index in the input array */
-    double depth_min, depth_max; /* over its (clipped) vertices */
+    int64_t index; /* the triangle's index in the input array */
     struct {
         double a, b, c;
     } q; /* the interpolant's plane over pixel coordinates (-z, or 1/w) */
@@ -23,8 +22,5 @@ typedef void (*raster_visit)(void *ctx, const raster_tri *t, int64_t i, int64_t 
  * Depth is Euclidean for perspective views when `euclidean`, else -z. */
 void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int64_t tri_index,
                      raster_visit visit, void *ctx);
-
-/* The triangle's depth at any pixel position (its plane, extrapolated beyond its edges). */
-double raster_depth(const raster_tri *t, double px, double py);
 
 #endif /* MDI_RASTER_H */

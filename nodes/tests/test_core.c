@@ -54,7 +54,7 @@ static void test_raster(void) {
     }
     float depth[32];
     uint32_t mask[16];
-    CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, 0, mask, depth, total, 2) ==
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, mask, depth, total, 2) ==
           MDI_OK);
     for (int i = 0; i < 16; ++i) {
         CHECK(depth[offset[i]] == 1.0f && depth[offset[i] + 1] == 3.0f);
@@ -62,7 +62,7 @@ static void test_raster(void) {
     }
     int32_t wrong[16];
     for (int i = 0; i < 16; ++i) wrong[i] = 1;
-    CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, 0, mask, depth, total, 1) ==
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, mask, depth, total, 1) ==
           MDI_ERR_ARGUMENT);
 }
 

@@ -16,8 +16,7 @@
  *     from the light centre for a perspective MDI (the paper's §3.5).
  *   - Buckets: bucket k = [B + kD, B + (k+1)D), k = 0 nearest the light; depths outside the range
  *     are clamped into bucket 0 or N-1. Bit k of a layered depth pixel's bitmask is set iff one of
- *     its depth pixels lies in bucket k (or, with MDI_RASTER_EXTEND, its surface spans bucket k
- *     inside the pixel).
+ *     its depth pixels (as stored, a float) lies in bucket k.
  */
 #ifndef MDI_MDI_H
 #define MDI_MDI_H
@@ -50,9 +49,6 @@ typedef struct mdi_view {
     int64_t width, height;    /* P x Q pixels */
 } mdi_view;
 
-/* Rasterisation flags. */
-enum { MDI_RASTER_EXTEND = 1 /* set the bits of every bucket a surface spans inside a pixel */ };
-
 /* The compact MDI of §4.1, views over caller-owned arrays. Memory PQ(R + 8) + 4S bytes, with
  * R = 4 (32 buckets) or 8 (64 buckets) mask bytes per layered depth pixel. */
 typedef struct mdi_image {
@@ -68,9 +64,8 @@ typedef struct mdi_image {
 
 /* raster.c --------------------------------------------------------------------------------- */
 
-/* The bitmasks that depths alone give (what mdi_raster_fill sets without MDI_RASTER_EXTEND, when
- * no depth rounded across a boundary on its way to float): for each of npix layered depth
- * pixels in order, holding count[p] consecutive depths, bit mdi_bucket(depth) of each. */
+/* The bitmasks that depths alone give (what mdi_raster_fill sets): for each of npix layered
+ * depth pixels in order, holding count[p] consecutive depths, bit mdi_bucket(depth) of each. */
 mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
                             int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
                             int nthreads);
@@ -94,8 +89,8 @@ mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *vi
  * nthreads. */
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
                            const int32_t *offset, const int32_t *count, int64_t nbuckets,
-                           double bucket_base, double bucket_size, int flags, void *mask,
-                           float *depth, int64_t ndepth, int nthreads);
+                           double bucket_base, double bucket_size, void *mask, float *depth,
+                           int64_t ndepth, int nthreads);
 
 /* camera.c --------------------------------------------------------------------------------- */
 
