@@ -3,6 +3,8 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <string.h>
+
 #include "mdi/mdi.h"
 
 /* A contiguous buffer of exactly `nbytes` bytes (any size when nbytes < 0). */
@@ -180,6 +182,50 @@ static PyObject *py_footprints(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* What both node entry points take: the MDI's four arrays (sized by the light view), the light
+ * view, the parameters and the filter weights; zeroed buffers release as nothing. */
+typedef struct node_inputs {
+    Py_buffer off, count, mask, depth, light, prm, w;
+    mdi_image img;
+} node_inputs;
+
+static void release_node_inputs(node_inputs *in) {
+    RELEASE(&in->off, &in->count, &in->mask, &in->depth, &in->light, &in->prm, &in->w);
+}
+
+static int get_node_inputs(PyObject *ooff, PyObject *ocount, PyObject *omask, PyObject *odepth,
+                           long long nbuckets, double base, double size, PyObject *olight,
+                           PyObject *oprm, PyObject *ow, node_inputs *in) {
+    memset(in, 0, sizeof *in);
+    if (!get_buffer(olight, &in->light, 0, sizeof(mdi_view), "light") ||
+        !get_buffer(oprm, &in->prm, 0, sizeof(mdi_shadow_params), "params")) {
+        release_node_inputs(in);
+        return 0;
+    }
+    const mdi_view *v = (const mdi_view *)in->light.buf;
+    const mdi_shadow_params *p = (const mdi_shadow_params *)in->prm.buf;
+    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
+    if (!get_buffer(ooff, &in->off, 0, npix * 4, "offset") ||
+        !get_buffer(ocount, &in->count, 0, npix * 4, "count") ||
+        !get_buffer(omask, &in->mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
+        !get_buffer(odepth, &in->depth, 0, -1, "depth") ||
+        !get_buffer(ow, &in->w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights")) {
+        release_node_inputs(in);
+        return 0;
+    }
+    mdi_image img = {v->width,
+                     v->height,
+                     nbuckets,
+                     base,
+                     size,
+                     (const int32_t *)in->off.buf,
+                     (const int32_t *)in->count.buf,
+                     in->mask.buf,
+                     (const float *)in->depth.buf};
+    in->img = img;
+    return 1;
+}
+
 static PyObject *py_shadow(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *orcv, *oids, *oout;
@@ -189,44 +235,27 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets, &base,
                           &size, &olight, &oprm, &ow, &orcv, &oids, &oout, &nthreads))
         return NULL;
-    Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, light = {0}, prm = {0}, w = {0},
-              rcv = {0}, ids = {0}, out = {0};
-    if (!get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
-        !get_buffer(oprm, &prm, 0, sizeof(mdi_shadow_params), "params")) {
-        RELEASE(&light, &prm);
+    node_inputs in;
+    if (!get_node_inputs(ooff, ocount, omask, odepth, nbuckets, base, size, olight, oprm, ow, &in))
         return NULL;
-    }
-    const mdi_view *v = (const mdi_view *)light.buf;
-    const mdi_shadow_params *p = (const mdi_shadow_params *)prm.buf;
-    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
-    if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
-        !get_buffer(ocount, &count, 0, npix * 4, "count") ||
-        !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
-        !get_buffer(odepth, &depth, 0, -1, "depth") ||
-        !get_buffer(ow, &w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights") ||
-        !get_buffer(orcv, &rcv, 0, -1, "receivers")) {
-        RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv);
+    Py_buffer rcv = {0}, ids = {0}, out = {0};
+    if (!get_buffer(orcv, &rcv, 0, -1, "receivers")) {
+        release_node_inputs(&in);
         return NULL;
     }
     Py_ssize_t n = rcv.len / (Py_ssize_t)sizeof(mdi_receiver);
     if (!get_buffer(oids, &ids, 0, n * 8, "ids") || !get_buffer(oout, &out, 1, n * 4, "shadow")) {
-        RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv, &ids, &out);
+        release_node_inputs(&in);
+        RELEASE(&rcv, &ids, &out);
         return NULL;
     }
-    mdi_image img = {v->width,
-                     v->height,
-                     nbuckets,
-                     base,
-                     size,
-                     (const int32_t *)off.buf,
-                     (const int32_t *)count.buf,
-                     mask.buf,
-                     (const float *)depth.buf};
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st =
-        mdi_shadow(&img, v, p, (const float *)w.buf, (const mdi_receiver *)rcv.buf,
+        mdi_shadow(&in.img, (const mdi_view *)in.light.buf, (const mdi_shadow_params *)in.prm.buf,
+                   (const float *)in.w.buf, (const mdi_receiver *)rcv.buf,
                    (const uint64_t *)ids.buf, n, (float *)out.buf, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&light, &prm, &off, &count, &mask, &depth, &w, &rcv, &ids, &out);
+    Py_END_ALLOW_THREADS release_node_inputs(&in);
+    RELEASE(&rcv, &ids, &out);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
 }
@@ -246,49 +275,30 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "shadow_image: bad image size");
         return NULL;
     }
-    Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, light = {0}, prm = {0}, w = {0},
-              cam = {0}, nf = {0}, pos = {0}, nrm = {0}, cov = {0}, pf = {0}, flat = {0};
-    if (!get_buffer(olight, &light, 0, sizeof(mdi_view), "light") ||
-        !get_buffer(oprm, &prm, 0, sizeof(mdi_shadow_params), "params") ||
-        !get_buffer(ocam, &cam, 0, sizeof(mdi_view), "camera")) {
-        RELEASE(&light, &prm, &cam);
+    node_inputs in;
+    if (!get_node_inputs(ooff, ocount, omask, odepth, nbuckets, base, size, olight, oprm, ow, &in))
         return NULL;
-    }
-    const mdi_view *v = (const mdi_view *)light.buf;
-    const mdi_shadow_params *p = (const mdi_shadow_params *)prm.buf;
-    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height), pix = (Py_ssize_t)(width * height);
-    Py_ssize_t slots = pix * (Py_ssize_t)k;
-    if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
-        !get_buffer(ocount, &count, 0, npix * 4, "count") ||
-        !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
-        !get_buffer(odepth, &depth, 0, -1, "depth") ||
-        !get_buffer(ow, &w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights") ||
+    Py_buffer cam = {0}, nf = {0}, pos = {0}, nrm = {0}, cov = {0}, pf = {0}, flat = {0};
+    Py_ssize_t pix = (Py_ssize_t)(width * height), slots = pix * (Py_ssize_t)k;
+    if (!get_buffer(ocam, &cam, 0, sizeof(mdi_view), "camera") ||
         !get_buffer(onf, &nf, 0, pix * 4, "nfrag") ||
         !get_buffer(opos, &pos, 0, slots * 12, "position") ||
         !get_buffer(onrm, &nrm, 0, slots * 12, "normal") ||
         !get_buffer(ocov, &cov, 0, slots * 4, "coverage") ||
         !get_buffer(opf, &pf, 1, slots * 4, "per_fragment") ||
         !get_buffer(oflat, &flat, 1, pix * 4, "flat")) {
-        RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &nf, &pos, &nrm, &cov, &pf,
-                &flat);
+        release_node_inputs(&in);
+        RELEASE(&cam, &nf, &pos, &nrm, &cov, &pf, &flat);
         return NULL;
     }
-    mdi_image img = {v->width,
-                     v->height,
-                     nbuckets,
-                     base,
-                     size,
-                     (const int32_t *)off.buf,
-                     (const int32_t *)count.buf,
-                     mask.buf,
-                     (const float *)depth.buf};
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st = mdi_shadow_image(
-        &img, v, p, (const float *)w.buf, (const mdi_view *)cam.buf, width, height, k,
+        &in.img, (const mdi_view *)in.light.buf, (const mdi_shadow_params *)in.prm.buf,
+        (const float *)in.w.buf, (const mdi_view *)cam.buf, width, height, k,
         (const int32_t *)nf.buf, (const float *)pos.buf, (const float *)nrm.buf,
         (const float *)cov.buf, y0, y1, (float *)pf.buf, (float *)flat.buf, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&light, &prm, &cam, &off, &count, &mask, &depth, &w, &nf, &pos,
-                                 &nrm, &cov, &pf, &flat);
+    Py_END_ALLOW_THREADS release_node_inputs(&in);
+    RELEASE(&cam, &nf, &pos, &nrm, &cov, &pf, &flat);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
 }

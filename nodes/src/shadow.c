@@ -83,6 +83,17 @@ static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_
     *hy += r->fy + 1.0;
 }
 
+/* The OR (all = 0) or the AND (all = 1) of the bitmasks under bucket k's filter. */
+static inline uint64_t filter_query(const shade_ctx *c, const mdi_receiver *r, int64_t k,
+                                    const double *gx, const double *gy, int all) {
+    double hx, hy;
+    filter_half(c, r, k, gx, gy, &hx, &hy);
+    int64_t x0 = mdi_ifloor(r->x - hx), y0 = mdi_ifloor(r->y - hy);
+    int64_t x1 = mdi_ifloor(r->x + hx), y1 = mdi_ifloor(r->y + hy);
+    return all ? and_pyramid_query(c->pyr, x0, y0, x1, y1)
+               : or_pyramid_query(c->pyr, x0, y0, x1, y1);
+}
+
 /* Footprints wider than this many layered depth pixels skip the z-test's pre-check. */
 #define ZTEST_PRECHECK_PIXELS 36
 
@@ -127,11 +138,7 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
     while (todo) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
-        double hx, hy;
-        filter_half(c, r, k, gx, gy, &hx, &hy);
-        uint64_t q = and_pyramid_query(c->pyr, mdi_ifloor(r->x - hx), mdi_ifloor(r->y - hy),
-                                       mdi_ifloor(r->x + hx), mdi_ifloor(r->y + hy));
-        if (q & (1ULL << k)) return 1;
+        if (filter_query(c, r, k, gx, gy, 1) & (1ULL << k)) return 1;
     }
     return 0;
 }
@@ -184,11 +191,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     while (cand) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
-        double hx, hy;
-        filter_half(c, r, k, gx, gy, &hx, &hy);
-        uint64_t q = or_pyramid_query(c->pyr, mdi_ifloor(r->x - hx), mdi_ifloor(r->y - hy),
-                                      mdi_ifloor(r->x + hx), mdi_ifloor(r->y + hy));
-        if (q & (1ULL << k)) live |= 1ULL << k;
+        if (filter_query(c, r, k, gx, gy, 0) & (1ULL << k)) live |= 1ULL << k;
     }
     light_axes axes = shade_axes(c, r);
     int all_above = 1;
