@@ -19,11 +19,6 @@ static inline double nearest_depth(const mdi_image *m, int64_t ix, int64_t iy) {
     return m->count[idx] > 0 ? (double)m->depth[m->offset[idx]] : INFINITY;
 }
 
-/* The receiver's plane depth at the centre of pixel (ix, iy). */
-static inline double plane_at(const mdi_receiver *r, int64_t ix, int64_t iy) {
-    return r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
-}
-
 /* Light-space point of screen position (sx, sy) in MDI pixels at MDI depth d. */
 static void light_point(const mdi_view *v, double sx, double sy, double d, double p[3]) {
     double x = v->x_left + sx * v->pixel_x, y = v->y_top - sy * v->pixel_y;
@@ -97,7 +92,7 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
         if (!mdi_project(v, qm, 1, &px, &py, &pd)) break;
         /* Only what lies in front of the receiver's own plane occludes (its z-test's rule). */
         int64_t ix = mdi_ifloor(px), iy = mdi_ifloor(py);
-        if (depth_in(m, ix, iy, d, mdi_min(prev_d, plane_at(r, ix, iy) - bias))) return 1;
+        if (depth_in(m, ix, iy, d, mdi_min(prev_d, shade_plane_at(r, ix, iy) - bias))) return 1;
         prev_d = d;
     }
     return 0;
@@ -134,7 +129,7 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
             if (!shade_draw(c, r, rng, i, j, hx, hy, &s)) continue;
             int64_t ix = mdi_ifloor(s.sx), iy = mdi_ifloor(s.sy);
             int hit = !shade_above_horizon(c, r, a, s.su, s.sv) ||
-                      nearest_depth(c->mdi, ix, iy) < plane_at(r, ix, iy) - s.bias;
+                      nearest_depth(c->mdi, ix, iy) < shade_plane_at(r, ix, iy) - s.bias;
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }
@@ -179,7 +174,7 @@ float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
             int64_t ix = mdi_ifloor(r->x + (2.0 * (i + ju) / n - 1.0) * sx);
             int64_t iy = mdi_ifloor(r->y + (2.0 * (j + jv) / n - 1.0) * sy);
             double d = nearest_depth(c->mdi, ix, iy);
-            if (d < plane_at(r, ix, iy) - p->bias_max) {
+            if (d < shade_plane_at(r, ix, iy) - p->bias_max) {
                 sum += d;
                 ++found;
             }

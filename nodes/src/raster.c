@@ -134,8 +134,8 @@ void raster_triangle(const mdi_view *view, const float *tri, int euclidean, int6
     t.index = tri_index;
     double X[4], Y[4], Q[4];
     for (int k = 0; k < n; ++k) {
-        double px = 0, py = 0, d = 0;
-        mdi_project(view, poly[k], euclidean, &px, &py, &d); /* clipped: in front */
+        double px = 0, py = 0, d = 0; /* d unused: depths come from the interpolant Q */
+        mdi_project(view, poly[k], 0, &px, &py, &d); /* clipped: in front */
         X[k] = px;
         Y[k] = py;
         Q[k] = view->perspective ? 1.0 / (-poly[k][2]) : -poly[k][2];

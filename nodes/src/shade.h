@@ -25,6 +25,11 @@ static inline double boundary(const mdi_image *m, int64_t k) {
     return m->bucket_base + (double)k * m->bucket_size;
 }
 
+/* The receiver's tangent-plane depth at the centre of layered depth pixel (ix, iy). */
+static inline double shade_plane_at(const mdi_receiver *r, int64_t ix, int64_t iy) {
+    return r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
+}
+
 /* Index of the first depth >= v in the sorted run d[0 .. n). */
 static inline int32_t lower_bound(const float *d, int32_t n, double v) {
     int32_t lo = 0, hi = n;

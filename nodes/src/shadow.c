@@ -33,8 +33,7 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     if (!(c->pyr->level[0][idx] & two)) return 0; /* the paper's bitmask shortcut */
     double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
     double upper = bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
-    double plane = r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
-    upper = mdi_min(upper, plane - bias);
+    upper = mdi_min(upper, shade_plane_at(r, ix, iy) - bias);
     const float *d = m->depth + m->offset[idx];
     int32_t n = m->count[idx], i = lower_bound(d, n, lower);
     return i < n && (double)d[i] < upper;
@@ -119,9 +118,7 @@ static int self_shadow_possible(const shade_ctx *c, const mdi_receiver *r, int64
         for (int64_t ix = x0; ix <= x1; ++ix) {
             int64_t idx = iy * m->width + ix;
             if (!(mask[idx] & bits)) continue;
-            double plane =
-                r->z + r->gx * ((double)ix + 0.5 - r->x) + r->gy * ((double)iy + 0.5 - r->y);
-            double up = mdi_min(upper, plane - c->prm->bias_min);
+            double up = mdi_min(upper, shade_plane_at(r, ix, iy) - c->prm->bias_min);
             const float *d = m->depth + m->offset[idx];
             int32_t n = m->count[idx], i = lower_bound(d, n, lower);
             if (i < n && (double)d[i] < up) return 1;
