@@ -80,6 +80,13 @@ def embree_c(exe: str, scene, view, light, n: int, folder: str):
     return float(r.stdout.strip()), shadow
 
 
+def embree_c_best(exe: str, scene, view, light, n: int, folder: str, repeats: int):
+    """The C peer run ``repeats`` times: (its fastest seconds, its shadow, seeded: the same
+    every run)."""
+    runs = [embree_c(exe, scene, view, light, n, folder) for _ in range(repeats)]
+    return min(s for s, _ in runs), runs[-1][1]
+
+
 def paper_stages(folder: str, quick: bool) -> list[dict]:
     """The colour-plate scene and its variants: (name, stage path, light name, filter)."""
     leaves = 600 if quick else 3000
@@ -242,8 +249,7 @@ def measure_stage(st: dict, resolution, quick: bool, panels: str, peer: str | No
     row["denoised_mae"] = figures(dlr, dres, truth)["mae"]
     row["speedup_vs_embree_36"] = row["peers"]["embree_36"]["node_s"] / max(row["node_s"], 1e-9)
     if peer and not corners:
-        secs = min(embree_c(peer, scene, view, light, 6, folder)[0] for _ in range(REPEATS))
-        _, shadow = embree_c(peer, scene, view, light, 6, folder)
+        secs, shadow = embree_c_best(peer, scene, view, light, 6, folder, REPEATS)
         row["peers"]["embree_c_36"] = {"node_s": secs, **compare(
             shadow, truth["shadow"], interior_pixels(res.alpha, truth["interior"]))}
         row["speedup_vs_embree_c_36"] = secs / max(row["node_s"], 1e-9)

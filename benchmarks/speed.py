@@ -98,9 +98,7 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
            "mae": compare(res.lights[0].flat, truth, mask)["mae"],
            "truth": "embree_c_256" if peer else "embreex_256"}
     if peer:
-        secs = min(bench.embree_c(peer, scene, view, light, 6, folder)[0]
-                   for _ in range(repeats))
-        shadow = bench.embree_c(peer, scene, view, light, 6, folder)[1]
+        secs, shadow = bench.embree_c_best(peer, scene, view, light, 6, folder, repeats)
         row.update(embree_c_36_s=secs, embree_c_36_mae=compare(shadow, truth, mask)["mae"],
                    speedup_vs_embree_c_36=secs / max(node, 1e-9))
     return row
