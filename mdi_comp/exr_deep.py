@@ -15,7 +15,6 @@ chunks under the full header with the OpenEXR bindings, which also checks what t
 
 from __future__ import annotations
 
-import os
 import struct
 from concurrent.futures import ThreadPoolExecutor
 
@@ -23,6 +22,7 @@ import deflate
 import numpy as np
 
 from . import _core
+from .native import default_threads
 
 MAGIC = 20000630
 VERSION_DEEP = 2 | 0x800  # file format 2, "non-image" (deep) bit
@@ -102,7 +102,7 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
         ``kind`` is ``"float"``, ``"half"`` or ``"uint"``; ``values`` holds one value per sample,
         pixel by pixel in row-major order. Written in name order, as OpenEXR lists channels.
     threads : int, optional
-        Threads compressing scanlines (default: all cores).
+        Threads compressing scanlines (default: all cores this process may use).
     """
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     channels = sorted(((n, k, np.ascontiguousarray(v, PIXEL_TYPES[k][1]).reshape(-1))
@@ -120,7 +120,7 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     item = sum(v.itemsize for _, _, v in channels)
     data_off = line_start * item
     table_off = np.arange(height + 1, dtype=np.int64) * (4 * width)
-    workers = threads or os.cpu_count() or 1
+    workers = threads or default_threads()
     tables = _packed_lines(cumulative.tobytes(), table_off, workers)
     packed = _packed_lines(data, data_off, workers)
     head = _header(width, height, channels, int(counts.max(initial=0)))

@@ -121,9 +121,8 @@ def write_outputs(job: Job, result, frame) -> list[str]:
     # As many files at once as cores: each also compresses its scanlines on every core.
     cores = job.options.threads or default_threads()
     # The longest first (the camera deep, then the MDIs), the flat AOV last: a shorter frame.
-    order = writers[1:] + writers[:1]
-    if job.outputs.deep:
-        order.sort(key=lambda pw: pw[0] != expand(job.outputs.deep, frame))
+    deep = expand(job.outputs.deep, frame) if job.outputs.deep else None
+    order = sorted(writers[1:], key=lambda pw: pw[0] != deep) + writers[:1]
     with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
         for fut in [pool.submit(write) for _, write in order]:
             fut.result()  # the first error, after every writer has finished or failed
