@@ -98,7 +98,8 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
     return 0;
 }
 
-float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+    (void)memo;
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(p->seed, id);
@@ -136,7 +137,8 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
     return sum_w > 0 ? sum_s / sum_w : 0.0;
 }
 
-float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+    (void)memo;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(c->prm->seed, id);
     double k = c->prm->pcf_radius;
@@ -156,7 +158,8 @@ static void penumbra_at(const shade_ctx *c, const mdi_receiver *r, double d, dou
                             hy);
 }
 
-float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+    (void)memo;
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(p->seed, id);

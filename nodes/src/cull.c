@@ -63,3 +63,36 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
     }
     return MDI_OK;
 }
+
+/* Does cell (cx, cy) of level l (which meets box = {x0, y0, x1, y1}) hold `bit` in a pixel of
+ * the box? Descends to that pixel. */
+static int cell_find(const or_pyramid *p, int l, int64_t cx, int64_t cy, const int64_t *box,
+                     uint64_t bit, int64_t *wx, int64_t *wy) {
+    if (!(p->level[l][cy * p->width[l] + cx] & bit)) return 0;
+    if (l == 0) {
+        *wx = cx;
+        *wy = cy;
+        return 1;
+    }
+    int64_t half = (int64_t)1 << (l - 1);
+    for (int64_t dy = 0; dy < 2; ++dy)
+        for (int64_t dx = 0; dx < 2; ++dx) {
+            int64_t qx = 2 * cx + dx, qy = 2 * cy + dy, qx0 = qx * half, qy0 = qy * half;
+            if (qx < p->width[l - 1] && qy < p->height[l - 1] && qx0 <= box[2] && qy0 <= box[3] &&
+                qx0 + half > box[0] && qy0 + half > box[1] &&
+                cell_find(p, l - 1, qx, qy, box, bit, wx, wy))
+                return 1;
+        }
+    return 0;
+}
+
+int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
+                    uint64_t bit, int64_t *wx, int64_t *wy) {
+    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
+    int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
+    const int64_t box[4] = {x0, y0, x1, y1};
+    for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
+        for (int64_t x = x0 >> l; x <= (x1 >> l); ++x)
+            if (cell_find(p, l, x, y, box, bit, wx, wy)) return 1;
+    return 0;
+}

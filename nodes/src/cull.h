@@ -9,6 +9,17 @@
 /* Level 0 holds every layered depth pixel's bitmask widened to 64 bits; the cell (i, j) of level
  * l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all` their AND (level 0
  * is shared). */
+/* The level at which [x0, x1] x [y0, y1] (x0 <= x1, y0 <= y1) spans at most 2 x 2 cells: the
+ * first l with (x1 >> l) - (x0 >> l) <= 1 and the same in y. Below floor(log2(span)) - 1 the span
+ * is at least 3 cells, so the search starts there. */
+static inline int or_pyramid_level(int levels, int64_t x0, int64_t y0, int64_t x1, int64_t y1) {
+    int64_t span = (x1 - x0) > (y1 - y0) ? (x1 - x0) : (y1 - y0);
+    int l = span >= 2 ? 62 - __builtin_clzll((uint64_t)span) : 0;
+    if (l > levels - 1) l = levels - 1;
+    while (l + 1 < levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
+    return l;
+}
+
 typedef struct or_pyramid {
     int levels;
     int64_t width[OR_PYRAMID_MAX_LEVELS], height[OR_PYRAMID_MAX_LEVELS];
@@ -29,8 +40,7 @@ static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t
     if (x1 >= W) x1 = W - 1;
     if (y1 >= H) y1 = H - 1;
     if (x0 > x1 || y0 > y1) return 0;
-    int l = 0;
-    while (l + 1 < p->levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
+    int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
     uint64_t v = 0;
     const uint64_t *lv = p->level[l];
     int64_t w = p->width[l];
@@ -39,14 +49,19 @@ static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t
     return v;
 }
 
+/* Is `bit` set in some layered depth pixel of [x0, x1] x [y0, y1] (inclusive, within the image)?
+ * Exact: the cells or_pyramid_query reads, refined into the children that hold the bit and meet
+ * the rectangle. On a yes, (*wx, *wy) is such a pixel (a witness). */
+int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
+                    uint64_t bit, int64_t *wx, int64_t *wy);
+
 /* A subset of the AND of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive): the AND of the
  * same cells, 0 unless the rectangle lies inside the image. A bit set in it is set in every
  * pixel of the rectangle. */
 static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
                                          int64_t y1) {
     if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
-    int l = 0;
-    while (l + 1 < p->levels && (((x1 >> l) - (x0 >> l)) > 1 || ((y1 >> l) - (y0 >> l)) > 1)) ++l;
+    int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
     uint64_t v = ~0ULL;
     const uint64_t *lv = p->all[l];
     int64_t w = p->width[l];

@@ -107,7 +107,7 @@ static void shell_crossing(const mdi_view *light, const double p[3], const doubl
         if (!(t >= 0 && t <= 1)) t = 1.0;
     }
     double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]}, d;
-    if (!mdi_project(light, q, 1, x, y, &d)) {
+    if (!mdi_project(light, q, 0, x, y, &d)) {
         *x = *y = 0;
     }
 }
@@ -118,8 +118,9 @@ void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical,
     ex[1] = ex[2] = 0.0;
     ey[1] = ay;
     ey[0] = ey[2] = 0.0;
+    if (!spherical) return;
     double len = sqrt(mdi_dot3(p, p));
-    if (!spherical || !(len > 0)) return;
+    if (!(len > 0)) return;
     double u[3] = {p[0] / len, p[1] / len, p[2] / len};
     for (int axis = 0; axis < 2; ++axis) {
         double *e = axis ? ey : ex, s = axis ? ay : ax, dot = axis ? u[1] : u[0];

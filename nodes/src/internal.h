@@ -26,6 +26,12 @@ static inline int64_t mdi_ifloor(double x) {
     return i - (x < (double)i);
 }
 
+/* Does x have at most n bits set? (__builtin_popcountll is a library call on baseline x86-64.) */
+static inline int mdi_bits_at_most(uint64_t x, int n) {
+    for (int i = 0; i < n && x; ++i) x &= x - 1;
+    return x == 0;
+}
+
 /* min / max of two non-NaN doubles, inline (fmin and fmax are calls that also order NaNs). */
 static inline double mdi_min(double a, double b) { return a < b ? a : b; }
 static inline double mdi_max(double a, double b) { return a > b ? a : b; }

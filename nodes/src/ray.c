@@ -82,8 +82,34 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
     }
 }
 
-/* Runs at most this many pixel steps long are walked without asking the OR pyramid first. */
+/* Runs at most this many pixel steps long are tested pixel by pixel over their bounding box
+ * without asking the OR pyramid first. */
 #define SHORT_RUN 4
+
+/* Is `bit` set in a layered depth pixel that the run a -> b (inside the image) passes through?
+ * A segment is its line inside its bounding box, so the run passes a pixel of that box exactly
+ * when the line meets the pixel's part of the box (the corners' sides of the line differ). Only
+ * pixels holding the bit are looked at closer; most hold none. */
+static inline int short_run_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
+                                 uint64_t bit) {
+    const uint64_t *mask = pyr->level[0];
+    int64_t w = pyr->width[0];
+    double lx = mdi_min(ax, bx), hx = mdi_max(ax, bx), ly = mdi_min(ay, by), hy = mdi_max(ay, by);
+    int64_t x0 = mdi_ifloor(lx), x1 = mdi_ifloor(hx), y0 = mdi_ifloor(ly), y1 = mdi_ifloor(hy);
+    double dx = bx - ax, dy = by - ay;
+    for (int64_t y = y0; y <= y1; ++y)
+        for (int64_t x = x0; x <= x1; ++x) {
+            if (!(mask[y * w + x] & bit)) continue;
+            double rx0 = mdi_max(lx, (double)x) - ax, rx1 = mdi_min(hx, (double)x + 1.0) - ax;
+            double ry0 = mdi_max(ly, (double)y) - ay, ry1 = mdi_min(hy, (double)y + 1.0) - ay;
+            double f00 = rx0 * dy - ry0 * dx, f10 = rx1 * dy - ry0 * dx;
+            double f01 = rx0 * dy - ry1 * dx, f11 = rx1 * dy - ry1 * dx;
+            double lo = mdi_min(mdi_min(f00, f10), mdi_min(f01, f11));
+            double hi = mdi_max(mdi_max(f00, f10), mdi_max(f01, f11));
+            if (lo <= 0.0 && hi >= 0.0) return 1;
+        }
+    return 0;
+}
 
 /* The same, culled by the OR pyramid: a segment whose bounding box holds no `bit` is skipped,
  * a long one is halved until its pieces are short enough to walk. */
@@ -151,7 +177,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
         int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
                      ix1 < w && iy1 < h;
         if (inside && span <= SHORT_RUN) {
-            if (walk_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+            if (short_run_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
             continue;
         }
         if (!inside) {
@@ -172,6 +198,11 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
  * culled by the OR of its bounding box (a ray-level hierarchy: a lit ray through sparse geometry
  * costs a few queries instead of a run per bucket). */
 #define RAY_SPLIT_PIXELS 8
+
+/* Rays with at most this many buckets to test skip the hierarchy: the culling of `live` is exact
+ * over the filter, so a path query rarely removes one of a few buckets (measured on the
+ * production, forest and closed-room stages). */
+#define RAY_DIRECT_BUCKETS 4
 
 /* The buckets `todo` (a contiguous-ish set) of one ray, culled by the OR pyramid over the
  * bounding box of the ray's path through them, halved until short. The same answer as
@@ -204,5 +235,8 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
                       int64_t bs, uint64_t live, const double *gx, const double *gy) {
     if (bs < 2) return 0;
-    return ray_range_hit(c, sx, sy, su, sv, zs, live & ((1ULL << (bs - 1)) - 1), gx, gy);
+    uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
+    if (mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS))
+        return todo ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy) : 0;
+    return ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
 }

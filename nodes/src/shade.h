@@ -88,10 +88,21 @@ light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
 int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double su,
                         double sv);
 
-/* One receiver's occluded fraction, by method. */
-float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
-float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
-float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
-float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id);
+/* A thread's memory of its last culling answers, bucket by bucket: neighbouring receivers ask
+ * nearly the same question. Per bucket k, a rectangle known to hold no bit k and a layered depth
+ * pixel known to hold it. Answers stay exact whatever it holds, so outputs do not depend on which
+ * thread shaded which receiver. */
+typedef struct shade_memo {
+    int64_t empty[64][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
+    int64_t seen[64][2];  /* x, y; -1 when none */
+} shade_memo;
+
+void shade_memo_init(shade_memo *m);
+
+/* One receiver's occluded fraction, by method (the baselines keep no memo). */
+float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
+float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
+float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
+float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
 
 #endif /* MDI_SHADE_H */

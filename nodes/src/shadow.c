@@ -67,8 +67,12 @@ int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_a
     return d[0] * r->nx + d[1] * r->ny + d[2] * r->nz > 0.0;
 }
 
-/* Half size of bucket k's filter: the footprint, the growth at boundary k, a pixel's margin.
- * It holds every sample's crossing of boundary k, and so the whole run inside bucket k. */
+/* Slack on a filter's half size, in layered depth pixels: far above the rounding of the
+ * crossings (|x| < 1e5, eps 1e-16), so a run's pixels never fall outside its filter. */
+#define FILTER_SLACK 1e-6
+
+/* Half size of bucket k's filter: the footprint and the growth at boundary k. It holds every
+ * sample's crossing of boundary k (|su|, |sv| <= 1), and so the whole run inside bucket k. */
 static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_t k,
                                const double *gx, const double *gy, double *hx, double *hy) {
     if (c->prm->perspective) {
@@ -78,19 +82,66 @@ static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_
         *hx = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_x;
         *hy = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_y;
     }
-    *hx += r->fx + 1.0;
-    *hy += r->fy + 1.0;
+    *hx += r->fx + FILTER_SLACK;
+    *hy += r->fy + FILTER_SLACK;
 }
 
-/* The OR (all = 0) or the AND (all = 1) of the bitmasks under bucket k's filter. */
-static inline uint64_t filter_query(const shade_ctx *c, const mdi_receiver *r, int64_t k,
-                                    const double *gx, const double *gy, int all) {
+/* The layered depth pixels of bucket k's filter, {x0, y0, x1, y1} inclusive (not clipped). */
+static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t k,
+                              const double *gx, const double *gy, int64_t box[4]) {
     double hx, hy;
     filter_half(c, r, k, gx, gy, &hx, &hy);
-    int64_t x0 = mdi_ifloor(r->x - hx), y0 = mdi_ifloor(r->y - hy);
-    int64_t x1 = mdi_ifloor(r->x + hx), y1 = mdi_ifloor(r->y + hy);
-    return all ? and_pyramid_query(c->pyr, x0, y0, x1, y1)
-               : or_pyramid_query(c->pyr, x0, y0, x1, y1);
+    box[0] = mdi_ifloor(r->x - hx);
+    box[1] = mdi_ifloor(r->y - hy);
+    box[2] = mdi_ifloor(r->x + hx);
+    box[3] = mdi_ifloor(r->y + hy);
+}
+
+void shade_memo_init(shade_memo *m) {
+    for (int k = 0; k < 64; ++k) {
+        m->empty[k][0] = 1;
+        m->empty[k][1] = m->empty[k][3] = 0;
+        m->empty[k][2] = 0;
+        m->seen[k][0] = m->seen[k][1] = -1;
+    }
+}
+
+/* A rectangle asked about is first widened by this much of its size (and 2 pixels) so that an
+ * empty answer covers the next receivers' rectangles too. */
+#define MEMO_WIDEN 0.5
+
+/* Does bucket k's filter hold bit k anywhere (the paper's culling, exact)? The memo answers when
+ * its pixel lies in the filter or its empty rectangle holds it; otherwise the pyramid does, on a
+ * widened rectangle first. */
+static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t k, const int64_t box[4]) {
+    const or_pyramid *p = c->pyr;
+    int64_t x0 = box[0] < 0 ? 0 : box[0], y0 = box[1] < 0 ? 0 : box[1];
+    int64_t x1 = box[2] >= p->width[0] ? p->width[0] - 1 : box[2];
+    int64_t y1 = box[3] >= p->height[0] ? p->height[0] - 1 : box[3];
+    if (x0 > x1 || y0 > y1) return 0;
+    const int64_t *e = memo->empty[k], *s = memo->seen[k];
+    if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
+    if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
+    uint64_t bit = 1ULL << k;
+    int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
+    int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
+    int64_t big[4] = {x0 - wx < 0 ? 0 : x0 - wx, y0 - wy < 0 ? 0 : y0 - wy,
+                      x1 + wx >= p->width[0] ? p->width[0] - 1 : x1 + wx,
+                      y1 + wy >= p->height[0] ? p->height[0] - 1 : y1 + wy};
+    int64_t px, py;
+    if (!or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
+        for (int i = 0; i < 4; ++i) memo->empty[k][i] = big[i];
+        return 0;
+    }
+    if (!(px >= x0 && px <= x1 && py >= y0 && py <= y1) &&
+        !or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py)) {
+        int64_t own[4] = {x0, y0, x1, y1};
+        for (int i = 0; i < 4; ++i) memo->empty[k][i] = own[i];
+        return 0;
+    }
+    memo->seen[k][0] = px;
+    memo->seen[k][1] = py;
+    return 1;
 }
 
 /* Footprints wider than this many layered depth pixels skip the z-test's pre-check. */
@@ -135,14 +186,24 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
     while (todo) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
-        if (filter_query(c, r, k, gx, gy, 1) & (1ULL << k)) return 1;
+        int64_t box[4];
+        filter_box(c, r, k, gx, gy, box);
+        if (and_pyramid_query(c->pyr, box[0], box[1], box[2], box[3]) & (1ULL << k)) return 1;
     }
     return 0;
 }
 
-float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
+float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
+    light_axes axes = shade_axes(c, r);
+    /* Above or below the receiver's tangent plane is linear in (su, sv): the light's corners
+     * decide for every light point. */
+    int above = 0;
+    for (int k = 0; k < 4; ++k)
+        above += shade_above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
+    int all_above = above == 4;
+    if (above == 0) return c->any_weight ? 1.0f : 0.0f; /* it faces away from the whole light */
     double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
@@ -188,12 +249,10 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id) {
     while (cand) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
-        if (filter_query(c, r, k, gx, gy, 0) & (1ULL << k)) live |= 1ULL << k;
+        int64_t box[4];
+        filter_box(c, r, k, gx, gy, box);
+        if (bucket_live(c, memo, k, box)) live |= 1ULL << k;
     }
-    light_axes axes = shade_axes(c, r);
-    int all_above = 1;
-    for (int k = 0; k < 4 && all_above; ++k)
-        all_above = shade_above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
     int ztest = self_shadow_possible(c, r, b_lo, b_hi);
     if (!live && !ztest && all_above) return 0.0f; /* nothing between it and the light */
@@ -234,7 +293,7 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
 typedef struct node_run {
     shade_ctx c;
     or_pyramid pyr;
-    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t);
+    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t, shade_memo *);
 } node_run;
 
 static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view *light,
@@ -261,8 +320,9 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
 }
 
 /* One receiver's occluded fraction; behind a planar light (it emits only toward -Z) it is 1. */
-static inline float node_shade(const node_run *run, const mdi_receiver *r, uint64_t id) {
-    return run->c.prm->planar && r->lz >= 0.0 ? 1.0f : run->method(&run->c, r, id);
+static inline float node_shade(const node_run *run, const mdi_receiver *r, uint64_t id,
+                               shade_memo *memo) {
+    return run->c.prm->planar && r->lz >= 0.0 ? 1.0f : run->method(&run->c, r, id, memo);
 }
 
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
@@ -274,8 +334,13 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
     node_run run;
     mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
     if (st != MDI_OK) return st;
-#pragma omp parallel for schedule(dynamic, 64) num_threads(mdi_threads(nthreads))
-    for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i]);
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        shade_memo memo;
+        shade_memo_init(&memo);
+#pragma omp for schedule(dynamic, 64)
+        for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
+    }
     or_pyramid_free(&run.pyr);
     return MDI_OK;
 }
@@ -298,22 +363,27 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
     mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
     if (st != MDI_OK) return st;
     int64_t first = y0 * width, last = y1 * width;
-#pragma omp parallel for schedule(dynamic, 32) num_threads(mdi_threads(nthreads))
-    for (int64_t px = first; px < last; ++px) {
-        int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
-        float sum = 0.0f;
-        for (int64_t s = 0; s < k; ++s) {
-            int64_t i = px * k + s;
-            float value = 0.0f;
-            if (s < used) {
-                mdi_receiver r;
-                mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light, &r);
-                value = node_shade(&run, &r, (uint64_t)i);
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        shade_memo memo;
+        shade_memo_init(&memo);
+#pragma omp for schedule(dynamic, 32)
+        for (int64_t px = first; px < last; ++px) {
+            int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+            float sum = 0.0f;
+            for (int64_t s = 0; s < k; ++s) {
+                int64_t i = px * k + s;
+                float value = 0.0f;
+                if (s < used) {
+                    mdi_receiver r;
+                    mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light, &r);
+                    value = node_shade(&run, &r, (uint64_t)i, &memo);
+                }
+                per_fragment[i] = value;
+                sum += value * coverage[i];
             }
-            per_fragment[i] = value;
-            sum += value * coverage[i];
+            flat[px] = sum;
         }
-        flat[px] = sum;
     }
     or_pyramid_free(&run.pyr);
     return MDI_OK;

@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "../src/cull.h"
 #include "mdi/mdi.h"
 
 static int failures = 0;
@@ -98,8 +99,68 @@ static void test_growth(void) {
     CHECK(fabs(gx[1] / paper - 2.0) < 0.05);
 }
 
+/* The OR pyramid's three queries against brute force over random sparse masks on an image whose
+ * sides are not powers of two: or_pyramid_query a superset of the OR, and_pyramid_query a subset
+ * of the AND, or_pyramid_find exact with a witness inside the rectangle. */
+static void test_pyramid(void) {
+    enum { W = 37, H = 23 };
+    static uint64_t bits[W * H];
+    static int32_t offset[W * H], count[W * H];
+    uint64_t seed = 12345;
+    for (int i = 0; i < W * H; ++i) {
+        bits[i] = 0;
+        for (int k = 0; k < 64; ++k) {
+            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+            if ((seed >> 58) < 3) bits[i] |= 1ULL << k; /* each bit set with p = 3/64 */
+        }
+        offset[i] = count[i] = 0;
+    }
+    for (int i = 0; i < W; ++i) bits[5 * W + i] |= 1ULL << 7; /* one full row of bit 7 */
+    mdi_image m;
+    memset(&m, 0, sizeof m);
+    m.width = W;
+    m.height = H;
+    m.nbuckets = 64;
+    m.mask = bits;
+    m.offset = offset;
+    m.count = count;
+    or_pyramid p;
+    CHECK(or_pyramid_build(&p, &m, 2) == MDI_OK);
+    int found = 0;
+    for (int t = 0; t < 3000; ++t) {
+        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        int64_t x0 = (int64_t)((seed >> 20) % (W + 8)) - 4,
+                y0 = (int64_t)((seed >> 30) % (H + 8)) - 4;
+        int64_t x1 = x0 + (int64_t)((seed >> 40) % 24), y1 = y0 + (int64_t)((seed >> 50) % 16);
+        uint64_t any = 0, all = ~0ULL;
+        for (int64_t y = y0; y <= y1; ++y)
+            for (int64_t x = x0; x <= x1; ++x) {
+                if (x < 0 || y < 0 || x >= W || y >= H) continue;
+                any |= bits[y * W + x];
+                all &= bits[y * W + x];
+            }
+        int inside = x0 >= 0 && y0 >= 0 && x1 < W && y1 < H;
+        CHECK((or_pyramid_query(&p, x0, y0, x1, y1) & any) == any);
+        if (inside) CHECK((and_pyramid_query(&p, x0, y0, x1, y1) & ~all) == 0);
+        int k = (int)((seed >> 8) % 64);
+        int64_t cx0 = x0 < 0 ? 0 : x0, cy0 = y0 < 0 ? 0 : y0;
+        int64_t cx1 = x1 >= W ? W - 1 : x1, cy1 = y1 >= H ? H - 1 : y1;
+        int64_t wx = -1, wy = -1;
+        int hit = or_pyramid_find(&p, cx0, cy0, cx1, cy1, 1ULL << k, &wx, &wy);
+        CHECK(hit == (int)((any >> k) & 1));
+        if (hit) {
+            ++found;
+            CHECK(wx >= cx0 && wx <= cx1 && wy >= cy0 && wy <= cy1);
+            CHECK((bits[wy * W + wx] >> k) & 1);
+        }
+    }
+    CHECK(found > 300); /* the test saw both answers */
+    or_pyramid_free(&p);
+}
+
 int main(void) {
     test_weights();
+    test_pyramid();
     test_raster();
     test_growth();
     if (failures) {
