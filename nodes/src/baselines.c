@@ -110,7 +110,7 @@ float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, sh
         for (int64_t i = 0; i < n; ++i) {
             if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
-            int hit = !shade_above_horizon(c, r, &axes, s.su, s.sv) ||
+            int hit = !shade_above_horizon(&axes, s.su, s.sv) ||
                       shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c->mdi, zs)) ||
                       ray_hits_depths(c, r, &axes, s.sx, s.sy, s.su, s.sv, zs, s.bias);
             sum_w += s.w;
@@ -129,7 +129,7 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
         for (int64_t i = 0; i < n; ++i) {
             if (!shade_draw(c, r, rng, i, j, hx, hy, &s)) continue;
             int64_t ix = mdi_ifloor(s.sx), iy = mdi_ifloor(s.sy);
-            int hit = !shade_above_horizon(c, r, a, s.su, s.sv) ||
+            int hit = !shade_above_horizon(a, s.su, s.sv) ||
                       nearest_depth(c->mdi, ix, iy) < shade_plane_at(r, ix, iy) - s.bias;
             sum_w += s.w;
             if (hit) sum_s += s.w;

@@ -95,21 +95,35 @@ mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
     return MDI_OK;
 }
 
-/* Where the ray from the receiver p toward the light point l meets the shell |q| = dk,
- * in MDI pixel coordinates. */
-static void shell_crossing(const mdi_view *light, const double p[3], const double l[3], double dk,
+/* Where the ray from the receiver p toward the light point l meets the shell |q| = dk
+ * (c = p.p - dk^2), on the view's image plane: view units, since the growth wants differences
+ * only (the window's corner and the pixel size enter once, in half_span). */
+static void shell_crossing(const mdi_view *light, const double p[3], double c, const double l[3],
                            double *x, double *y) {
     double e[3] = {l[0] - p[0], l[1] - p[1], l[2] - p[2]};
-    double a = mdi_dot3(e, e), b = 2.0 * mdi_dot3(p, e), c = mdi_dot3(p, p) - dk * dk;
+    double a = mdi_dot3(e, e), b = 2.0 * mdi_dot3(p, e);
     double disc = b * b - 4.0 * a * c, t = 1.0;
     if (a > 0 && disc >= 0) {
         t = (-b - sqrt(disc)) / (2.0 * a);
         if (!(t >= 0 && t <= 1)) t = 1.0;
     }
-    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]}, d;
-    if (!mdi_project(light, q, 0, x, y, &d)) {
-        *x = *y = 0;
+    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]}, w = -q[2];
+    if (!light->perspective) {
+        *x = q[0];
+        *y = q[1];
+    } else if (w > 1e-12) {
+        double inv = 1.0 / w;
+        *x = q[0] * inv;
+        *y = q[1] * inv;
+    } else {
+        *x = *y = 0.0; /* behind the light: no growth from this point */
     }
+}
+
+/* Half the distance between two image-plane points, in MDI pixels. */
+static inline double half_span(const mdi_view *light, double x0, double y0, double x1, double y1) {
+    double dx = (x1 - x0) / light->pixel_x, dy = (y1 - y0) / light->pixel_y;
+    return 0.5 * sqrt(dx * dx + dy * dy);
 }
 
 void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical, double ex[3],
@@ -140,17 +154,17 @@ void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double a
         return;
     }
     mdi_light_half_axes(p, ax, ay, spherical, ex, ey);
-    double x0, y0, x1, y1, l[3];
+    double x0, y0, x1, y1, l[3], c2 = mdi_dot3(p, p) - dk * dk;
     for (int c = 0; c < 3; ++c) l[c] = ex[c];
-    shell_crossing(light, p, l, dk, &x1, &y1);
+    shell_crossing(light, p, c2, l, &x1, &y1);
     for (int c = 0; c < 3; ++c) l[c] = -ex[c];
-    shell_crossing(light, p, l, dk, &x0, &y0);
-    *gx = 0.5 * hypot(x1 - x0, y1 - y0);
+    shell_crossing(light, p, c2, l, &x0, &y0);
+    *gx = half_span(light, x0, y0, x1, y1);
     for (int c = 0; c < 3; ++c) l[c] = ey[c];
-    shell_crossing(light, p, l, dk, &x1, &y1);
+    shell_crossing(light, p, c2, l, &x1, &y1);
     for (int c = 0; c < 3; ++c) l[c] = -ey[c];
-    shell_crossing(light, p, l, dk, &x0, &y0);
-    *gy = 0.5 * hypot(x1 - x0, y1 - y0);
+    shell_crossing(light, p, c2, l, &x0, &y0);
+    *gy = half_span(light, x0, y0, x1, y1);
 }
 
 void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, double ax, double ay,

@@ -12,9 +12,10 @@ typedef struct shade_ctx {
     const mdi_shadow_params *prm;
     const float *weights;
     const or_pyramid *pyr;
-    double tan_x, tan_y; /* parallel: lateral MDI pixels per unit of depth toward the light */
-    int any_weight;      /* some filter weight > 0 (else every receiver is 0) */
-    double inv_n;        /* 1 / n: cell size of the n x n samples in [0, 1] */
+    double tan_x, tan_y;     /* parallel: lateral MDI pixels per unit of depth toward the light */
+    int any_weight;          /* some filter weight > 0 (else every receiver is 0) */
+    double inv_n;            /* 1 / n: cell size of the n x n samples in [0, 1] */
+    double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
 } shade_ctx;
 
 static inline int64_t bucket_of(const mdi_image *m, double d) {
@@ -47,6 +48,9 @@ static inline int32_t lower_bound(const float *d, int32_t n, double v) {
  * and -y for sv > 0, because MDI rows run downward. Parallel lights give a direction instead. */
 typedef struct light_axes {
     double ex[3], ey[3]; /* the light's half axes as the receiver sees them */
+    /* The ray toward (su, sv) leaves above the receiver's tangent plane where
+     * su hu - sv hv + h0 > 0 (the direction's dot product with the normal, linear in su, sv). */
+    double hu, hv, h0;
 } light_axes;
 
 /* One of the n x n jittered samples (§3.1): its place (su, sv) in [-1, 1]^2, its position on a
@@ -85,8 +89,9 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
 
 /* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
-int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double su,
-                        double sv);
+static inline int shade_above_horizon(const light_axes *a, double su, double sv) {
+    return su * a->hu - sv * a->hv + a->h0 > 0.0;
+}
 
 /* A thread's memory of its last culling answers, bucket by bucket: neighbouring receivers ask
  * nearly the same question. Per bucket k, a rectangle known to hold no bit k and a layered depth

@@ -49,22 +49,11 @@ light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
         double q[3] = {r->lx, r->ly, r->lz};
         mdi_light_half_axes(q, p->half_x, p->half_y, (int)p->spherical, a.ex, a.ey);
     }
+    const double n[3] = {r->nx, r->ny, r->nz}, l[3] = {r->lx, r->ly, r->lz};
+    a.hu = mdi_dot3(a.ex, n);
+    a.hv = mdi_dot3(a.ey, n);
+    a.h0 = p->perspective ? -mdi_dot3(l, n) : r->nz; /* toward a parallel light is +z */
     return a;
-}
-
-/* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
-int shade_above_horizon(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double su,
-                        double sv) {
-    double d[3];
-    for (int k = 0; k < 3; ++k) d[k] = su * a->ex[k] - sv * a->ey[k];
-    if (c->prm->perspective) {
-        d[0] -= r->lx;
-        d[1] -= r->ly;
-        d[2] -= r->lz;
-    } else {
-        d[2] += 1.0; /* toward a parallel light is +z */
-    }
-    return d[0] * r->nx + d[1] * r->ny + d[2] * r->nz > 0.0;
 }
 
 /* Slack on a filter's half size, in layered depth pixels: far above the rounding of the
@@ -144,37 +133,76 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t k, const in
     return 1;
 }
 
-/* Footprints wider than this many layered depth pixels skip the z-test's pre-check. */
-#define ZTEST_PRECHECK_PIXELS 36
+/* Footprints of at most this many layered depth pixels get the z-test's table. */
+#define ZTEST_TABLE_PIXELS 36
 
-/* Could shade_self_shadowed hit for any sample? Over the footprint's layered depth pixels, is a
- * depth of buckets b_lo - 1 .. b_hi (those of every bias) in front of the receiver plane less
- * the smallest bias? A superset of every sample's own test, so a "no" skips them exactly. */
-static int self_shadow_possible(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo,
-                                int64_t b_hi) {
+/* §3.4's z-test answered once per layered depth pixel of the footprint for the samples' two
+ * possible buckets b_lo and b_lo + 1 (every sample lies in the footprint): the first depth at or
+ * behind the bucket's lower boundary where its two bits allow one (else +inf), and the
+ * receiver's plane depth there. A sample is self-shadowed exactly when that depth is in front
+ * of both the bucket's upper boundary and the plane less its bias, as shade_self_shadowed says. */
+typedef struct ztest_table {
+    int valid; /* 0: footprint too large or the bias spans more buckets (test each sample) */
+    int64_t x0, y0, w, b_lo;
+    double upper[2];
+    double front[ZTEST_TABLE_PIXELS][2], plane[ZTEST_TABLE_PIXELS];
+} ztest_table;
+
+/* The first depth of pixel idx at or behind bucket bs's lower boundary, from index i on, when its
+ * bits of buckets bs and bs - 1 allow one; +inf otherwise. *i is where it was found. */
+static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs, int32_t *i) {
+    const mdi_image *m = c->mdi;
+    uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
+    if (!(c->pyr->level[0][idx] & two)) return INFINITY;
+    const float *d = m->depth + m->offset[idx];
+    int32_t n = m->count[idx];
+    double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
+    *i += lower_bound(d + *i, n - *i, lower);
+    return *i < n ? (double)d[*i] : INFINITY;
+}
+
+/* Fill the table; returns whether the z-test can hit for some sample (always 1 without a table):
+ * a superset of every sample's own test, so a "no" skips them exactly. */
+static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, int64_t b_hi,
+                       ztest_table *t) {
     const mdi_image *m = c->mdi;
     int64_t x0 = mdi_ifloor(r->x - r->fx), x1 = mdi_ifloor(r->x + r->fx);
     int64_t y0 = mdi_ifloor(r->y - r->fy), y1 = mdi_ifloor(r->y + r->fy);
-    if ((x1 - x0 + 1) * (y1 - y0 + 1) > ZTEST_PRECHECK_PIXELS) return 1;
-    if (x0 < 0) x0 = 0;
-    if (y0 < 0) y0 = 0;
-    if (x1 >= m->width) x1 = m->width - 1;
-    if (y1 >= m->height) y1 = m->height - 1;
-    int64_t lo_bit = b_lo > 0 ? b_lo - 1 : 0;
-    uint64_t bits = (b_hi >= 63 ? ~0ULL : ((1ULL << (b_hi + 1)) - 1)) & ~((1ULL << lo_bit) - 1);
-    double lower = b_lo >= 2 ? boundary(m, b_lo - 1) : -INFINITY;
-    double upper = b_hi + 1 < m->nbuckets ? boundary(m, b_hi + 1) : INFINITY;
-    const uint64_t *mask = c->pyr->level[0];
+    t->x0 = x0;
+    t->y0 = y0;
+    t->w = x1 - x0 + 1;
+    t->b_lo = b_lo;
+    t->valid = b_hi - b_lo <= 1 && (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
+    if (!t->valid) return 1;
+    int nb = b_hi > b_lo ? 2 : 1, any = 0;
+    for (int k = 0; k < 2; ++k)
+        t->upper[k] = b_lo + k + 1 < m->nbuckets ? boundary(m, b_lo + k + 1) : INFINITY;
     for (int64_t iy = y0; iy <= y1; ++iy)
         for (int64_t ix = x0; ix <= x1; ++ix) {
+            int64_t e = (iy - y0) * t->w + (ix - x0);
+            t->front[e][0] = t->front[e][1] = INFINITY;
+            t->plane[e] = shade_plane_at(r, ix, iy);
+            if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
             int64_t idx = iy * m->width + ix;
-            if (!(mask[idx] & bits)) continue;
-            double up = mdi_min(upper, shade_plane_at(r, ix, iy) - c->prm->bias_min);
-            const float *d = m->depth + m->offset[idx];
-            int32_t n = m->count[idx], i = lower_bound(d, n, lower);
-            if (i < n && (double)d[i] < up) return 1;
+            int32_t i = 0;
+            double up = t->plane[e] - c->prm->bias_min;
+            for (int k = 0; k < nb; ++k) {
+                t->front[e][k] = front_depth(c, idx, b_lo + k, &i);
+                any |= t->front[e][k] < mdi_min(t->upper[k], up);
+            }
         }
-    return 0;
+    return any;
+}
+
+/* The z-test of a sample at (sx, sy) with depth bias `bias` in bucket bs. */
+static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const ztest_table *t,
+                            double sx, double sy, double bias, int64_t bs) {
+    if (!t->valid) return shade_self_shadowed(c, r, sx, sy, bias, bs);
+    int64_t k = bs - t->b_lo, ex = mdi_ifloor(sx) - t->x0, ey = mdi_ifloor(sy) - t->y0;
+    if (k < 0 || k > 1 || ex < 0 || ey < 0 || ex >= t->w || ey * t->w + ex >= ZTEST_TABLE_PIXELS)
+        return shade_self_shadowed(c, r, sx, sy, bias, bs);
+    int64_t e = ey * t->w + ex;
+    return t->front[e][k] < mdi_min(t->upper[k], t->plane[e] - bias);
 }
 
 /* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
@@ -201,7 +229,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
      * decide for every light point. */
     int above = 0;
     for (int k = 0; k < 4; ++k)
-        above += shade_above_horizon(c, r, &axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
+        above += shade_above_horizon(&axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
     int all_above = above == 4;
     if (above == 0) return c->any_weight ? 1.0f : 0.0f; /* it faces away from the whole light */
     double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
@@ -241,7 +269,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
         while (need) {
             int k = __builtin_ctzll(need);
             need &= need - 1;
-            double dk = boundary(m, k), f = dk > 0 ? mdi_max(r->dist / dk - 1.0, 0.0) : 0.0;
+            double ik = c->inv_boundary[k], f = ik > 0 ? mdi_max(r->dist * ik - 1.0, 0.0) : 0.0;
             gx[k] = cx * f;
             gy[k] = cy * f;
         }
@@ -254,7 +282,8 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
         if (bucket_live(c, memo, k, box)) live |= 1ULL << k;
     }
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
-    int ztest = self_shadow_possible(c, r, b_lo, b_hi);
+    ztest_table zt;
+    int ztest = ztest_build(c, r, b_lo, b_hi, &zt);
     if (!live && !ztest && all_above) return 0.0f; /* nothing between it and the light */
     if (umbra_certain(c, r, live, b_lo, gx, gy)) return c->any_weight ? 1.0f : 0.0f;
 
@@ -267,8 +296,8 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
             if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(m, zs);
-            int hit = (!all_above && !shade_above_horizon(c, r, &axes, s.su, s.sv)) ||
-                      (ztest && shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bs)) ||
+            int hit = (!all_above && !shade_above_horizon(&axes, s.su, s.sv)) ||
+                      (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs)) ||
                       shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, live, gx, gy);
             sum_w += s.w;
             if (hit) sum_s += s.w;
@@ -310,7 +339,12 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    params->tan_half_angle / light->pixel_x,
                    params->tan_half_angle / light->pixel_y,
                    any_weight,
-                   1.0 / (double)params->n};
+                   1.0 / (double)params->n,
+                   {0}};
+    for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
+        double dk = boundary(mdi, k);
+        c.inv_boundary[k] = dk > 0 ? 1.0 / dk : 0.0;
+    }
     run->c = c;
     run->method = params->method == MDI_METHOD_NOBUCKETS ? shade_nobuckets
                   : params->method == MDI_METHOD_PCF     ? shade_pcf
