@@ -65,7 +65,8 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
 }
 
 /* Does cell (cx, cy) of level l (which meets box = {x0, y0, x1, y1}) hold `bit` in a pixel of
- * the box? Descends to that pixel. */
+ * the box? Descends to that pixel, through the children nearest the box's centre first: a
+ * witness near the centre stays inside the next, shifted, boxes that ask. */
 static int cell_find(const or_pyramid *p, int l, int64_t cx, int64_t cy, const int64_t *box,
                      uint64_t bit, int64_t *wx, int64_t *wy) {
     if (!(p->level[l][cy * p->width[l] + cx] & bit)) return 0;
@@ -75,8 +76,11 @@ static int cell_find(const or_pyramid *p, int l, int64_t cx, int64_t cy, const i
         return 1;
     }
     int64_t half = (int64_t)1 << (l - 1);
-    for (int64_t dy = 0; dy < 2; ++dy)
-        for (int64_t dx = 0; dx < 2; ++dx) {
+    int64_t fx = 2 * (2 * cx + 1) * half <= box[0] + box[2] ? 1 : 0; /* centre in the right half */
+    int64_t fy = 2 * (2 * cy + 1) * half <= box[1] + box[3] ? 1 : 0;
+    for (int64_t iy = 0; iy < 2; ++iy)
+        for (int64_t ix = 0; ix < 2; ++ix) {
+            int64_t dx = ix ^ fx, dy = iy ^ fy;
             int64_t qx = 2 * cx + dx, qy = 2 * cy + dy, qx0 = qx * half, qy0 = qy * half;
             if (qx < p->width[l - 1] && qy < p->height[l - 1] && qx0 <= box[2] && qy0 <= box[3] &&
                 qx0 + half > box[0] && qy0 + half > box[1] &&

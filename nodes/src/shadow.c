@@ -379,6 +379,9 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
     return MDI_OK;
 }
 
+/* Side of the square tiles of camera pixels the threads take in turn. */
+#define TILE 16
+
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
@@ -396,27 +399,35 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
     node_run run;
     mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
     if (st != MDI_OK) return st;
-    int64_t first = y0 * width, last = y1 * width;
+    /* Camera pixels in tiles: neighbours in both directions read the same layered depth pixels
+     * (the paper's own suggestion for MDI cache coherence) and ask the memo the same things. */
+    int64_t tiles_x = (width + TILE - 1) / TILE, tiles_y = (y1 - y0 + TILE - 1) / TILE;
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
         shade_memo memo;
         shade_memo_init(&memo);
-#pragma omp for schedule(dynamic, 32)
-        for (int64_t px = first; px < last; ++px) {
-            int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
-            float sum = 0.0f;
-            for (int64_t s = 0; s < k; ++s) {
-                int64_t i = px * k + s;
-                float value = 0.0f;
-                if (s < used) {
-                    mdi_receiver r;
-                    mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light, &r);
-                    value = node_shade(&run, &r, (uint64_t)i, &memo);
+#pragma omp for schedule(dynamic, 1)
+        for (int64_t tile = 0; tile < tiles_x * tiles_y; ++tile) {
+            int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
+            for (int64_t y = ty; y < ty + TILE && y < y1; ++y)
+                for (int64_t x = tx; x < tx + TILE && x < width; ++x) {
+                    int64_t px = y * width + x;
+                    int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+                    float sum = 0.0f;
+                    for (int64_t s = 0; s < k; ++s) {
+                        int64_t i = px * k + s;
+                        float value = 0.0f;
+                        if (s < used) {
+                            mdi_receiver r;
+                            mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light,
+                                              &r);
+                            value = node_shade(&run, &r, (uint64_t)i, &memo);
+                        }
+                        per_fragment[i] = value;
+                        sum += value * coverage[i];
+                    }
+                    flat[px] = sum;
                 }
-                per_fragment[i] = value;
-                sum += value * coverage[i];
-            }
-            flat[px] = sum;
         }
     }
     or_pyramid_free(&run.pyr);
