@@ -57,9 +57,11 @@ def node_seconds(scene, resolution, threads, repeats):
     return best, res
 
 
-def interior(alpha: np.ndarray) -> np.ndarray:
+def interior(alpha: np.ndarray, nfrag: np.ndarray | None = None) -> np.ndarray:
     """Fully covered pixels whose 8 neighbours are too (one primary ray a pixel in the peer
-    against 4 x 4 sub-samples here: silhouettes are left out), away from the border."""
+    against 4 x 4 sub-samples here: silhouettes are left out), away from the border; with
+    ``nfrag``, only pixels the camera sees one surface through (where a leaf's edge lies over
+    the ground the node blends both fragments by coverage, the peer's one ray sees one)."""
     full = np.asarray(alpha) > 0.999
     m = full.copy()
     for dy in (-1, 0, 1):
@@ -67,6 +69,8 @@ def interior(alpha: np.ndarray) -> np.ndarray:
             m &= np.roll(np.roll(full, dy, 0), dx, 1)
     m[:2] = m[-2:] = False
     m[:, :2] = m[:, -2:] = False
+    if nfrag is not None:
+        m &= np.asarray(nfrag) == 1
     return m
 
 
@@ -90,16 +94,20 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
     node_1, _ = node_seconds(scene, resolution, 1, repeats)
     view = make_view(scene.camera, *resolution)
     truth = truth_of(peer, scene, view, light, folder)
-    mask = interior(res.alpha)
+    mask = interior(res.alpha, res.fragments.nfrag)
+    covered = interior(res.alpha)
     row = {"stage": name, "triangles": int(scene.triangles.shape[0]), "light": light.kind,
            "resolution": list(resolution), "load_s": load, "node_s": node,
            "node_1_thread_s": node_1, "threads": all_cores,
            "thread_speedup": node_1 / max(node, 1e-9),
            "mae": compare(res.lights[0].flat, truth, mask)["mae"],
+           "mae_all_covered": compare(res.lights[0].flat, truth, covered)["mae"],
+           "single_surface_share": float(mask.sum() / max(covered.sum(), 1)),
            "truth": "embree_c_256" if peer else "embreex_256"}
     if peer:
         secs, shadow = bench.embree_c_best(peer, scene, view, light, 6, folder, repeats)
         row.update(embree_c_36_s=secs, embree_c_36_mae=compare(shadow, truth, mask)["mae"],
+                   embree_c_36_mae_all_covered=compare(shadow, truth, covered)["mae"],
                    speedup_vs_embree_c_36=secs / max(node, 1e-9))
     return row
 
@@ -164,14 +172,19 @@ def whole_run(name, path, resolution, folder, repeats):
 
 def tables(doc) -> str:
     lines = ["| stage | tris | light | node s (all cores) | Embree C-36 s | node speed-up | "
-             "node MAE | Embree C-36 MAE | node 1 thread s | threads speed-up | truth |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "node MAE | Embree C-36 MAE | node / Embree MAE, all covered pixels | "
+             "node 1 thread s | threads speed-up | truth |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in doc["versus_embree"]:
         e = (f"{r['embree_c_36_s']:.3f} | {r['speedup_vs_embree_c_36']:.2f}x"
              if "embree_c_36_s" in r else "n/a | n/a")
         em = f"{r['embree_c_36_mae']:.4f}" if "embree_c_36_mae" in r else "n/a"
+        ea = (f"{r['embree_c_36_mae_all_covered']:.4f}"
+              if "embree_c_36_mae_all_covered" in r else "n/a")
         lines.append(f"| {r['stage']} | {r['triangles']:,} | {r['light']} | {r['node_s']:.3f} | "
-                     f"{e} | {r['mae']:.4f} | {em} | {r['node_1_thread_s']:.3f} | "
+                     f"{e} | {r['mae']:.4f} | {em} | {r['mae_all_covered']:.4f} / {ea} "
+                     f"({100 * r['single_surface_share']:.0f} % one surface) | "
+                     f"{r['node_1_thread_s']:.3f} | "
                      f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
     lines += ["", "| triangles | node s | node / node@10k | MDI window s | MDI raster s | "
               "raster Mtris/s | window + raster Mtris/s |", "|---|---|---|---|---|---|---|"]
@@ -196,7 +209,11 @@ was measured in that one run. 960x540, 36 rays per receiver, 32 buckets, MDI 102
 the minimum of {doc['repeats']} runs. "Embree C-36" is distributed ray tracing in C with Embree 3
 on all cores at 36 rays a pixel (`benchmarks/peers/embree_drt.c`, its BVH build and primary rays
 counted); the speed-up is its time over the node's (`--stats` `seconds.shadow`). Errors are MAE
-on fully covered interior pixels against the ground truth named in the last column.
+against the ground truth named in the last column, on fully covered interior pixels that the
+camera sees one surface through: the peers shoot one primary ray a pixel, while the node shades
+every fragment of the camera's deep pixel and blends them by coverage, so where a leaf's edge
+lies over the ground the two measure different things (the "all covered pixels" column keeps
+those pixels in, and gives the share of pixels with one surface).
 
 {tables(doc)}
 """

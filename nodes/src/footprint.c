@@ -17,10 +17,11 @@ static int ray_plane(const double o[3], const double d[3], const double p[3], co
     return 1;
 }
 
-static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y, double *z,
-                         double pl[3]) {
+/* World point -> MDI pixel coordinates and depth (`euclidean`: the node's depth, else -z). */
+static void world_to_mdi(const mdi_view *light, const double pw[3], int euclidean, double *x,
+                         double *y, double *z, double pl[3]) {
     mdi_xform_point(light->world_to_view, pw, pl);
-    if (!mdi_project(light, pl, 1, x, y, z)) {
+    if (!mdi_project(light, pl, euclidean, x, y, z)) {
         *x = *y = -1e30;
         *z = 0;
     }
@@ -39,7 +40,7 @@ static double plane_depth(const mdi_view *light, const double pl[3], const doubl
 void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
                        const double cam_to_world[16], const mdi_view *light, mdi_receiver *r) {
     double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
-    world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
+    world_to_mdi(light, p, 1, &r->x, &r->y, &r->z, pl);
     r->lx = pl[0];
     r->ly = pl[1];
     r->lz = pl[2];
@@ -57,11 +58,13 @@ void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camer
             mdi_xform_point(cam_to_world, o, ow);
             mdi_xform_dir(cam_to_world, d, dw);
             if (!ray_plane(ow, dw, p, n, q)) continue;
-            double e[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]}, len = sqrt(mdi_dot3(e, e));
-            if (len > reach)
-                for (int c = 0; c < 3; ++c) q[c] = p[c] + e[c] * (reach / len);
+            double e[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]}, len2 = mdi_dot3(e, e);
+            if (len2 > reach * reach) {
+                double s = reach / sqrt(len2);
+                for (int c = 0; c < 3; ++c) q[c] = p[c] + e[c] * s;
+            }
             double qx, qy, qz, ql[3];
-            world_to_mdi(light, q, &qx, &qy, &qz, ql);
+            world_to_mdi(light, q, 0, &qx, &qy, &qz, ql); /* only its place is wanted */
             fx = fmax(fx, fabs(qx - r->x));
             fy = fmax(fy, fabs(qy - r->y));
         }
