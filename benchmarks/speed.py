@@ -224,7 +224,7 @@ those pixels in, and gives the share of pixels with one surface).
 def main(argv=None) -> int:
     args = bench.parse_args(argv, __doc__.splitlines()[0], "speed.json", "speed.md")
     resolution = (96, 54) if args.quick else (960, 540)
-    repeats = 1 if args.quick else 3
+    repeats = 1 if args.quick else 5
     folder = tempfile.mkdtemp(prefix="mdi_speed_")
     tree = os.path.join(folder, "tree60k.usda")
     stages.tree(tree, leaves=2000 if args.quick else 60_000, angle=3.0)

@@ -27,6 +27,22 @@ static void world_to_mdi(const mdi_view *light, const double pw[3], int euclidea
     }
 }
 
+/* A view-space point on the view's image plane (before the window and the pixel size); 0 when
+ * it is behind a perspective view. */
+static inline int image_plane(const mdi_view *v, const double p[3], double *x, double *y) {
+    if (!v->perspective) {
+        *x = p[0];
+        *y = p[1];
+        return 1;
+    }
+    double w = -p[2];
+    if (w <= 1e-12) return 0;
+    double inv = 1.0 / w;
+    *x = p[0] * inv;
+    *y = p[1] * inv;
+    return 1;
+}
+
 /* Depth of the receiver's tangent plane along the MDI ray through (px, py); NaN if parallel. */
 static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3], double px,
                           double py) {
@@ -48,9 +64,10 @@ void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camer
     /* Where the point falls in the camera, and the world size of a camera pixel there. */
     double pc[3], cx, cy, cd;
     mdi_xform_point(camera->world_to_view, p, pc);
-    double fx = 0.5, fy = 0.5;
+    double fx = 0.5, fy = 0.5, rx, ry, sx = 0.0, sy = 0.0;
+    if (!image_plane(light, pl, &rx, &ry)) rx = ry = 0.0;
     if (mdi_project(camera, pc, 0, &cx, &cy, &cd)) {
-        double reach = MAX_CORNER_REACH * fmax(camera->pixel_x, camera->pixel_y) *
+        double reach = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y) *
                        (camera->perspective ? cd : 1.0);
         for (int k = 0; k < 4; ++k) {
             double o[3], d[3], ow[3], dw[3], q[3];
@@ -63,14 +80,16 @@ void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camer
                 double s = reach / sqrt(len2);
                 for (int c = 0; c < 3; ++c) q[c] = p[c] + e[c] * s;
             }
-            double qx, qy, qz, ql[3];
-            world_to_mdi(light, q, 0, &qx, &qy, &qz, ql); /* only its place is wanted */
-            fx = fmax(fx, fabs(qx - r->x));
-            fy = fmax(fy, fabs(qy - r->y));
+            /* The corner's offset from the receiver on the MDI's image plane; in pixels below. */
+            double ql[3], qx, qy;
+            mdi_xform_point(light->world_to_view, q, ql);
+            if (!image_plane(light, ql, &qx, &qy)) qx = qy = 1e30; /* behind the light */
+            sx = mdi_max(sx, fabs(qx - rx));
+            sy = mdi_max(sy, fabs(qy - ry));
         }
     }
-    r->fx = fx;
-    r->fy = fy;
+    r->fx = mdi_max(fx, sx / light->pixel_x);
+    r->fy = mdi_max(fy, sy / light->pixel_y);
     /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
     double nl[3];
     mdi_xform_dir(light->world_to_view, n, nl);
