@@ -93,13 +93,14 @@ static inline int shade_above_horizon(const light_axes *a, double su, double sv)
     return su * a->hu - sv * a->hv + a->h0 > 0.0;
 }
 
-/* A thread's memory of its last culling answers, bucket by bucket: neighbouring receivers ask
- * nearly the same question. Per bucket k, a rectangle known to hold no bit k and a layered depth
- * pixel known to hold it. Answers stay exact whatever it holds, so outputs do not depend on which
- * thread shaded which receiver. */
+/* A thread's memory of its last culling answers: neighbouring receivers ask nearly the same
+ * questions. Per question slot (bucket k's filter: slot k; its quadrant q: slot 64 + 4 k + q), a
+ * rectangle known to hold no bit k and a layered depth pixel known to hold it. Answers stay exact
+ * whatever it holds, so outputs do not depend on which thread shaded which receiver. */
+#define SHADE_MEMO_SLOTS (64 * 5)
 typedef struct shade_memo {
-    int64_t empty[64][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
-    int64_t seen[64][2];  /* x, y; -1 when none */
+    int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
+    int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

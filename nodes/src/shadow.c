@@ -87,7 +87,7 @@ static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t
 }
 
 void shade_memo_init(shade_memo *m) {
-    for (int k = 0; k < 64; ++k) {
+    for (int k = 0; k < SHADE_MEMO_SLOTS; ++k) {
         m->empty[k][0] = 1;
         m->empty[k][1] = m->empty[k][3] = 0;
         m->empty[k][2] = 0;
@@ -99,19 +99,19 @@ void shade_memo_init(shade_memo *m) {
  * empty answer covers the next receivers' rectangles too. */
 #define MEMO_WIDEN 0.5
 
-/* Does bucket k's filter hold bit k anywhere (the paper's culling, exact)? The memo answers when
- * its pixel lies in the filter or its empty rectangle holds it; otherwise the pyramid does, on a
- * widened rectangle first. */
-static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t k, const int64_t box[4]) {
+/* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? The memo's `slot`
+ * answers when its pixel lies in the rectangle or its empty rectangle holds it; otherwise the
+ * pyramid does, on a widened rectangle first. */
+static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
+                       const int64_t box[4]) {
     const or_pyramid *p = c->pyr;
     int64_t x0 = box[0] < 0 ? 0 : box[0], y0 = box[1] < 0 ? 0 : box[1];
     int64_t x1 = box[2] >= p->width[0] ? p->width[0] - 1 : box[2];
     int64_t y1 = box[3] >= p->height[0] ? p->height[0] - 1 : box[3];
     if (x0 > x1 || y0 > y1) return 0;
-    const int64_t *e = memo->empty[k], *s = memo->seen[k];
+    const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
     if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
     if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
-    uint64_t bit = 1ULL << k;
     int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
     int64_t big[4] = {x0 - wx < 0 ? 0 : x0 - wx, y0 - wy < 0 ? 0 : y0 - wy,
@@ -119,17 +119,17 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t k, const in
                       y1 + wy >= p->height[0] ? p->height[0] - 1 : y1 + wy};
     int64_t px, py;
     if (!or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
-        for (int i = 0; i < 4; ++i) memo->empty[k][i] = big[i];
+        for (int i = 0; i < 4; ++i) memo->empty[slot][i] = big[i];
         return 0;
     }
     if (!(px >= x0 && px <= x1 && py >= y0 && py <= y1) &&
         !or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py)) {
         int64_t own[4] = {x0, y0, x1, y1};
-        for (int i = 0; i < 4; ++i) memo->empty[k][i] = own[i];
+        for (int i = 0; i < 4; ++i) memo->empty[slot][i] = own[i];
         return 0;
     }
-    memo->seen[k][0] = px;
-    memo->seen[k][1] = py;
+    memo->seen[slot][0] = px;
+    memo->seen[slot][1] = py;
     return 1;
 }
 
@@ -221,6 +221,34 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
     return 0;
 }
 
+/* Filters at least this many layered depth pixels across are culled by quadrant too (narrower
+ * ones hold too few pixels per quadrant for the four questions to pay: fence, forest and
+ * production stages measured at 6, 12 and 24). */
+#define QUADRANT_PIXELS 24
+
+/* The live buckets of each quadrant of the n x n rays. A ray's crossing of boundary k is the
+ * receiver plus (su, sv) times its footprint and growth, so the rays of samples with su < 0 run
+ * in the left half of every filter (the receiver's own column included), those with su >= 0 in
+ * the right, and the same in y for sv: live_q[q], q = (su >= 0) + 2 (sv >= 0), drops the buckets
+ * whose bit is nowhere in that quadrant of their filter. Exact, like the culling. */
+static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
+                          uint64_t live, const double *gx, const double *gy, uint64_t live_q[4]) {
+    for (int q = 0; q < 4; ++q) live_q[q] = live;
+    int64_t cx = mdi_ifloor(r->x), cy = mdi_ifloor(r->y);
+    while (live) {
+        int k = 63 - __builtin_clzll(live);
+        live &= ~(1ULL << k);
+        int64_t box[4];
+        filter_box(c, r, k, gx, gy, box);
+        if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
+        for (int q = 0; q < 4; ++q) {
+            int64_t part[4] = {(q & 1) ? cx : box[0], (q & 2) ? cy : box[1], (q & 1) ? box[2] : cx,
+                               (q & 2) ? box[3] : cy};
+            if (!bucket_live(c, memo, 64 + 4 * k + q, 1ULL << k, part)) live_q[q] &= ~(1ULL << k);
+        }
+    }
+}
+
 float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
@@ -279,13 +307,16 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
         cand &= ~(1ULL << k);
         int64_t box[4];
         filter_box(c, r, k, gx, gy, box);
-        if (bucket_live(c, memo, k, box)) live |= 1ULL << k;
+        if (bucket_live(c, memo, k, 1ULL << k, box)) live |= 1ULL << k;
     }
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
     ztest_table zt;
     int ztest = ztest_build(c, r, b_lo, b_hi, &zt);
     if (!live && !ztest && all_above) return 0.0f; /* nothing between it and the light */
     if (umbra_certain(c, r, live, b_lo, gx, gy)) return c->any_weight ? 1.0f : 0.0f;
+
+    uint64_t live_q[4];
+    quadrant_cull(c, r, memo, live, gx, gy, live_q);
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
@@ -296,9 +327,10 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
             if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(m, zs);
+            uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];
             int hit = (!all_above && !shade_above_horizon(&axes, s.su, s.sv)) ||
                       (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs)) ||
-                      shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, live, gx, gy);
+                      shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy);
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }
