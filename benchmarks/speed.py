@@ -47,14 +47,18 @@ SAMPLES = 36
 
 
 def node_seconds(scene, resolution, threads, repeats):
-    """(min node seconds over ``repeats`` runs, the last result)."""
-    best, res = float("inf"), None
+    """(min node seconds over ``repeats`` runs, the last result); ``threads`` a count, None, or
+    a tuple of counts: their runs then alternate (a drift of this VM's speed between the two
+    blocks would otherwise show as thread scaling), and the first is a dict by count."""
+    counts = threads if isinstance(threads, tuple) else (threads,)
+    best, res = {t: float("inf") for t in counts}, None
     for _ in range(repeats):
-        res = render_scene(scene, RenderOptions(resolution=resolution, samples=SAMPLES,
-                                                buckets=32, mdi_resolution=1024,
-                                                threads=threads))
-        best = min(best, res.seconds["shadow"])
-    return best, res
+        for t in counts:
+            out = render_scene(scene, RenderOptions(resolution=resolution, samples=SAMPLES,
+                                                    buckets=32, mdi_resolution=1024, threads=t))
+            best[t] = min(best[t], out.seconds["shadow"])
+            res = out if t == counts[0] else res
+    return (best if isinstance(threads, tuple) else best[threads]), res
 
 
 def interior(alpha: np.ndarray, nfrag: np.ndarray | None = None) -> np.ndarray:
@@ -90,8 +94,8 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
     scene.lights = [lt for lt in scene.lights if lt.name == light_name]
     light = scene.lights[0]
     all_cores = default_threads()
-    node, res = node_seconds(scene, resolution, all_cores, repeats)
-    node_1, _ = node_seconds(scene, resolution, 1, repeats)
+    best, res = node_seconds(scene, resolution, (all_cores, 1), repeats)
+    node, node_1 = best[all_cores], best[1]
     view = make_view(scene.camera, *resolution)
     truth = truth_of(peer, scene, view, light, folder)
     mask = interior(res.alpha, res.fragments.nfrag)
