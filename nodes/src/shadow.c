@@ -172,7 +172,9 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     t->y0 = y0;
     t->w = x1 - x0 + 1;
     t->b_lo = b_lo;
-    t->valid = b_hi - b_lo <= 1 && (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
+    /* Sides first: a footprint that reaches the clamp of mdi_ifloor would overflow the area. */
+    t->valid = b_hi - b_lo <= 1 && x1 - x0 < ZTEST_TABLE_PIXELS && y1 - y0 < ZTEST_TABLE_PIXELS &&
+               (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
     if (!t->valid) return 1;
     int nb = b_hi > b_lo ? 2 : 1, any = 0;
     for (int k = 0; k < 2; ++k)
