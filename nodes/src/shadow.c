@@ -143,7 +143,8 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
  * of both the bucket's upper boundary and the plane less its bias, as shade_self_shadowed says. */
 typedef struct ztest_table {
     int valid; /* 0: footprint too large or the bias spans more buckets (test each sample) */
-    int64_t x0, y0, w, b_lo;
+    int nb;    /* buckets tabled: b_lo, and b_lo + 1 when the bias reaches it */
+    int64_t x0, y0, w, h, b_lo;
     double upper[2];
     double front[ZTEST_TABLE_PIXELS][2], plane[ZTEST_TABLE_PIXELS];
 } ztest_table;
@@ -171,12 +172,14 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     t->x0 = x0;
     t->y0 = y0;
     t->w = x1 - x0 + 1;
+    t->h = y1 - y0 + 1;
     t->b_lo = b_lo;
+    t->nb = b_hi > b_lo ? 2 : 1;
     /* Sides first: a footprint that reaches the clamp of mdi_ifloor would overflow the area. */
     t->valid = b_hi - b_lo <= 1 && x1 - x0 < ZTEST_TABLE_PIXELS && y1 - y0 < ZTEST_TABLE_PIXELS &&
                (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
     if (!t->valid) return 1;
-    int nb = b_hi > b_lo ? 2 : 1, any = 0;
+    int nb = t->nb, any = 0;
     for (int k = 0; k < 2; ++k)
         t->upper[k] = b_lo + k + 1 < m->nbuckets ? boundary(m, b_lo + k + 1) : INFINITY;
     for (int64_t iy = y0; iy <= y1; ++iy)
@@ -201,8 +204,8 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
                             double sx, double sy, double bias, int64_t bs) {
     if (!t->valid) return shade_self_shadowed(c, r, sx, sy, bias, bs);
     int64_t k = bs - t->b_lo, ex = mdi_ifloor(sx) - t->x0, ey = mdi_ifloor(sy) - t->y0;
-    if (k < 0 || k > 1 || ex < 0 || ey < 0 || ex >= t->w || ey * t->w + ex >= ZTEST_TABLE_PIXELS)
-        return shade_self_shadowed(c, r, sx, sy, bias, bs);
+    if (k < 0 || k >= t->nb || ex < 0 || ey < 0 || ex >= t->w || ey >= t->h)
+        return shade_self_shadowed(c, r, sx, sy, bias, bs); /* outside the table: ask directly */
     int64_t e = ey * t->w + ex;
     return t->front[e][k] < mdi_min(t->upper[k], t->plane[e] - bias);
 }
