@@ -49,6 +49,25 @@ def test_image_kernel_equals_receiver_kernel(name):
     assert flat.tobytes() == lr.flat.tobytes()
 
 
+@pytest.mark.parametrize("name", ["fence_under_rect", "closed_room_under_rect"])
+def test_any_receiver_order_gives_the_same_bits(name):
+    """The culling memo (each thread's last answers, per bucket and per quadrant of the rays)
+    only saves work: shading the receivers shuffled, in 1 or 2 threads, gives the same bits."""
+    from mdi_comp import node
+
+    result = run(getattr(scenes, name)(), threads=2)
+    lr, frags = result.lights[0], result.fragments
+    rcv = node.receivers(frags, result.view, lr.mdi, 2)
+    ids = np.flatnonzero(frags.valid).astype(np.uint64)
+    ordered = node.shade(lr.mdi, lr.model, rcv, ids, node.NodeSettings(), 1)
+    perm = np.random.default_rng(3).permutation(len(ids))
+    for threads in (1, 2):
+        shuffled = node.shade(lr.mdi, lr.model, rcv[perm], ids[perm], node.NodeSettings(), threads)
+        back = np.empty_like(shuffled)
+        back[perm] = shuffled
+        assert back.tobytes() == ordered.tobytes()
+
+
 def test_seed_changes_noise_not_picture():
     scene = scenes.fence_under_rect()
     a = run(scene, seed=1).lights[0].flat
