@@ -6,9 +6,6 @@
 
 #define OR_PYRAMID_MAX_LEVELS 24
 
-/* Level 0 holds every layered depth pixel's bitmask widened to 64 bits; the cell (i, j) of level
- * l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all` their AND (level 0
- * is shared). */
 /* The level at which [x0, x1] x [y0, y1] (x0 <= x1, y0 <= y1) spans at most 2 x 2 cells: the
  * first l with (x1 >> l) - (x0 >> l) <= 1 and the same in y. Below floor(log2(span)) - 1 the span
  * is at least 3 cells, so the search starts there. */
@@ -20,6 +17,9 @@ static inline int or_pyramid_level(int levels, int64_t x0, int64_t y0, int64_t x
     return l;
 }
 
+/* Level 0 holds every layered depth pixel's bitmask widened to 64 bits; the cell (i, j) of level
+ * l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all` their AND (level 0
+ * is shared). */
 typedef struct or_pyramid {
     int levels;
     int64_t width[OR_PYRAMID_MAX_LEVELS], height[OR_PYRAMID_MAX_LEVELS];
