@@ -211,8 +211,9 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
 }
 
 /* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
- * its bit in every layered depth pixel of its filter (the AND pyramid), each ray's run in
- * bucket k starts on a set bit: the receiver is in umbra, exactly as the samples would say. */
+ * its bit in every layered depth pixel where the rays enter it (their crossings of boundary
+ * k + 1: the filter of k + 1, the AND pyramid), each ray's run in bucket k starts on a set bit:
+ * the receiver is in umbra, exactly as the samples would say. */
 static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
                          const double *gx, const double *gy) {
     uint64_t todo = live & (b_lo >= 2 ? (1ULL << (b_lo - 1)) - 1 : 0);
@@ -220,7 +221,7 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
         int64_t box[4];
-        filter_box(c, r, k, gx, gy, box);
+        filter_box(c, r, k + 1, gx, gy, box);
         if (and_pyramid_query(c->pyr, box[0], box[1], box[2], box[3]) & (1ULL << k)) return 1;
     }
     return 0;
