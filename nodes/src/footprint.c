@@ -17,11 +17,11 @@ static int ray_plane(const double o[3], const double d[3], const double p[3], co
     return 1;
 }
 
-/* World point -> MDI pixel coordinates and depth (`euclidean`: the node's depth, else -z). */
-static void world_to_mdi(const mdi_view *light, const double pw[3], int euclidean, double *x,
-                         double *y, double *z, double pl[3]) {
+/* World point -> MDI pixel coordinates and the node's depth, and the light-space point. */
+static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y, double *z,
+                         double pl[3]) {
     mdi_xform_point(light->world_to_view, pw, pl);
-    if (!mdi_project(light, pl, euclidean, x, y, z)) {
+    if (!mdi_project(light, pl, 1, x, y, z)) {
         *x = *y = -1e30;
         *z = 0;
     }
@@ -56,7 +56,7 @@ static double plane_depth(const mdi_view *light, const double pl[3], const doubl
 void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
                        const double cam_to_world[16], const mdi_view *light, mdi_receiver *r) {
     double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
-    world_to_mdi(light, p, 1, &r->x, &r->y, &r->z, pl);
+    world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
     r->lx = pl[0];
     r->ly = pl[1];
     r->lz = pl[2];
@@ -129,17 +129,8 @@ static void shell_crossing(const mdi_view *light, const double p[3], double c, c
         t = (-b - sqrt(disc)) / (2.0 * a);
         if (!(t >= 0 && t <= 1)) t = 1.0;
     }
-    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]}, w = -q[2];
-    if (!light->perspective) {
-        *x = q[0];
-        *y = q[1];
-    } else if (w > 1e-12) {
-        double inv = 1.0 / w;
-        *x = q[0] * inv;
-        *y = q[1] * inv;
-    } else {
-        *x = *y = 0.0; /* behind the light: no growth from this point */
-    }
+    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]};
+    if (!image_plane(light, q, x, y)) *x = *y = 0.0; /* behind the light: no growth from it */
 }
 
 /* Half the distance between two image-plane points, in MDI pixels. */

@@ -13,31 +13,14 @@
  *
  * The bitmasks the rays can reach are ORed first (§3.2), through a pyramid of ORed bitmasks so
  * that the query costs four reads whatever the reach; buckets whose bit is clear under their own
- * filter are never visited. Two exact shortcuts skip the samples: nothing can shadow the
+ * filter (searched exactly down the pyramid, the answers remembered per thread) are never
+ * visited. Two exact shortcuts skip the samples: nothing can shadow the
  * receiver (lit), or every ray is certainly blocked (umbra, from the AND pyramid). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "shade.h"
-
-/* §3.4: is a depth pixel of bucket bs or bs - 1 in front of the receiver plane (less the bias)
- * at the sample's layered depth pixel? */
-int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
-                        double bias, int64_t bs) {
-    const mdi_image *m = c->mdi;
-    int64_t ix = mdi_ifloor(sx), iy = mdi_ifloor(sy);
-    if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
-    int64_t idx = iy * m->width + ix;
-    uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
-    if (!(c->pyr->level[0][idx] & two)) return 0; /* the paper's bitmask shortcut */
-    double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
-    double upper = bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
-    upper = mdi_min(upper, shade_plane_at(r, ix, iy) - bias);
-    const float *d = m->depth + m->offset[idx];
-    int32_t n = m->count[idx], i = lower_bound(d, n, lower);
-    return i < n && (double)d[i] < upper;
-}
 
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
     const mdi_shadow_params *p = c->prm;
@@ -88,11 +71,19 @@ static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t
 
 void shade_memo_init(shade_memo *m) {
     for (int k = 0; k < SHADE_MEMO_SLOTS; ++k) {
-        m->empty[k][0] = 1;
-        m->empty[k][1] = m->empty[k][3] = 0;
-        m->empty[k][2] = 0;
+        const int64_t none[4] = {1, 0, 0, 0}; /* x0 > x1: holds no rectangle */
+        memcpy(m->empty[k], none, sizeof none);
         m->seen[k][0] = m->seen[k][1] = -1;
     }
+}
+
+/* [x0, x1] x [y0, y1] clipped to the image, into out (x0 > x1 or y0 > y1 when it misses). */
+static inline void clip_to_image(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
+                                 int64_t y1, int64_t out[4]) {
+    out[0] = x0 < 0 ? 0 : x0;
+    out[1] = y0 < 0 ? 0 : y0;
+    out[2] = x1 >= p->width[0] ? p->width[0] - 1 : x1;
+    out[3] = y1 >= p->height[0] ? p->height[0] - 1 : y1;
 }
 
 /* A rectangle asked about is first widened by this much of its size (and 2 pixels) so that an
@@ -105,32 +96,28 @@ void shade_memo_init(shade_memo *m) {
 static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
                        const int64_t box[4]) {
     const or_pyramid *p = c->pyr;
-    int64_t x0 = box[0] < 0 ? 0 : box[0], y0 = box[1] < 0 ? 0 : box[1];
-    int64_t x1 = box[2] >= p->width[0] ? p->width[0] - 1 : box[2];
-    int64_t y1 = box[3] >= p->height[0] ? p->height[0] - 1 : box[3];
+    int64_t own[4], big[4], px, py;
+    clip_to_image(p, box[0], box[1], box[2], box[3], own);
+    int64_t x0 = own[0], y0 = own[1], x1 = own[2], y1 = own[3];
     if (x0 > x1 || y0 > y1) return 0;
     const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
     if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
     if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
     int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
-    int64_t big[4] = {x0 - wx < 0 ? 0 : x0 - wx, y0 - wy < 0 ? 0 : y0 - wy,
-                      x1 + wx >= p->width[0] ? p->width[0] - 1 : x1 + wx,
-                      y1 + wy >= p->height[0] ? p->height[0] - 1 : y1 + wy};
-    int64_t px, py;
-    if (!or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
-        for (int i = 0; i < 4; ++i) memo->empty[slot][i] = big[i];
-        return 0;
+    clip_to_image(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
+    const int64_t *empty = big;
+    if (or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
+        if ((px >= x0 && px <= x1 && py >= y0 && py <= y1) ||
+            or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py)) {
+            memo->seen[slot][0] = px;
+            memo->seen[slot][1] = py;
+            return 1;
+        }
+        empty = own;
     }
-    if (!(px >= x0 && px <= x1 && py >= y0 && py <= y1) &&
-        !or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py)) {
-        int64_t own[4] = {x0, y0, x1, y1};
-        for (int i = 0; i < 4; ++i) memo->empty[slot][i] = own[i];
-        return 0;
-    }
-    memo->seen[slot][0] = px;
-    memo->seen[slot][1] = py;
-    return 1;
+    memcpy(memo->empty[slot], empty, sizeof big);
+    return 0;
 }
 
 /* Footprints of at most this many layered depth pixels get the z-test's table. */
@@ -150,7 +137,8 @@ typedef struct ztest_table {
 } ztest_table;
 
 /* The first depth of pixel idx at or behind bucket bs's lower boundary, from index i on, when its
- * bits of buckets bs and bs - 1 allow one; +inf otherwise. *i is where it was found. */
+ * bits of buckets bs and bs - 1 allow one (the paper's bitmask shortcut); +inf otherwise. *i is
+ * where it was found. */
 static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs, int32_t *i) {
     const mdi_image *m = c->mdi;
     uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
@@ -160,6 +148,23 @@ static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs, int32_t *
     double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
     *i += lower_bound(d + *i, n - *i, lower);
     return *i < n ? (double)d[*i] : INFINITY;
+}
+
+/* The upper end of the z-test's two buckets bs - 1, bs: boundary bs + 1 (none for the last). */
+static inline double ztest_upper(const mdi_image *m, int64_t bs) {
+    return bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
+}
+
+/* §3.4: is a depth pixel of bucket bs or bs - 1 in front of the receiver plane (less the bias)
+ * at the sample's layered depth pixel? */
+int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
+                        double bias, int64_t bs) {
+    const mdi_image *m = c->mdi;
+    int64_t ix = mdi_ifloor(sx), iy = mdi_ifloor(sy);
+    if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
+    int32_t i = 0;
+    return front_depth(c, iy * m->width + ix, bs, &i) <
+           mdi_min(ztest_upper(m, bs), shade_plane_at(r, ix, iy) - bias);
 }
 
 /* Fill the table; returns whether the z-test can hit for some sample (always 1 without a table):
@@ -180,8 +185,7 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
                (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
     if (!t->valid) return 1;
     int nb = t->nb, any = 0;
-    for (int k = 0; k < 2; ++k)
-        t->upper[k] = b_lo + k + 1 < m->nbuckets ? boundary(m, b_lo + k + 1) : INFINITY;
+    for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
     for (int64_t iy = y0; iy <= y1; ++iy)
         for (int64_t ix = x0; ix <= x1; ++ix) {
             int64_t e = (iy - y0) * t->w + (ix - x0);
@@ -238,14 +242,13 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
  * the right, and the same in y for sv: live_q[q], q = (su >= 0) + 2 (sv >= 0), drops the buckets
  * whose bit is nowhere in that quadrant of their filter. Exact, like the culling. */
 static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
-                          uint64_t live, const double *gx, const double *gy, uint64_t live_q[4]) {
+                          uint64_t live, const int64_t (*boxes)[4], uint64_t live_q[4]) {
     for (int q = 0; q < 4; ++q) live_q[q] = live;
     int64_t cx = mdi_ifloor(r->x), cy = mdi_ifloor(r->y);
     while (live) {
         int k = 63 - __builtin_clzll(live);
         live &= ~(1ULL << k);
-        int64_t box[4];
-        filter_box(c, r, k, gx, gy, box);
+        const int64_t *box = boxes[k];
         if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
         for (int q = 0; q < 4; ++q) {
             int64_t part[4] = {(q & 1) ? cx : box[0], (q & 2) ? cy : box[1], (q & 1) ? box[2] : cx,
@@ -271,7 +274,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
          * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
          * shell crossing at a depth between it and the light, then every boundary costs a
-         * division. */
+         * multiplication (by the tabled 1 / d_k). */
         double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy;
         if (dm > 0 && r->dist > dm) {
             mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, &gmx,
@@ -293,9 +296,9 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     /* The samples' buckets after the bias, and the buckets their rays test: 0 .. b_hi - 2. */
     int64_t b_lo = bucket_of(m, r->z - p->bias_max), b_hi = bucket_of(m, r->z - p->bias_min);
     uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
-    /* Per bucket, the OR of its own filter (footprint + growth at its near boundary, which holds
-     * its whole run): a bucket whose bit is clear under its filter is never visited (the paper's
-     * culling, bucket by bucket). */
+    /* Per bucket, whether its own filter (footprint + growth at its near boundary, which holds
+     * its whole run) holds its bit: a bucket whose bit is nowhere there is never visited (the
+     * paper's culling, bucket by bucket, exact). */
     uint64_t cand = reach & ray_buckets, live = 0;
     if (p->perspective) {
         /* The growth at the boundaries the rays of candidate buckets k use: k and k + 1. */
@@ -308,12 +311,12 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
             gy[k] = cy * f;
         }
     }
+    int64_t boxes[64][4]; /* the filters of the candidate buckets */
     while (cand) {
         int k = 63 - __builtin_clzll(cand);
         cand &= ~(1ULL << k);
-        int64_t box[4];
-        filter_box(c, r, k, gx, gy, box);
-        if (bucket_live(c, memo, k, 1ULL << k, box)) live |= 1ULL << k;
+        filter_box(c, r, k, gx, gy, boxes[k]);
+        if (bucket_live(c, memo, k, 1ULL << k, boxes[k])) live |= 1ULL << k;
     }
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
     ztest_table zt;
@@ -322,7 +325,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     if (umbra_certain(c, r, live, b_lo, gx, gy)) return c->any_weight ? 1.0f : 0.0f;
 
     uint64_t live_q[4];
-    quadrant_cull(c, r, memo, live, gx, gy, live_q);
+    quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, live_q);
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
@@ -420,6 +423,28 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
 /* Side of the square tiles of camera pixels the threads take in turn. */
 #define TILE 16
 
+/* Camera pixel px: each of its fragments made a receiver and shaded, their coverage-weighted
+ * sum its flat value. */
+static void shade_pixel(const node_run *run, const mdi_view *camera, const double c2w[16],
+                        int64_t k, const int32_t *nfrag, const float *position, const float *normal,
+                        const float *coverage, int64_t px, float *per_fragment, float *flat,
+                        shade_memo *memo) {
+    int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+    float sum = 0.0f;
+    for (int64_t s = 0; s < k; ++s) {
+        int64_t i = px * k + s;
+        float value = 0.0f;
+        if (s < used) {
+            mdi_receiver r;
+            mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, run->c.light, &r);
+            value = node_shade(run, &r, (uint64_t)i, memo);
+        }
+        per_fragment[i] = value;
+        sum += value * coverage[i];
+    }
+    flat[px] = sum;
+}
+
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
@@ -448,24 +473,9 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
         for (int64_t tile = 0; tile < tiles_x * tiles_y; ++tile) {
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y)
-                for (int64_t x = tx; x < tx + TILE && x < width; ++x) {
-                    int64_t px = y * width + x;
-                    int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
-                    float sum = 0.0f;
-                    for (int64_t s = 0; s < k; ++s) {
-                        int64_t i = px * k + s;
-                        float value = 0.0f;
-                        if (s < used) {
-                            mdi_receiver r;
-                            mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, light,
-                                              &r);
-                            value = node_shade(&run, &r, (uint64_t)i, &memo);
-                        }
-                        per_fragment[i] = value;
-                        sum += value * coverage[i];
-                    }
-                    flat[px] = sum;
-                }
+                for (int64_t x = tx; x < tx + TILE && x < width; ++x)
+                    shade_pixel(&run, camera, c2w, k, nfrag, position, normal, coverage,
+                                y * width + x, per_fragment, flat, &memo);
         }
     }
     or_pyramid_free(&run.pyr);
