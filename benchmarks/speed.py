@@ -176,11 +176,16 @@ def whole_run(name, path, resolution, folder, repeats):
             "write_share": best["write"] / total}
 
 
+def _head(*columns: str) -> list[str]:
+    """A markdown table's header and rule lines."""
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def tables(doc) -> str:
-    lines = ["| stage | tris | light | node s (all cores) | Embree C-36 s | node speed-up | "
-             "node MAE | Embree C-36 MAE | node / Embree MAE, all covered pixels | "
-             "node 1 thread s | threads speed-up | truth |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = _head("stage", "tris", "light", "node s (all cores)", "Embree C-36 s",
+                  "node speed-up", "node MAE", "Embree C-36 MAE",
+                  "node / Embree MAE, all covered pixels", "node 1 thread s",
+                  "threads speed-up", "truth")
     for r in doc["versus_embree"]:
         e = (f"{r['embree_c_36_s']:.3f} | {r['speedup_vs_embree_c_36']:.2f}x"
              if "embree_c_36_s" in r else "n/a | n/a")
@@ -192,14 +197,14 @@ def tables(doc) -> str:
                      f"({100 * r['single_surface_share']:.0f} % one surface) | "
                      f"{r['node_1_thread_s']:.3f} | "
                      f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
-    lines += ["", "| triangles | node s | node / node@10k | MDI window s | MDI raster s | "
-              "raster Mtris/s | window + raster Mtris/s |", "|---|---|---|---|---|---|---|"]
+    lines += [""] + _head("triangles", "node s", "node / node@10k", "MDI window s",
+                          "MDI raster s", "raster Mtris/s", "window + raster Mtris/s")
     for r in doc["sweep"]:
         lines.append(f"| {r['triangles']:,} | {r['node_s']:.3f} | {r['node_ratio_to_10k']:.2f} |"
                      f" {r['fit_s']:.3f} | {r['raster_s']:.3f} | "
                      f"{r['raster_tris_per_s'] / 1e6:.1f} | {r['mdi_tris_per_s'] / 1e6:.1f} |")
-    lines += ["", "| stage (whole run, shot folder) | total s | USD read s (share) | "
-              "EXR write s (share) | node s |", "|---|---|---|---|---|"]
+    lines += [""] + _head("stage (whole run, shot folder)", "total s", "USD read s (share)",
+                          "EXR write s (share)", "node s")
     for r in doc["whole_run"]:
         lines.append(f"| {r['stage']} | {r['total_s']:.2f} | {r['load_s']:.2f} "
                      f"({100 * r['load_share']:.0f} %) | {r['write_s']:.2f} "
