@@ -5,8 +5,8 @@
  * (sx + su g_k, sy + sv g_k) (parallel: g_k = (zs - d_k) tan, finite: the receiver's growth); in
  * bucket k it runs between its crossings of boundaries k + 1 and k, a straight segment on the MDI
  * screen. The paper tests bits k-1 and k at each crossing pixel; with slab sides every layered
- * depth pixel of each run is tested for bit k (a 2-D DDA), which is the same test wherever a run
- * stays inside a pixel. */
+ * depth pixel of each run is tested for bit k (short runs over their bounding box, long ones by a
+ * 2-D DDA), which is the same test wherever a run stays inside a pixel. */
 #include <math.h>
 #include <stdlib.h>
 
@@ -237,6 +237,6 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
     if (bs < 2) return 0;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
     if (mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS))
-        return todo ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy) : 0;
+        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy); /* none: a miss */
     return ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
 }
