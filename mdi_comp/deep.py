@@ -752,21 +752,27 @@ def _stored_mask(s: _DeepFile, nbuckets: int, shape: tuple[int, int]) -> np.ndar
 # Camera deep files.
 
 
-def coverage_to_alpha(coverage: np.ndarray) -> np.ndarray:
+def coverage_to_alpha(coverage: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Deep sample opacities whose front-to-back *over* shows each fragment's coverage.
 
-    ``A_i = c_i / (1 - sum_{j<i} c_j)`` along the last axis (nearest first), clipped to [0, 1].
+    ``A_i = c_i / (1 - sum_{j<i} c_j)`` over each pixel's samples (nearest first), clipped to
+    [0, 1]; ``coverage`` holds them pixel by pixel, ``counts`` how many each pixel has. The
+    inverse of :func:`_visible`.
     """
     c = np.asarray(coverage, np.float64)
-    out = np.empty(c.shape, np.float32)
-    cum = np.zeros(c.shape[:-1])
-    for s in range(c.shape[-1]):  # slot by slot: numpy's cumsum along a short last axis is slow
-        cs = c[..., s]
+    out = np.clip(c, 0.0, 1.0).astype(np.float32)  # a pixel's first sample: A = c / 1
+    pix = np.flatnonzero(counts > 1)  # most pixels have one sample: only these need more
+    starts = _starts(counts)[pix]
+    cum = c[starts]
+    for r in range(1, int(counts.max(initial=0))):
+        keep = counts[pix] > r
+        pix, starts, cum = pix[keep], starts[keep], cum[keep]
+        cs = c[starts + r]
         cum += cs
         remaining = 1.0 - (cum - cs)  # the same sums as 1 - (cumsum(c) - c)
         with np.errstate(divide="ignore", invalid="ignore"):
             a = np.where(remaining > 1e-9, cs / remaining, np.where(cs > 0, 1.0, 0.0))
-        out[..., s] = np.clip(a, 0.0, 1.0)
+        out[starts + r] = np.clip(a, 0.0, 1.0)
     return out
 
 
@@ -812,18 +818,12 @@ def _camera_samples(frags: Fragments) -> _CameraSamples:
 
 
 def _sorted_samples(frags: Fragments) -> _CameraSamples:
-    h, w, k = frags.depth.shape
-    valid = frags.valid
-    depth = np.where(valid, frags.depth, np.inf)
-    if np.all(depth[..., 1:] >= depth[..., :-1]):  # nearest first already: the usual case
-        coverage = np.where(valid, frags.coverage, 0.0)
-        index = np.flatnonzero(valid)
-    else:
-        order = np.argsort(depth, axis=2, kind="stable")
-        coverage = np.where(valid, np.take_along_axis(frags.coverage, order, axis=2), 0.0)
-        index = (np.arange(h * w)[:, None] * k + order.reshape(h * w, k)).reshape(h, w, k)[valid]
-    alpha = coverage_to_alpha(coverage)[valid]
     counts = frags.nfrag.reshape(-1).astype(np.int64)
+    index = np.flatnonzero(frags.valid)  # slot order: nearest first in the usual case
+    order = _sort_order(frags.depth.reshape(-1)[index], counts)
+    if order is not None:
+        index = index[order]
+    alpha = coverage_to_alpha(frags.coverage.reshape(-1)[index], counts)
     return _CameraSamples(counts, index, alpha)
 
 

@@ -5,9 +5,10 @@ Neither binding installed with mdi-comp has a bulk path for deep samples: OpenIm
 1024² MDI of millions of samples spent seconds in the GIL. This module lays the file out itself,
 as the OpenEXR file layout document specifies it (single part, ``deepscanline``, one scanline a
 chunk, ZIPS: the OpenEXR byte interleave and delta predictor, then a zlib stream), with the
-samples moved by numpy slicing and the scanlines compressed in threads by libdeflate (the
-``deflate`` package; OpenEXR 3.2+ compresses with libdeflate too: the same streams, 2.3x faster
-than the ``zlib`` module at the same size, and it releases the GIL).
+samples moved by numpy slicing and the scanlines compressed in threads by ISA-L (the ``isal``
+package: standard zlib streams, which every OpenEXR reader inflates; on the example shot's
+deep files 2.8x faster than libdeflate at OpenEXR's default level 4 for 3 % more bytes, and,
+unlike zlib-ng's binding, it releases the GIL, so the threads compress side by side).
 
 It writes only the attributes a deep scanline file needs; :mod:`mdi_comp.deep` then copies its
 chunks under the full header with the OpenEXR bindings, which also checks what this wrote.
@@ -18,8 +19,8 @@ from __future__ import annotations
 import struct
 from concurrent.futures import ThreadPoolExecutor
 
-import deflate
 import numpy as np
+from isal import isal_zlib
 
 from . import _core
 from .native import default_threads
@@ -29,7 +30,7 @@ VERSION_DEEP = 2 | 0x800  # file format 2, "non-image" (deep) bit
 COMPRESSION_ZIPS = 2
 PIXEL_TYPES = {"uint": (0, np.dtype("<u4")), "half": (1, np.dtype("<f2")),
                "float": (2, np.dtype("<f4"))}
-ZIP_LEVEL = 4  # OpenEXR's default
+ZIP_LEVEL = 2  # ISA-L's default, of its 0-3
 LINES_PER_TASK = 32  # scanlines compressed per thread-pool task
 
 
@@ -64,22 +65,30 @@ def _header(width: int, height: int, channels, max_samples: int) -> bytes:
     return struct.pack("<ii", MAGIC, VERSION_DEEP) + b"".join(attrs) + b"\0"
 
 
-def _packed_lines(raw: bytes, offsets: np.ndarray, threads: int) -> list[bytes]:
-    """OpenEXR's ZIP(S) packing of each byte run ``raw[offsets[l]:offsets[l+1]]``: the reorder
-    and predictor for all runs in one native call, then a zlib stream per run (in threads); a
-    run's raw bytes where that is no smaller (readers tell the two apart by size)."""
-    predicted = np.empty(len(raw), np.uint8)
-    _core.exr_zip_predict(raw, offsets, predicted, threads)
+def _packed_lines(channels: list[np.ndarray], line_start: np.ndarray,
+                  threads: int) -> list[bytes]:
+    """OpenEXR's ZIP(S) packing of each line's samples ``line_start[l]:line_start[l+1]`` of
+    ``channels`` (channel after channel): the layout, reorder and predictor of all lines in one
+    native call, then a zlib stream per line (in threads); a line's raw bytes where that is no
+    smaller (readers tell the two apart by size)."""
+    item = sum(v.itemsize for v in channels)
+    predicted = np.empty(int(line_start[-1]) * item, np.uint8)
+    _core.exr_zip_lines(tuple(channels), line_start, predicted, threads)
     view = memoryview(predicted)
+    offsets = (line_start * item).tolist()
 
     def pack(lo: int, hi: int) -> list[bytes]:
         out = []
-        for a, b in zip(offsets[lo:hi].tolist(), offsets[lo + 1:hi + 1].tolist(), strict=True):
-            packed = deflate.zlib_compress(view[a:b], ZIP_LEVEL) if b > a else b""
-            out.append(packed if len(packed) < b - a else raw[a:b])
+        for y in range(lo, hi):
+            a, b = offsets[y], offsets[y + 1]
+            packed = isal_zlib.compress(view[a:b], ZIP_LEVEL) if b > a else b""
+            if len(packed) >= b - a:  # incompressible: stored as laid out, un-predicted
+                s, e = line_start[y], line_start[y + 1]
+                packed = b"".join(v[s:e].tobytes() for v in channels)
+            out.append(packed)
         return out
 
-    n = len(offsets) - 1
+    n = len(line_start) - 1
     starts = range(0, n, LINES_PER_TASK)
     with ThreadPoolExecutor(max_workers=threads) as pool:
         parts = pool.map(lambda lo: pack(lo, min(lo + LINES_PER_TASK, n)), starts)
@@ -107,22 +116,14 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     channels = sorted(((n, k, np.ascontiguousarray(v, PIXEL_TYPES[k][1]).reshape(-1))
                        for n, k, v in channels), key=lambda c: c[0])
-    line_samples = counts.sum(axis=1)
     line_start = np.zeros(height + 1, np.int64)
-    np.cumsum(line_samples, out=line_start[1:])
-    cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4")
-
-    # Every line's sample data (its channels one after the other), and every line's table of
-    # cumulative counts, each as one buffer with line offsets.
-    data = b"".join(v[a:b].tobytes() for a, b in zip(line_start[:-1].tolist(),
-                                                      line_start[1:].tolist(), strict=True)
-                    for _, _, v in channels)
+    np.cumsum(counts.sum(axis=1), out=line_start[1:])
+    cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4").reshape(-1)
+    workers = threads or default_threads()
+    tables = _packed_lines([cumulative], np.arange(height + 1, dtype=np.int64) * width, workers)
+    packed = _packed_lines([v for _, _, v in channels], line_start, workers)
     item = sum(v.itemsize for _, _, v in channels)
     data_off = line_start * item
-    table_off = np.arange(height + 1, dtype=np.int64) * (4 * width)
-    workers = threads or default_threads()
-    tables = _packed_lines(cumulative.tobytes(), table_off, workers)
-    packed = _packed_lines(data, data_off, workers)
     head = _header(width, height, channels, int(counts.max(initial=0)))
     chunks = [struct.pack("<iQQQ", y, len(tables[y]), len(packed[y]),
                           int(data_off[y + 1] - data_off[y])) + tables[y] + packed[y]

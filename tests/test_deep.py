@@ -186,10 +186,11 @@ def test_camera_round_trip(which, request, tmp_path):
 def test_coverage_alpha_over_gives_coverage():
     c = np.array([[0.25, 0.5, 0.25], [0.5, 0.5, 0.0], [1.0, 0.0, 0.0], [0.125, 0.0625, 0.0]],
                  np.float32)
-    a = deep.coverage_to_alpha(c)
-    assert np.all((a >= 0) & (a <= 1))
     counts = (c > 0).sum(axis=1)
-    vis = deep._visible(a[c > 0], counts)
+    a = deep.coverage_to_alpha(c[c > 0], counts)
+    assert np.all((a >= 0) & (a <= 1))
+    assert a[0] == 0.25 and a[1] == np.float32(0.5 / 0.75) and a[2] == 1.0  # c / (1 - before)
+    vis = deep._visible(a, counts)
     assert np.allclose(vis, c[c > 0], atol=1e-7)
 
 
@@ -292,7 +293,8 @@ def write_foreign(path, fr, view, reverse=True, state=0):
     h, w = fr.nfrag.shape
     z = np.full((h, w), None, object)
     rgba = np.full((h, w), None, object)
-    alpha = deep.coverage_to_alpha(fr.coverage)
+    alpha = np.zeros(fr.coverage.shape, np.float32)  # the fixture's slots: nearest first
+    alpha[fr.valid] = deep.coverage_to_alpha(fr.coverage[fr.valid], fr.nfrag.reshape(-1))
     for y in range(h):
         for x in range(w):
             n = fr.nfrag[y, x]

@@ -55,3 +55,28 @@ def test_openexr_bindings_read_it(tmp_path):
     flat = [v for row in px for cell in row if cell is not None for v in np.atleast_1d(cell)]
     assert np.array_equal(np.asarray(flat, np.float32), z)
     assert f.header()["type"] == OpenEXR.deepscanline
+
+
+def test_incompressible_lines_are_stored_raw(tmp_path):
+    """A line whose zlib stream would be no smaller is stored as laid out (channel by channel,
+    not reordered): readers tell the two apart by size, so it must read back the same."""
+    import OpenImageIO as oiio
+
+    rng = np.random.default_rng(11)
+    w, h = 16, 3
+    counts = np.repeat([2, 0, 1], w)  # line 0 random bits, line 2 zeros
+    n = int(counts.sum())
+    u = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32)
+    u[2 * w:] = 0
+    z = np.where(np.arange(n) < 2 * w, rng.random(n), 0.0).astype(np.float32)
+    path = str(tmp_path / "raw.exr")
+    write_deep_scanline(path, w, h, counts, [("u", "uint", u), ("Z", "float", z)])
+    with open(path, "rb") as f:
+        data = f.read()
+    raw_line0 = z[:2 * w].tobytes() + u[:2 * w].tobytes()  # Z before u: name order
+    assert raw_line0 in data  # stored raw, not predicted
+    dd = oiio.ImageInput.open(path).read_native_deep_image()
+    back_u = [dd.deep_value_uint(p, 1, s) for p in range(w * h) for s in range(dd.samples(p))]
+    back_z = [dd.deep_value(p, 0, s) for p in range(w * h) for s in range(dd.samples(p))]
+    assert np.array_equal(np.array(back_u, np.uint32), u)
+    assert np.array_equal(np.array(back_z, np.float32), z)

@@ -303,28 +303,59 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-static PyObject *py_exr_zip_predict(PyObject *self, PyObject *args) {
+#define MAX_EXR_CHANNELS 256
+
+static void release_all(Py_buffer *b, int n) {
+    for (int i = 0; i < n; ++i)
+        if (b[i].obj) PyBuffer_Release(&b[i]);
+}
+
+static PyObject *py_exr_zip_lines(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *oin, *ooff, *oout;
+    PyObject *ochannels, *ostart, *oout;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOi", &oin, &ooff, &oout, &nthreads)) return NULL;
-    Py_buffer in = {0}, off = {0}, out = {0};
-    if (!get_buffer(oin, &in, 0, -1, "in") || !get_buffer(ooff, &off, 0, -1, "offsets") ||
-        !get_buffer(oout, &out, 1, in.len, "out")) {
-        RELEASE(&in, &off, &out);
+    if (!PyArg_ParseTuple(args, "O!OOi", &PyTuple_Type, &ochannels, &ostart, &oout, &nthreads))
+        return NULL;
+    Py_ssize_t nch = PyTuple_GET_SIZE(ochannels);
+    if (nch > MAX_EXR_CHANNELS) {
+        PyErr_Format(PyExc_ValueError, "exr_zip_lines: more than %d channels", MAX_EXR_CHANNELS);
         return NULL;
     }
-    int64_t nlines = (int64_t)(off.len / 8) - 1;
-    const int64_t *o = (const int64_t *)off.buf;
-    if (nlines < 0 || (nlines > 0 && o[nlines] > (int64_t)in.len)) {
-        RELEASE(&in, &off, &out);
-        PyErr_SetString(PyExc_ValueError, "exr_zip_predict: offsets past the buffer");
+    Py_buffer ch[MAX_EXR_CHANNELS] = {{0}}, start = {0}, out = {0};
+    const uint8_t *ptr[MAX_EXR_CHANNELS];
+    int32_t size[MAX_EXR_CHANNELS];
+    int64_t item = 0;
+    for (Py_ssize_t c = 0; c < nch; ++c) {
+        if (!get_buffer(PyTuple_GET_ITEM(ochannels, c), &ch[c], 0, -1, "channel")) {
+            release_all(ch, (int)c);
+            return NULL;
+        }
+        ptr[c] = (const uint8_t *)ch[c].buf;
+        size[c] = (int32_t)ch[c].itemsize;
+        item += ch[c].itemsize;
+    }
+    if (!get_buffer(ostart, &start, 0, -1, "line_start") || start.len < 8) {
+        if (start.obj && !PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "exr_zip_lines: empty line_start");
+        release_all(ch, (int)nch);
+        RELEASE(&start);
+        return NULL;
+    }
+    int64_t nlines = (int64_t)(start.len / 8) - 1;
+    int64_t samples = ((const int64_t *)start.buf)[nlines];
+    int ok = samples >= 0;
+    for (Py_ssize_t c = 0; ok && c < nch; ++c) ok = ch[c].len >= samples * ch[c].itemsize;
+    if (!ok || !get_buffer(oout, &out, 1, (Py_ssize_t)(samples * item), "out")) {
+        if (!ok) PyErr_SetString(PyExc_ValueError, "exr_zip_lines: lines past a channel's end");
+        release_all(ch, (int)nch);
+        RELEASE(&start);
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st =
-        mdi_exr_zip_predict((const uint8_t *)in.buf, o, nlines, (uint8_t *)out.buf, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&in, &off, &out);
+    Py_BEGIN_ALLOW_THREADS st = mdi_exr_zip_lines(ptr, size, (int)nch, (const int64_t *)start.buf,
+                                                  nlines, (uint8_t *)out.buf, nthreads);
+    Py_END_ALLOW_THREADS release_all(ch, (int)nch);
+    RELEASE(&start, &out);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
 }
@@ -447,8 +478,8 @@ static PyMethodDef methods[] = {
      "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
     {"bucket_masks", py_bucket_masks, METH_VARARGS, "Bucket bitmasks from sorted depths."},
-    {"exr_zip_predict", py_exr_zip_predict, METH_VARARGS,
-     "OpenEXR's ZIP pre-pass (reorder + predictor) of many byte runs."},
+    {"exr_zip_lines", py_exr_zip_lines, METH_VARARGS,
+     "OpenEXR's ZIP pre-pass (reorder + predictor) of many deep scanlines' channels."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},
     {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},
     {NULL, NULL, 0, NULL}};

@@ -158,11 +158,43 @@ static void test_pyramid(void) {
     or_pyramid_free(&p);
 }
 
+/* The ZIP pre-pass against the file layout done by hand: each line's channels one after the
+ * other, bytes reordered even-then-odd, each minus the one before plus 128. */
+static void test_exr_zip_lines(void) {
+    enum { LINES = 5, MAXS = 64 };
+    int64_t start[LINES + 1] = {0, 3, 3, 10, 11, 40};
+    float z[MAXS];
+    uint16_t a[MAXS];
+    for (int i = 0; i < MAXS; ++i) {
+        z[i] = 0.37f * (float)(i * i) - 5.0f;
+        a[i] = (uint16_t)(40503u * (unsigned)i);
+    }
+    const uint8_t *ch[2] = {(const uint8_t *)a, (const uint8_t *)z};
+    int32_t size[2] = {2, 4};
+    uint8_t out[40 * 6], want[40 * 6], raw[40 * 6], ord[40 * 6];
+    CHECK(mdi_exr_zip_lines(ch, size, 2, start, LINES, out, 2) == MDI_OK);
+    for (int l = 0; l < LINES; ++l) {
+        int64_t s0 = start[l], n = start[l + 1] - s0, nb = 6 * n;
+        memcpy(raw, (const uint8_t *)a + 2 * s0, (size_t)(2 * n));
+        memcpy(raw + 2 * n, (const uint8_t *)z + 4 * s0, (size_t)(4 * n));
+        for (int64_t i = 0; i < (nb + 1) / 2; ++i) ord[i] = raw[2 * i];
+        for (int64_t i = (nb + 1) / 2; i < nb; ++i) ord[i] = raw[2 * (i - (nb + 1) / 2) + 1];
+        for (int64_t i = 0; i < nb; ++i)
+            want[6 * s0 + i] = i ? (uint8_t)(ord[i] - ord[i - 1] + 128) : ord[0];
+    }
+    CHECK(memcmp(out, want, sizeof out) == 0);
+    int32_t odd[2] = {3, 4};
+    CHECK(mdi_exr_zip_lines(ch, odd, 2, start, LINES, out, 1) == MDI_ERR_ARGUMENT);
+    int64_t back[3] = {0, 4, 2};
+    CHECK(mdi_exr_zip_lines(ch, size, 2, back, 2, out, 1) == MDI_ERR_ARGUMENT);
+}
+
 int main(void) {
     test_weights();
     test_pyramid();
     test_raster();
     test_growth();
+    test_exr_zip_lines();
     if (failures) {
         fprintf(stderr, "%d failed\n", failures);
         return 1;

@@ -243,11 +243,16 @@ mdi_status mdi_denoise(const float *shadow, const float *alpha, const float *dep
 
 /* exr_zip.c ------------------------------------------------------------------------------ */
 
-/* OpenEXR's ZIP / ZIPS pre-pass (byte reorder, then delta predictor) of nlines byte runs:
- * line l is in[offsets[l] .. offsets[l+1]) and goes to the same range of out (offsets has
- * nlines + 1 non-decreasing entries). What a zlib stream of each line is then made from. */
-mdi_status mdi_exr_zip_predict(const uint8_t *in, const int64_t *offsets, int64_t nlines,
-                               uint8_t *out, int nthreads);
+/* OpenEXR's ZIP / ZIPS pre-pass of nlines deep scanlines, laid out as the file stores a
+ * line's sample data: channel by channel, each channel's samples of the line in pixel order.
+ * Line l holds samples line_start[l] .. line_start[l+1] (nlines + 1 non-decreasing entries);
+ * channel c's values are size[c] bytes each (2 or 4: half, float, uint), sample after sample
+ * from channel[c]. The line's bytes go, reordered (even bytes, then odd) and predicted (each the
+ * difference from the one before + 128, mod 256), to out + line_start[l] * (sum of sizes):
+ * what a zlib stream of each line is then made from. A table of cumulative sample counts is
+ * one 4-byte channel, width samples a line. */
+mdi_status mdi_exr_zip_lines(const uint8_t *const *channel, const int32_t *size, int nchannels,
+                             const int64_t *line_start, int64_t nlines, uint8_t *out, int nthreads);
 
 #ifdef __cplusplus
 }
