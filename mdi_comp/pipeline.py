@@ -195,7 +195,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     check_memory("--mdi-resolution", str(res), mdi_bytes_before_depths(res, buckets))
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
     samples_per_axis(samples)
-    center = 0.5 * (scene.bounds[0] + scene.bounds[1])
+    lo, hi = scene.bounds
+    center = 0.5 * (lo + hi)
     model = light_model(light, center)
     t0 = _time.perf_counter()
     mview = fit_view(model, scene.triangles, res, opts.nthreads)
