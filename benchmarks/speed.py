@@ -8,7 +8,8 @@ At 960x540, 36 rays per receiver, 32 buckets, MDI 1024^2, all cores unless a row
   all cores at the same 36 rays per pixel (BVH build and primary rays counted), on a 60k-triangle
   foliage tree under a 3 degree sun and on the 1.4M-triangle production shot under its square
   light (and, beyond the issue's two, on the acceptance's fence and PointInstancer forest under
-  wide rect lights), with the MAE of both against ground truth (the same C peer at 16 x 16 = 256
+  wide rect lights, the forest under a narrow one too), with how the node decided the receivers
+  and the MAE of both against ground truth (the same C peer at 16 x 16 = 256
   stratified rays over the light's true shape; embreex at 256 rays when Embree's headers are
   missing);
 - the node at 1, 2 threads;
@@ -109,6 +110,7 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
            "mae": compare(res.lights[0].flat, truth, mask)["mae"],
            "mae_all_covered": compare(res.lights[0].flat, truth, covered)["mae"],
            "single_surface_share": float(mask.sum() / max(covered.sum(), 1)),
+           "receivers": res.lights[0].stats["receivers"],
            "truth": "embree_c_256" if peer else "embreex_256"}
     if peer:
         secs, shadow = bench.embree_c_best(peer, scene, view, light, 6, folder, repeats)
@@ -197,6 +199,16 @@ def tables(doc) -> str:
                      f"({100 * r['single_surface_share']:.0f} % one surface) | "
                      f"{r['node_1_thread_s']:.3f} | "
                      f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
+    lines += [""] + _head("stage", "receivers (fragments)", "facing away", "certainly lit",
+                          "certain umbra", "sampled", "rays a sampled receiver",
+                          "node µs a sampled receiver (1 thread)")
+    for r in doc["versus_embree"]:
+        c = r["receivers"]
+        n, s = max(c["receivers"], 1), max(c["sampled"], 1)
+        lines.append(f"| {r['stage']} | {c['receivers']:,} | "
+                     + " | ".join(f"{100 * c[k] / n:.0f} %"
+                                  for k in ("facing_away", "lit", "umbra", "sampled"))
+                     + f" | {c['rays'] / s:.1f} | {1e6 * r['node_1_thread_s'] / s:.2f} |")
     lines += [""] + _head("triangles", "node s", "node / node@10k", "MDI window s",
                           "MDI raster s", "raster Mtris/s", "window + raster Mtris/s")
     for r in doc["sweep"]:
@@ -226,6 +238,13 @@ every fragment of the camera's deep pixel and blends them by coverage, so where 
 lies over the ground the two measure different things (the "all covered pixels" column keeps
 those pixels in, and gives the share of pixels with one surface).
 
+The second table says how the node decided each stage's receivers (`--stats` `receivers`, one per
+camera fragment): the certain ones (facing away, certainly lit, certain umbra) cost a few
+pyramid queries; a sampled one costs its 36 samples, of which "rays" walk the MDI (the others
+leave below the receiver's horizon or fail the z-test). The node's time follows the sampled
+share; Embree's follows the ray count, whatever the geometry decides. `forest_square_2` is the
+forest under a 2 x 2 light instead of 8 x 8.
+
 {tables(doc)}
 """
     with open(path, "w") as f:
@@ -251,7 +270,10 @@ def main(argv=None) -> int:
     # Beyond the issue's two stages: the acceptance's other hidden-like stages, wide lights on
     # little or instanced geometry (where the node's per-receiver cost meets a cheap BVH).
     forest = (lambda p: stages.forest(p, trees=6, leaves=300)) if args.quick else stages.forest
-    wide = [("fence_area", stages.fence, "area"), ("forest_square", forest, "square")]
+    narrow = ((lambda p: stages.forest(p, trees=6, leaves=300, light_size=2.0)) if args.quick
+              else (lambda p: stages.forest(p, light_size=2.0)))
+    wide = [("fence_area", stages.fence, "area"), ("forest_square", forest, "square"),
+            ("forest_square_2", narrow, "square")]
     for name, build, light in wide:
         path = build(os.path.join(folder, f"{name}.usda"))
         doc["versus_embree"].append(versus_embree(name, path, light, resolution, peer, folder,

@@ -123,22 +123,41 @@ def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np
     return prm, weights
 
 
+def add_counts(total: dict | None, part: dict) -> None:
+    """Add the node's receiver counts ``part`` into ``total`` (see :data:`COUNTS`)."""
+    if total is not None:
+        for key, value in part.items():
+            total[key] = total.get(key, 0) + value
+
+
+#: What the node's ``counts`` hold: receivers shaded; of them, those facing away from the whole
+#: light (or behind a planar one: 1), certainly lit (no bucket bit the rays can reach: 0),
+#: certainly in umbra (every ray's run starts on a set bit: 1) and shaded by their samples; and
+#: the samples whose ray walked the MDI (not settled by the horizon or the z-test). Sums: the
+#: same for any thread count or split into tiles.
+COUNTS = ("receivers", "facing_away", "lit", "umbra", "sampled", "rays")
+
+
 def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
-          settings: NodeSettings, nthreads: int = 1) -> np.ndarray:
-    """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]."""
+          settings: NodeSettings, nthreads: int = 1, counts: dict | None = None) -> np.ndarray:
+    """Occluded fraction of the light for each receiver, (M,) float32 in [0, 1]; how they were
+    decided is added into ``counts`` when given (keys :data:`COUNTS`)."""
     prm, weights = node_params(mdi, model, settings)
     out = np.zeros(rcv.shape[0], np.float32)
-    _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
-                 mdi.bucket_size, mdi.view, prm, weights, np.ascontiguousarray(rcv),
-                 np.ascontiguousarray(ids, np.uint64), out, nthreads)
+    add_counts(counts, _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
+                                    mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights,
+                                    np.ascontiguousarray(rcv),
+                                    np.ascontiguousarray(ids, np.uint64), out, nthreads))
     return out
 
 
 def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
                settings: NodeSettings, nthreads: int = 1,
-               rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+               rows: tuple[int, int] | None = None,
+               counts: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The light's shadow AOV (only image rows [rows[0], rows[1]) when ``rows`` is given: a tile,
-    bit-identical to the same rows of the whole image).
+    bit-identical to the same rows of the whole image). How the rows' receivers were decided is
+    added into ``counts`` when given (keys :data:`COUNTS`).
 
     Returns
     -------
@@ -155,11 +174,13 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
     per_fragment = np.zeros((h, w, k), np.float32)
     flat = np.zeros((h, w), np.float32)
     f32 = np.float32
-    _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets, mdi.bucket_base,
-                       mdi.bucket_size, mdi.view, prm, weights, camera_view_struct(view), w, h, k,
-                       np.ascontiguousarray(frags.nfrag, np.int32),
-                       np.ascontiguousarray(frags.position, f32),
-                       np.ascontiguousarray(frags.normal, f32),
-                       np.ascontiguousarray(frags.coverage, f32), y0, y1, per_fragment, flat,
-                       nthreads)
+    part = _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
+                              mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights,
+                              camera_view_struct(view), w, h, k,
+                              np.ascontiguousarray(frags.nfrag, np.int32),
+                              np.ascontiguousarray(frags.position, f32),
+                              np.ascontiguousarray(frags.normal, f32),
+                              np.ascontiguousarray(frags.coverage, f32), y0, y1, per_fragment,
+                              flat, nthreads)
+    add_counts(counts, part)
     return flat, per_fragment

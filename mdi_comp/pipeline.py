@@ -212,8 +212,10 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
                             weights=image_weights_for(light, samples), method=opts.method,
                             slab_sides=opts.slab_sides)
+    counts: dict = {}
     if node:
-        flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows)
+        flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows,
+                                        counts)
     else:
         per_fragment = np.zeros(frags.depth.shape, np.float32)
         flat = np.zeros(frags.depth.shape[:2], np.float32)
@@ -227,7 +229,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     st = mdi.stats()
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
              "samples": samples, **st, "bucket_base": mdi.bucket_base,
-             "bucket_size": mdi.bucket_size}
+             "bucket_size": mdi.bucket_size, "receivers": counts}
     return LightResult(light, flat, per_fragment, stats, mdi, model)
 
 

@@ -43,9 +43,12 @@ def test_speed_benchmark_quick_mode_writes_its_table(tmp_path):
     """benchmarks/speed.py --quick: every row of the speed table is measured (tiny sizes)."""
     doc, stdout = run_quick("speed.py", tmp_path)
     assert [r["stage"] for r in doc["versus_embree"]] == ["tree_60k_sun3", "production_square",
-                                                          "fence_area", "forest_square"]
+                                                          "fence_area", "forest_square",
+                                                          "forest_square_2"]
     for row in doc["versus_embree"]:
         assert row["node_s"] > 0 and 0.0 <= row["mae"] < 0.2
+        c = row["receivers"]
+        assert c["receivers"] == c["facing_away"] + c["lit"] + c["umbra"] + c["sampled"] > 0
     assert len(doc["sweep"]) == 2 and doc["sweep"][0]["node_ratio_to_10k"] == 1.0
     for row in doc["whole_run"]:
         assert 0.0 < row["load_share"] < 1.0 and 0.0 < row["write_share"] < 1.0

@@ -50,6 +50,11 @@ def test_stage_to_aov_with_stats(tmp_path, stage):
     assert light["buckets"] == 32
     assert light["bytes"] == 256 * 256 * (4 + 8) + 4 * light["depth_pixels"]
     assert light["max_layers"] >= 1 and light["mean_layers"] >= 1.0
+    decided = light["receivers"]  # how the node decided the fragments: they add up
+    assert decided["receivers"] >= int((channels["A"] > 0).sum())  # a fragment a covered pixel
+    assert decided["receivers"] == sum(decided[k] for k in ("facing_away", "lit", "umbra",
+                                                            "sampled"))
+    assert 0 < decided["sampled"] and decided["rays"] <= 16 * decided["sampled"]
 
 
 def test_header_matrices_project_the_scene(tmp_path, stage):

@@ -59,13 +59,40 @@ def test_any_receiver_order_gives_the_same_bits(name):
     lr, frags = result.lights[0], result.fragments
     rcv = node.receivers(frags, result.view, lr.mdi, 2)
     ids = np.flatnonzero(frags.valid).astype(np.uint64)
-    ordered = node.shade(lr.mdi, lr.model, rcv, ids, node.NodeSettings(), 1)
+    counts: dict = {}
+    ordered = node.shade(lr.mdi, lr.model, rcv, ids, node.NodeSettings(), 1, counts)
     perm = np.random.default_rng(3).permutation(len(ids))
     for threads in (1, 2):
-        shuffled = node.shade(lr.mdi, lr.model, rcv[perm], ids[perm], node.NodeSettings(), threads)
+        again: dict = {}
+        shuffled = node.shade(lr.mdi, lr.model, rcv[perm], ids[perm], node.NodeSettings(), threads,
+                              again)
         back = np.empty_like(shuffled)
         back[perm] = shuffled
         assert back.tobytes() == ordered.tobytes()
+        assert again == counts  # each receiver took the same path
+
+
+def test_counts_tell_how_receivers_were_decided():
+    """The node's counts partition the receivers; the certain ones have the values they claim
+    (lit 0, umbra and facing away 1), every fractional value was sampled, and a tiled frame's
+    counts add up to the whole frame's."""
+    from mdi_comp import node
+
+    result = run(scenes.fence_under_rect(), threads=2)
+    lr, frags = result.lights[0], result.fragments
+    c = lr.stats["receivers"]
+    assert set(c) == set(node.COUNTS)
+    assert c["receivers"] == int(frags.valid.sum())
+    assert c["receivers"] == c["facing_away"] + c["lit"] + c["umbra"] + c["sampled"]
+    values = lr.per_fragment[frags.valid]
+    assert (values == 0).sum() >= c["lit"] > 0
+    assert (values == 1).sum() >= c["umbra"] + c["facing_away"]
+    assert ((values > 0) & (values < 1)).sum() <= c["sampled"]
+    assert c["sampled"] < c["receivers"] and c["rays"] <= 36 * c["sampled"]
+    halves: dict = {}
+    for rows in ((0, 20), (20, RES[1])):
+        node.shadow_aov(lr.mdi, lr.model, frags, result.view, node.NodeSettings(), 2, rows, halves)
+    assert halves == c
 
 
 def test_seed_changes_noise_not_picture():

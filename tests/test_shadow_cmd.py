@@ -76,6 +76,7 @@ def test_files_only_matches_stage_run(which, runs, tmp_path):
     assert np.array_equal(back.nfrag, result.fragments.nfrag)
     doc = json.loads(stats.read_text())
     assert doc["lights"][0]["name"] == lr.light.name and doc["seconds"]["total"] > 0
+    assert doc["lights"][0]["receivers"] == lr.stats["receivers"]  # decided alike
 
 
 def test_from_another_renderers_deep_file(runs, tmp_path):

@@ -109,14 +109,15 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
     out = []
     for (mdi, info), st in zip(inputs.lights, settings, strict=True):
         t0 = time.perf_counter()
+        counts: dict = {}
         flat, per_fragment = shadow_aov(mdi, info["model"], inputs.fragments, inputs.view, st,
-                                        nthreads)
+                                        nthreads, counts=counts)
         out.append({"name": info["name"], "path": info["path"], "flat": flat,
                     "per_fragment": per_fragment,
                     "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,
                               **mdi.stats(), "buckets": mdi.nbuckets,
                               "bucket_base": mdi.bucket_base, "bucket_size": mdi.bucket_size,
-                              "seconds": time.perf_counter() - t0}})
+                              "receivers": counts, "seconds": time.perf_counter() - t0}})
     return out
 
 

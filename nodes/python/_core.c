@@ -24,6 +24,14 @@ static int get_buffer(PyObject *obj, Py_buffer *b, int writable, Py_ssize_t nbyt
     return 1;
 }
 
+/* How the node decided its receivers, as a dict. */
+static PyObject *counts_dict(const mdi_shadow_counts *c) {
+    return Py_BuildValue("{sLsLsLsLsLsL}", "receivers", (long long)c->receivers, "facing_away",
+                         (long long)c->facing_away, "lit", (long long)c->lit, "umbra",
+                         (long long)c->umbra, "sampled", (long long)c->sampled, "rays",
+                         (long long)c->rays);
+}
+
 static PyObject *status_error(mdi_status st) {
     PyErr_Format(st == MDI_ERR_MEMORY ? PyExc_MemoryError : PyExc_ValueError, "mdi core: %s",
                  mdi_status_string(st));
@@ -250,14 +258,15 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
+    mdi_shadow_counts counts;
     Py_BEGIN_ALLOW_THREADS st =
         mdi_shadow(&in.img, (const mdi_view *)in.light.buf, (const mdi_shadow_params *)in.prm.buf,
                    (const float *)in.w.buf, (const mdi_receiver *)rcv.buf,
-                   (const uint64_t *)ids.buf, n, (float *)out.buf, nthreads);
+                   (const uint64_t *)ids.buf, n, (float *)out.buf, &counts, nthreads);
     Py_END_ALLOW_THREADS release_node_inputs(&in);
     RELEASE(&rcv, &ids, &out);
     if (st != MDI_OK) return status_error(st);
-    Py_RETURN_NONE;
+    return counts_dict(&counts);
 }
 
 static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
@@ -292,15 +301,16 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
         return NULL;
     }
     mdi_status st;
+    mdi_shadow_counts counts;
     Py_BEGIN_ALLOW_THREADS st = mdi_shadow_image(
         &in.img, (const mdi_view *)in.light.buf, (const mdi_shadow_params *)in.prm.buf,
         (const float *)in.w.buf, (const mdi_view *)cam.buf, width, height, k,
         (const int32_t *)nf.buf, (const float *)pos.buf, (const float *)nrm.buf,
-        (const float *)cov.buf, y0, y1, (float *)pf.buf, (float *)flat.buf, nthreads);
+        (const float *)cov.buf, y0, y1, (float *)pf.buf, (float *)flat.buf, &counts, nthreads);
     Py_END_ALLOW_THREADS release_node_inputs(&in);
     RELEASE(&cam, &nf, &pos, &nrm, &cov, &pf, &flat);
     if (st != MDI_OK) return status_error(st);
-    Py_RETURN_NONE;
+    return counts_dict(&counts);
 }
 
 #define MAX_EXR_CHANNELS 256
@@ -473,7 +483,8 @@ static PyMethodDef methods[] = {
     {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},
     {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},
     {"footprints", py_footprints, METH_VARARGS, "Fragments -> MDI receivers with footprints."},
-    {"shadow", py_shadow, METH_VARARGS, "The node: occluded fraction per receiver."},
+    {"shadow", py_shadow, METH_VARARGS,
+     "The node: occluded fraction per receiver; returns how they were decided."},
     {"shadow_image", py_shadow_image, METH_VARARGS,
      "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},

@@ -101,6 +101,7 @@ static inline int shade_above_horizon(const light_axes *a, double su, double sv)
 typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
+    mdi_shadow_counts counts;           /* and how the thread's receivers were decided */
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

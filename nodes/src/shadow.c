@@ -75,6 +75,7 @@ void shade_memo_init(shade_memo *m) {
         memcpy(m->empty[k], none, sizeof none);
         m->seen[k][0] = m->seen[k][1] = -1;
     }
+    memset(&m->counts, 0, sizeof m->counts);
 }
 
 /* [x0, x1] x [y0, y1] clipped to the image, into out (x0 > x1 or y0 > y1 when it misses). */
@@ -268,7 +269,10 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     for (int k = 0; k < 4; ++k)
         above += shade_above_horizon(&axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
     int all_above = above == 4;
-    if (above == 0) return c->any_weight ? 1.0f : 0.0f; /* it faces away from the whole light */
+    if (above == 0) { /* it faces away from the whole light */
+        ++memo->counts.facing_away;
+        return c->any_weight ? 1.0f : 0.0f;
+    }
     double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
@@ -321,8 +325,15 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
     ztest_table zt;
     int ztest = ztest_build(c, r, b_lo, b_hi, &zt);
-    if (!live && !ztest && all_above) return 0.0f; /* nothing between it and the light */
-    if (umbra_certain(c, r, live, b_lo, gx, gy)) return c->any_weight ? 1.0f : 0.0f;
+    if (!live && !ztest && all_above) { /* nothing between it and the light */
+        ++memo->counts.lit;
+        return 0.0f;
+    }
+    if (umbra_certain(c, r, live, b_lo, gx, gy)) {
+        ++memo->counts.umbra;
+        return c->any_weight ? 1.0f : 0.0f;
+    }
+    ++memo->counts.sampled;
 
     uint64_t live_q[4];
     quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, live_q);
@@ -338,8 +349,11 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
             int64_t bs = bucket_of(m, zs);
             uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];
             int hit = (!all_above && !shade_above_horizon(&axes, s.su, s.sv)) ||
-                      (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs)) ||
-                      shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy);
+                      (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs));
+            if (!hit) {
+                ++memo->counts.rays;
+                hit = shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy);
+            }
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }
@@ -397,26 +411,48 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
 /* One receiver's occluded fraction; behind a planar light (it emits only toward -Z) it is 1. */
 static inline float node_shade(const node_run *run, const mdi_receiver *r, uint64_t id,
                                shade_memo *memo) {
-    return run->c.prm->planar && r->lz >= 0.0 ? 1.0f : run->method(&run->c, r, id, memo);
+    ++memo->counts.receivers;
+    if (run->c.prm->planar && r->lz >= 0.0) {
+        ++memo->counts.facing_away;
+        return 1.0f;
+    }
+    if (run->method != shade_mdi) ++memo->counts.sampled; /* the baselines sample them all */
+    return run->method(&run->c, r, id, memo);
+}
+
+/* A thread's counts into the call's (integer sums: the same for any thread count). */
+static void add_counts(mdi_shadow_counts *total, const mdi_shadow_counts *part) {
+#pragma omp critical(mdi_shadow_counts)
+    {
+        total->receivers += part->receivers;
+        total->facing_away += part->facing_away;
+        total->lit += part->lit;
+        total->umbra += part->umbra;
+        total->sampled += part->sampled;
+        total->rays += part->rays;
+    }
 }
 
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
-                      int64_t n, float *shadow, int nthreads) {
+                      int64_t n, float *shadow, mdi_shadow_counts *counts, int nthreads) {
     if (!params_ok(mdi, light, params, weights) || n < 0 ||
         (n > 0 && (!receivers || !ids || !shadow)))
         return MDI_ERR_ARGUMENT;
     node_run run;
     mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
     if (st != MDI_OK) return st;
+    mdi_shadow_counts total = {0};
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
         shade_memo memo;
         shade_memo_init(&memo);
 #pragma omp for schedule(dynamic, 64)
         for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
+        add_counts(&total, &memo.counts);
     }
     or_pyramid_free(&run.pyr);
+    if (counts) *counts = total;
     return MDI_OK;
 }
 
@@ -450,10 +486,11 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
                             const int32_t *nfrag, const float *position, const float *normal,
                             const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
-                            float *flat, int nthreads) {
+                            float *flat, mdi_shadow_counts *counts, int nthreads) {
     if (!params_ok(mdi, light, params, weights) || !camera || width < 0 || height < 0 || k < 1 ||
         y0 < 0 || y1 > height || y0 > y1 || !(light->pixel_x > 0) || !(light->pixel_y > 0))
         return MDI_ERR_ARGUMENT;
+    if (counts) memset(counts, 0, sizeof *counts);
     if (y0 == y1 || width == 0) return MDI_OK;
     if (!nfrag || !position || !normal || !coverage || !per_fragment || !flat)
         return MDI_ERR_ARGUMENT;
@@ -465,6 +502,7 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
     /* Camera pixels in tiles: neighbours in both directions read the same layered depth pixels
      * (the paper's own suggestion for MDI cache coherence) and ask the memo the same things. */
     int64_t tiles_x = (width + TILE - 1) / TILE, tiles_y = (y1 - y0 + TILE - 1) / TILE;
+    mdi_shadow_counts total = {0};
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
         shade_memo memo;
@@ -477,7 +515,9 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                     shade_pixel(&run, camera, c2w, k, nfrag, position, normal, coverage,
                                 y * width + x, per_fragment, flat, &memo);
         }
+        add_counts(&total, &memo.counts);
     }
     or_pyramid_free(&run.pyr);
+    if (counts) *counts = total;
     return MDI_OK;
 }

@@ -198,6 +198,17 @@ enum {
                                  search, penumbra from the mean blocker depth, then PCF */
 };
 
+/* How the node decided its receivers: sums over receivers, the same for any thread count and
+ * any split into calls (the certificates are exact, so each receiver takes the same path). */
+typedef struct mdi_shadow_counts {
+    int64_t receivers;   /* receivers shaded */
+    int64_t facing_away; /* behind a planar light, or facing away from the whole light: 1 */
+    int64_t lit;         /* no bucket bit the rays can reach, no z-test possible: 0, unsampled */
+    int64_t umbra;       /* every ray's run starts on a set bit (the umbra certificate): 1 */
+    int64_t sampled;     /* shaded by their n x n samples (MDI method; the rest for baselines) */
+    int64_t rays;        /* samples whose ray walked the MDI (not settled by horizon, z-test) */
+} mdi_shadow_counts;
+
 /* The node: for each receiver i, the occluded fraction of the light in [0, 1] (Fig. 5):
  * the receiver's bucket b; n x n jittered samples over its footprint, each with a random depth
  * bias in [bias_min, bias_max] (which may move it to bucket b - 1); the self-shadow z-test
@@ -211,10 +222,11 @@ enum {
  * ray traced against the real surface would be. Culling ORs the bitmasks the
  * rays can reach (an OR pyramid). Returns sum(w * shadowed) / sum(w) over the rays of non-zero
  * weight. The random numbers of receiver i derive from (seed, id[i]) alone, so the output does not
- * depend on nthreads or on how receivers are split into calls. */
+ * depend on nthreads or on how receivers are split into calls. `counts` (may be NULL) receives
+ * how the receivers were decided. */
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
-                      int64_t n, float *shadow, int nthreads);
+                      int64_t n, float *shadow, mdi_shadow_counts *counts, int nthreads);
 
 /* The same node over an image of fragments (the camera pass's layout), for image rows
  * [y0, y1): pixel (x, y) holds nfrag[y W + x] <= K fragments in slots k < nfrag, with world
@@ -222,13 +234,14 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
  * becomes its receiver as mdi_footprints would make it, on the fly (no receiver array), with
  * receiver id i. Writes, for the rows' pixels only, per_fragment[i] (its occluded fraction, 0 in
  * empty slots; equal to mdi_shadow's) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot
- * order, of coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha). */
+ * order, of coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha).
+ * `counts` (may be NULL) as for mdi_shadow, over the rows' fragments. */
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
                             const int32_t *nfrag, const float *position, const float *normal,
                             const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
-                            float *flat, int nthreads);
+                            float *flat, mdi_shadow_counts *counts, int nthreads);
 
 /* denoise.c ------------------------------------------------------------------------------- */
 
