@@ -201,7 +201,7 @@ def tables(doc) -> str:
                      f"{r['thread_speedup']:.2f}x ({r['threads']}) | {r['truth']} |")
     lines += [""] + _head("stage", "receivers (fragments)", "facing away", "certainly lit",
                           "certain umbra", "sampled", "rays a sampled receiver",
-                          "node µs a sampled receiver (1 thread)")
+                          "1-thread node time ÷ sampled receivers (µs)")
     for r in doc["versus_embree"]:
         c = r["receivers"]
         n, s = max(c["receivers"], 1), max(c["sampled"], 1)
