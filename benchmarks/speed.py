@@ -15,8 +15,10 @@ At 960x540, 36 rays per receiver, 32 buckets, MDI 1024^2, all cores unless a row
 - the node at 1, 2 threads;
 - node seconds against triangle count (the same geometry subdivided, 10k .. 10M, under the sun)
   and the MDI rasteriser's triangles per second (its two passes, and with the window fit);
-- the share of USD reading and of EXR writing in a whole ``mdi-comp STAGE`` run (the default
-  shot folder: flat AOV, camera deep, deep AOV and every light's MDI; the fastest of 5 runs).
+- the share of USD reading (pxr's import counted) and of EXR writing in a whole ``mdi-comp
+  STAGE`` run (the default shot folder: flat AOV, camera deep, deep AOV and every light's MDI;
+  the fastest of 5 runs), of the frame's time (``--stats`` ``seconds.total``: the stricter
+  figure, without the interpreter's start and the other imports the process's time holds).
 
 Writes a JSON file and docs/speed.md; prints the tables.
 """
@@ -165,17 +167,19 @@ def whole_run(name, path, resolution, folder, repeats):
     for k in range(repeats):
         out = os.path.join(folder, f"{name}_{k}_mdi")
         stats = os.path.join(folder, f"{name}_{k}.json")
+        t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "mdi_comp", path, "--resolution",
                         f"{resolution[0]}x{resolution[1]}", "--output-dir", out, "--stats", stats,
                         "-q"], check=True)
+        wall = time.perf_counter() - t0
         with open(stats) as f:
-            sec = json.load(f)["frames"][0]["seconds"]
+            sec = {**json.load(f)["frames"][0]["seconds"], "process": wall}
         if best is None or sec["total"] < best["total"]:
             best = sec
     total = best["total"]
-    return {"stage": name, "total_s": total, "load_s": best["load"], "write_s": best["write"],
-            "node_s": best["shadow"], "load_share": best["load"] / total,
-            "write_share": best["write"] / total}
+    return {"stage": name, "total_s": total, "process_s": best["process"],
+            "load_s": best["load"], "write_s": best["write"], "node_s": best["shadow"],
+            "load_share": best["load"] / total, "write_share": best["write"] / total}
 
 
 def _head(*columns: str) -> list[str]:
@@ -215,10 +219,11 @@ def tables(doc) -> str:
         lines.append(f"| {r['triangles']:,} | {r['node_s']:.3f} | {r['node_ratio_to_10k']:.2f} |"
                      f" {r['fit_s']:.3f} | {r['raster_s']:.3f} | "
                      f"{r['raster_tris_per_s'] / 1e6:.1f} | {r['mdi_tris_per_s'] / 1e6:.1f} |")
-    lines += [""] + _head("stage (whole run, shot folder)", "total s", "USD read s (share)",
-                          "EXR write s (share)", "node s")
+    lines += [""] + _head("stage (whole run, shot folder)", "process s", "frame s",
+                          "USD read s (share)", "EXR write s (share)", "node s")
     for r in doc["whole_run"]:
-        lines.append(f"| {r['stage']} | {r['total_s']:.2f} | {r['load_s']:.2f} "
+        lines.append(f"| {r['stage']} | {r.get('process_s', float('nan')):.2f} | "
+                     f"{r['total_s']:.2f} | {r['load_s']:.2f} "
                      f"({100 * r['load_share']:.0f} %) | {r['write_s']:.2f} "
                      f"({100 * r['write_share']:.0f} %) | {r['node_s']:.3f} |")
     return "\n".join(lines)
@@ -244,6 +249,9 @@ pyramid queries; a sampled one costs its 36 samples, of which "rays" walk the MD
 leave below the receiver's horizon or fail the z-test). The node's time follows the sampled
 share; Embree's follows the ray count, whatever the geometry decides. `forest_square_2` is the
 forest under a 2 x 2 light instead of 8 x 8.
+
+In the last table the shares are of the frame's time (`--stats` `seconds.total`), USD reading
+with pxr's import in it; the process's time adds the interpreter's start and the other imports.
 
 {tables(doc)}
 """

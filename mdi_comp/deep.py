@@ -342,7 +342,7 @@ class _Channel:
 
 def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
                 channels: list[_Channel], attributes: dict, extra: dict | None,
-                state: int) -> None:
+                state: int, tables: list[bytes] | None = None) -> None:
     """Write a deep scanline EXR through :func:`atomic_path`.
 
     The samples go in through :mod:`mdi_comp.exr_deep` (numpy slices and zlib in threads: the
@@ -363,7 +363,8 @@ def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
         try:
             try:
                 write_deep_scanline(pixels, width, height, counts,
-                                    [(c.name, c.type, c.values) for c in channels])
+                                    [(c.name, c.type, c.values) for c in channels],
+                                    tables=tables)
             except OSError as exc:
                 raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
             _rewrite_header(pixels, tmp, header, state, path)
@@ -792,19 +793,33 @@ def _visible(alpha: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _CameraSamples:
-    """The fragments of a Fragments set as sorted deep samples (valid slots, pixel by pixel)."""
+    """The fragments of a Fragments set as sorted deep samples (valid slots, pixel by pixel):
+    what the camera deep and the deep AOV share, their depths and packed count tables too."""
 
     counts: np.ndarray
     index: np.ndarray
     alpha: np.ndarray
+    z: np.ndarray
+    state: int
+    _tables: list[bytes] | None = None
 
     def take(self, dense: np.ndarray) -> np.ndarray:
         """(S, ...) values of an (H, W, K, ...) per-slot array, in sample order."""
         h, w, k = dense.shape[:3]
         return dense.reshape((h * w * k,) + dense.shape[3:])[self.index]
 
+    def tables(self, shape: tuple[int, int]) -> list[bytes]:
+        """The files' packed count tables, made by the first writer that asks."""
+        from .exr_deep import count_tables
+
+        with _TABLES_LOCK:  # module-wide: a lock would stop Fragments pickling (Dask)
+            if self._tables is None:
+                self._tables = count_tables(self.counts, shape[1], shape[0])
+            return self._tables
+
 
 _SAMPLES_LOCK = threading.Lock()
+_TABLES_LOCK = threading.Lock()
 
 
 def _camera_samples(frags: Fragments) -> _CameraSamples:
@@ -824,7 +839,8 @@ def _sorted_samples(frags: Fragments) -> _CameraSamples:
     if order is not None:
         index = index[order]
     alpha = coverage_to_alpha(frags.coverage.reshape(-1)[index], counts)
-    return _CameraSamples(counts, index, alpha)
+    z = frags.depth.reshape(-1)[index].astype(np.float32)
+    return _CameraSamples(counts, index, alpha, z, _sample_state(z, counts))
 
 
 def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict | None = None,
@@ -853,7 +869,7 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
     ``positions``, ``P.X, P.Y, P.Z`` = world position * ``A``.
     """
     cs = _camera_samples(frags)
-    z = cs.take(frags.depth).astype(np.float32)
+    z = cs.z
     a = cs.alpha[:, None]
     rgb = cs.take(frags.color) * a
     channels = [_Channel(c, rgb[:, i]) for i, c in enumerate("RGB")]
@@ -866,8 +882,8 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
              "mdi:normalsPremultiplied": 1, "mdi:fragmentSlots": int(frags.depth.shape[2])}
     if positions:
         attrs["mdi:positionsPremultiplied"] = 1
-    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes,
-                _sample_state(z, cs.counts))
+    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
+                cs.tables(frags.nfrag.shape))
 
 
 @dataclass
@@ -1113,7 +1129,7 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
     AOV, because ``A`` is written so that *over* shows each fragment's coverage.
     """
     cs = _camera_samples(frags)
-    z = cs.take(frags.depth).astype(np.float32)
+    z = cs.z
     channels = [_Channel("A", cs.alpha), _Channel("Z", z), _Channel("ZBack", z)]
     for name, per_fragment in shadows.items():
         per_fragment = np.asarray(per_fragment, np.float32)
@@ -1123,5 +1139,5 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
         channels.append(_Channel(f"shadow.{name}", cs.take(per_fragment) * cs.alpha))
     attrs = {**_camera_attributes(view), "mdi:file": "shadow", "mdi:alpha": "over",
              "mdi:lights": list(shadows) or [""]}
-    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes,
-                _sample_state(z, cs.counts))
+    _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
+                cs.tables(frags.nfrag.shape))

@@ -95,8 +95,18 @@ def _packed_lines(channels: list[np.ndarray], line_start: np.ndarray,
         return [p for part in parts for p in part]
 
 
+def count_tables(counts: np.ndarray, width: int, height: int,
+                 threads: int | None = None) -> list[bytes]:
+    """Every line's packed table of cumulative sample counts, as :func:`write_deep_scanline`
+    writes it (files of the same ``counts`` can share them)."""
+    counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
+    cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4").reshape(-1)
+    return _packed_lines([cumulative], np.arange(height + 1, dtype=np.int64) * width,
+                         threads or default_threads())
+
+
 def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, channels,
-                        threads: int | None = None) -> None:
+                        threads: int | None = None, tables: list[bytes] | None = None) -> None:
     """Write a deep scanline EXR.
 
     Parameters
@@ -112,15 +122,19 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
         pixel by pixel in row-major order. Written in name order, as OpenEXR lists channels.
     threads : int, optional
         Threads compressing scanlines (default: all cores this process may use).
+    tables : list of bytes, optional
+        ``count_tables(counts, width, height)``, when the caller has them already.
     """
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     channels = sorted(((n, k, np.ascontiguousarray(v, PIXEL_TYPES[k][1]).reshape(-1))
                        for n, k, v in channels), key=lambda c: c[0])
     line_start = np.zeros(height + 1, np.int64)
     np.cumsum(counts.sum(axis=1), out=line_start[1:])
-    cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4").reshape(-1)
     workers = threads or default_threads()
-    tables = _packed_lines([cumulative], np.arange(height + 1, dtype=np.int64) * width, workers)
+    if tables is None:
+        tables = count_tables(counts, width, height, workers)
+    elif len(tables) != height:
+        raise ValueError(f"tables: {len(tables)} lines for an image of {height}")
     packed = _packed_lines([v for _, _, v in channels], line_start, workers)
     item = sum(v.itemsize for _, _, v in channels)
     data_off = line_start * item

@@ -255,9 +255,11 @@ def render_scene(scene: Scene, opts: RenderOptions, rows=None, node: bool = True
 def render_frame(stage_path: str, time: float | None, opts: RenderOptions, rows=None,
                  node: bool = True) -> FrameResult:
     """Read ``stage_path`` at ``time`` and render it (see :func:`shade_light`)."""
-    from .stage import read_scene  # the only pxr user; imported when work starts
-
     t0 = _time.perf_counter()
+    # The only pxr user, imported when work starts: its import (a fifth of a second) is part of
+    # what reading USD costs, so ``load`` counts it.
+    from .stage import read_scene
+
     scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights,
                        refine=opts.refine)
     load = _time.perf_counter() - t0
