@@ -345,11 +345,12 @@ def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
                 state: int, tables: list[bytes] | None = None) -> None:
     """Write a deep scanline EXR through :func:`atomic_path`.
 
-    The samples go in through :mod:`mdi_comp.exr_deep` (numpy slices and zlib in threads: the
-    bindings' deep paths take one call per sample or one object per pixel), the header with the
-    OpenEXR bindings, which copy the file chunk for chunk (no re-compression) under the full
-    header: our ``attributes`` as they are, the caller's ``extra`` through :func:`_attr`, and a
-    typed ``deepImageState``.
+    The samples go in through :mod:`mdi_comp.exr_deep` (one native layout pass and zlib streams
+    in threads: the bindings' deep paths take one call per sample or one object per pixel), the
+    header with the OpenEXR bindings, which copy the file chunk for chunk (no re-compression)
+    under the full header: our ``attributes`` as they are, the caller's ``extra`` through
+    :func:`_attr`, and a typed ``deepImageState``. ``tables``: the packed count tables, when
+    another file of the same samples made them (see :func:`mdi_comp.exr_deep.count_tables`).
     """
     from .exr_deep import write_deep_scanline
 

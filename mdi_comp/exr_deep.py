@@ -4,11 +4,12 @@ Neither binding installed with mdi-comp has a bulk path for deep samples: OpenIm
 ``DeepData`` takes one call per sample value and OpenEXR's takes one Python object per pixel, so a
 1024² MDI of millions of samples spent seconds in the GIL. This module lays the file out itself,
 as the OpenEXR file layout document specifies it (single part, ``deepscanline``, one scanline a
-chunk, ZIPS: the OpenEXR byte interleave and delta predictor, then a zlib stream), with the
-samples moved by numpy slicing and the scanlines compressed in threads by ISA-L (the ``isal``
-package: standard zlib streams, which every OpenEXR reader inflates; on the example shot's
-deep files 2.8x faster than libdeflate at OpenEXR's default level 4 for 3 % more bytes, and,
-unlike zlib-ng's binding, it releases the GIL, so the threads compress side by side).
+chunk, ZIPS: the OpenEXR byte interleave and delta predictor, then a zlib stream). One native
+pass lays out and predicts every line (``_core.exr_zip_lines``); ISA-L (the ``isal`` package)
+compresses the lines in threads: standard zlib streams, which every OpenEXR reader inflates; on
+the example shot's deep files 2.8x faster than libdeflate at OpenEXR's default level 4 for 3 %
+more bytes, and, unlike zlib-ng's binding, it releases the GIL, so the threads compress side by
+side.
 
 It writes only the attributes a deep scanline file needs; :mod:`mdi_comp.deep` then copies its
 chunks under the full header with the OpenEXR bindings, which also checks what this wrote.
