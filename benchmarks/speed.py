@@ -222,7 +222,7 @@ def tables(doc) -> str:
     lines += [""] + _head("stage (whole run, shot folder)", "process s", "frame s",
                           "USD read s (share)", "EXR write s (share)", "node s")
     for r in doc["whole_run"]:
-        lines.append(f"| {r['stage']} | {r.get('process_s', float('nan')):.2f} | "
+        lines.append(f"| {r['stage']} | {r['process_s']:.2f} | "
                      f"{r['total_s']:.2f} | {r['load_s']:.2f} "
                      f"({100 * r['load_share']:.0f} %) | {r['write_s']:.2f} "
                      f"({100 * r['write_share']:.0f} %) | {r['node_s']:.3f} |")

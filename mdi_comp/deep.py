@@ -836,11 +836,11 @@ def _camera_samples(frags: Fragments) -> _CameraSamples:
 def _sorted_samples(frags: Fragments) -> _CameraSamples:
     counts = frags.nfrag.reshape(-1).astype(np.int64)
     index = np.flatnonzero(frags.valid)  # slot order: nearest first in the usual case
-    order = _sort_order(frags.depth.reshape(-1)[index], counts)
-    if order is not None:
-        index = index[order]
-    alpha = coverage_to_alpha(frags.coverage.reshape(-1)[index], counts)
     z = frags.depth.reshape(-1)[index].astype(np.float32)
+    order = _sort_order(z, counts)
+    if order is not None:
+        index, z = index[order], z[order]
+    alpha = coverage_to_alpha(frags.coverage.reshape(-1)[index], counts)
     return _CameraSamples(counts, index, alpha, z, _sample_state(z, counts))
 
 

@@ -99,7 +99,7 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
 }
 
 float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
-    (void)memo;
+    ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(p->seed, id);
@@ -138,7 +138,7 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
 }
 
 float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
-    (void)memo;
+    ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(c->prm->seed, id);
     double k = c->prm->pcf_radius;
@@ -159,7 +159,7 @@ static void penumbra_at(const shade_ctx *c, const mdi_receiver *r, double d, dou
 }
 
 float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
-    (void)memo;
+    ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(p->seed, id);

@@ -106,7 +106,8 @@ typedef struct shade_memo {
 
 void shade_memo_init(shade_memo *m);
 
-/* One receiver's occluded fraction, by method (the baselines keep no memo). */
+/* One receiver's occluded fraction, by method; each counts the path it took in memo->counts
+ * (the baselines use no culling memo, and count every receiver as sampled). */
 float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
 float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
 float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);

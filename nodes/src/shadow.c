@@ -416,7 +416,6 @@ static inline float node_shade(const node_run *run, const mdi_receiver *r, uint6
         ++memo->counts.facing_away;
         return 1.0f;
     }
-    if (run->method != shade_mdi) ++memo->counts.sampled; /* the baselines sample them all */
     return run->method(&run->c, r, id, memo);
 }
 
