@@ -24,7 +24,8 @@ add_library(mdi_core STATIC
   nodes/src/denoise.c
   nodes/src/exr_zip.c)
 target_include_directories(mdi_core PUBLIC nodes/include)
-set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# Hidden symbols: calls between the core's files bind directly instead of through the PLT.
+set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON C_VISIBILITY_PRESET hidden)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # -fno-fast-math and no FMA contraction keep results identical across machines and thread counts.
   target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math -ffp-contract=off)

@@ -111,7 +111,7 @@ float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, sh
             if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
             int hit = !shade_above_horizon(&axes, s.su, s.sv) ||
-                      shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c->mdi, zs)) ||
+                      shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c, zs)) ||
                       ray_hits_depths(c, r, &axes, s.sx, s.sy, s.su, s.sv, zs, s.bias);
             sum_w += s.w;
             if (hit) sum_s += s.w;

@@ -128,7 +128,7 @@ static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, 
  * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
  * With slab sides, bit k is tested at every layered depth pixel of that run; without, only the
  * paper's two bits at each crossing pixel. The two agree wherever a run stays within one pixel.
- * This walks the buckets of `todo` one by one. */
+ * This walks the buckets of `todo` one by one; it returns 1 + a bucket that blocks, 0 for none. */
 static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
                            double zs, uint64_t todo, const double *gx, const double *gy) {
     const mdi_image *m = c->mdi;
@@ -147,7 +147,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
         if (idx_ == cur) {                                                                      \
             owed |= (bits);                                                                     \
         } else {                                                                                \
-            if (cur >= 0 && (mask[cur] & owed)) return 1;                                       \
+            if (cur >= 0 && (mask[cur] & owed)) return 1 + __builtin_ctzll(mask[cur] & owed);   \
             cur = idx_;                                                                         \
             owed = (bits);                                                                      \
         }                                                                                       \
@@ -177,7 +177,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
         int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
                      ix1 < w && iy1 < h;
         if (inside && span <= SHORT_RUN) {
-            if (short_run_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+            if (short_run_hits(c->pyr, ax, ay, nx, ny, bit)) return 1 + k;
             continue;
         }
         if (!inside) {
@@ -188,10 +188,10 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             ay = mdi_min(ay, fh - 0.5);
             ny = mdi_min(ny, fh - 0.5);
         }
-        if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1;
+        if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1 + k;
     }
 #undef OWE
-    return cur >= 0 && (mask[cur] & owed);
+    return cur >= 0 && (mask[cur] & owed) ? 1 + __builtin_ctzll(mask[cur] & owed) : 0;
 }
 
 /* Rays whose path crosses more than this many pixels are first split by bucket ranges, each
@@ -206,7 +206,8 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
 
 /* The buckets `todo` (a contiguous-ish set) of one ray, culled by the OR pyramid over the
  * bounding box of the ray's path through them, halved until short. The same answer as
- * ray_buckets_hit over `todo`: a cull only skips buckets whose bit is nowhere on the path. */
+ * ray_buckets_hit over `todo` (1 + a blocking bucket, or 0): a cull only skips buckets whose bit
+ * is nowhere on the path. */
 static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
                          uint64_t todo, const double *gx, const double *gy) {
     if (!todo) return 0;
@@ -225,18 +226,28 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
     /* Halve by bucket index; the far half (nearer the receiver) first. */
     int mid = (lo + hi + 1) / 2;
     uint64_t far = q & ~((1ULL << mid) - 1), near = q & ((1ULL << mid) - 1);
-    return ray_range_hit(c, sx, sy, su, sv, zs, far, gx, gy) ||
-           ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
+    int hit = ray_range_hit(c, sx, sy, su, sv, zs, far, gx, gy);
+    return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
 }
 
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
  * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's). `live` holds the
- * buckets whose own filter holds their bit (the culling). */
+ * buckets whose own filter holds their bit (the culling). A ray is blocked when any of its
+ * buckets blocks it, so the order they are tested in changes the cost, never the answer: the
+ * bucket that blocked the last blocked ray (`*hint`, kept across the samples and receivers of a
+ * thread) is tested first, because under a canopy its neighbours are blocked in the same slab. */
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                      int64_t bs, uint64_t live, const double *gx, const double *gy) {
+                      int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint) {
     if (bs < 2) return 0;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
-    if (mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS))
-        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy); /* none: a miss */
-    return ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    if (*hint >= 0 && (todo >> *hint & 1)) {
+        uint64_t one = 1ULL << *hint;
+        if (ray_buckets_hit(c, sx, sy, su, sv, zs, one, gx, gy)) return 1;
+        todo &= ~one;
+    }
+    int hit = mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS)
+                  ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy)
+                  : ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    if (hit) *hint = hit - 1;
+    return hit != 0;
 }

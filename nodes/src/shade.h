@@ -16,10 +16,11 @@ typedef struct shade_ctx {
     int any_weight;          /* some filter weight > 0 (else every receiver is 0) */
     double inv_n;            /* 1 / n: cell size of the n x n samples in [0, 1] */
     double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
+    double inv_bucket_size;  /* 1 / D, as the MDI's bitmasks were built with */
 } shade_ctx;
 
-static inline int64_t bucket_of(const mdi_image *m, double d) {
-    return mdi_bucket(d, m->bucket_base, 1.0 / m->bucket_size, m->nbuckets);
+static inline int64_t bucket_of(const shade_ctx *c, double d) {
+    return mdi_bucket(d, c->mdi->bucket_base, c->inv_bucket_size, c->mdi->nbuckets);
 }
 
 static inline double boundary(const mdi_image *m, int64_t k) {
@@ -81,9 +82,11 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
                         double bias, int64_t bs);
 
 /* ray.c: is the ray of a sample (bucket bs, depth zs) toward light point (su, sv) blocked in
- * buckets 0 .. bs - 2 of `live`? gx, gy: the growth at each boundary (finite lights). */
+ * buckets 0 .. bs - 2 of `live`? gx, gy: the growth at each boundary (finite lights). *hint (a
+ * bucket, or -1) is tested first and becomes the bucket that blocked: it orders the tests, the
+ * answer does not depend on it. */
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                      int64_t bs, uint64_t live, const double *gx, const double *gy);
+                      int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint);
 
 /* The light's half axes as receiver r sees them (a direction offset for parallel lights). */
 light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
@@ -102,6 +105,7 @@ typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
     mdi_shadow_counts counts;           /* and how the thread's receivers were decided */
+    int hint; /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

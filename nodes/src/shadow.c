@@ -76,6 +76,7 @@ void shade_memo_init(shade_memo *m) {
         m->seen[k][0] = m->seen[k][1] = -1;
     }
     memset(&m->counts, 0, sizeof m->counts);
+    m->hint = -1;
 }
 
 /* [x0, x1] x [y0, y1] clipped to the image, into out (x0 > x1 or y0 > y1 when it misses). */
@@ -298,7 +299,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     uint64_t reach = or_pyramid_query(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey),
                                       mdi_ifloor(r->x + ex), mdi_ifloor(r->y + ey));
     /* The samples' buckets after the bias, and the buckets their rays test: 0 .. b_hi - 2. */
-    int64_t b_lo = bucket_of(m, r->z - p->bias_max), b_hi = bucket_of(m, r->z - p->bias_min);
+    int64_t b_lo = bucket_of(c, r->z - p->bias_max), b_hi = bucket_of(c, r->z - p->bias_min);
     uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
     /* Per bucket, whether its own filter (footprint + growth at its near boundary, which holds
      * its whole run) holds its bit: a bucket whose bit is nowhere there is never visited (the
@@ -341,22 +342,24 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = p->n;
     double sum_w = 0.0, sum_s = 0.0;
+    int hint = memo->hint;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
             if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
-            int64_t bs = bucket_of(m, zs);
+            int64_t bs = bucket_of(c, zs);
             uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];
             int hit = (!all_above && !shade_above_horizon(&axes, s.su, s.sv)) ||
                       (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs));
             if (!hit) {
                 ++memo->counts.rays;
-                hit = shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy);
+                hit = shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy, &hint);
             }
             sum_w += s.w;
             if (hit) sum_s += s.w;
         }
+    memo->hint = hint;
     return sum_w > 0 ? (float)(sum_s / sum_w) : 0.0f;
 }
 
@@ -395,7 +398,8 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    params->tan_half_angle / light->pixel_y,
                    any_weight,
                    1.0 / (double)params->n,
-                   {0}};
+                   {0},
+                   1.0 / mdi->bucket_size};
     for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
         double dk = boundary(mdi, k);
         c.inv_boundary[k] = dk > 0 ? 1.0 / dk : 0.0;
