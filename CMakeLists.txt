@@ -30,6 +30,17 @@ if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # -fno-fast-math and no FMA contraction keep results identical across machines and thread counts.
   target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math -ffp-contract=off)
 endif()
+# x86-64-v2 (SSE4.2, every x86-64 CPU since 2009): the floors of the node's inner loops become
+# one instruction (5-9 % of the node's time). The same results either way (no FMA there);
+# -Ccmake.define.MDI_X86_64_V2=OFF builds for older CPUs.
+option(MDI_X86_64_V2 "Build the core for x86-64-v2 on x86-64" ON)
+if(MDI_X86_64_V2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  include(CheckCCompilerFlag)
+  check_c_compiler_flag(-march=x86-64-v2 MDI_HAS_X86_64_V2)
+  if(MDI_HAS_X86_64_V2)
+    target_compile_options(mdi_core PRIVATE -march=x86-64-v2)
+  endif()
+endif()
 if(OpenMP_C_FOUND)
   target_link_libraries(mdi_core PUBLIC OpenMP::OpenMP_C)
 endif()

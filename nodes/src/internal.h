@@ -18,12 +18,17 @@
 static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
 
 /* floor(x) as an integer, clamped to +-4e18 (NaN to the low end): inline, where floor() is a
- * library call on baseline x86-64. */
+ * library call on baseline x86-64; one roundsd where SSE4.1 is there (x86-64-v2, the build's
+ * default). Both give the same integer. */
 static inline int64_t mdi_ifloor(double x) {
     if (!(x > -4.0e18)) return INT64_C(-4000000000000000000);
     if (x > 4.0e18) return INT64_C(4000000000000000000);
+#ifdef __SSE4_1__
+    return (int64_t)__builtin_floor(x);
+#else
     int64_t i = (int64_t)x;
     return i - (x < (double)i);
+#endif
 }
 
 /* Does x have at most n bits set? (__builtin_popcountll is a library call on baseline x86-64.) */
