@@ -8,15 +8,6 @@
  * seen edge-on by the camera would otherwise stretch its footprint without bound. */
 #define MAX_CORNER_REACH 4.0
 
-/* Ray (o, d) against the plane through p with normal n; returns 0 when parallel or behind. */
-static int ray_plane(const double o[3], const double d[3], const double p[3], const double n[3],
-                     double out[3]) {
-    double t;
-    if (!mdi_ray_plane(o, d, p, n, &t) || !(t > 0)) return 0;
-    for (int k = 0; k < 3; ++k) out[k] = o[k] + t * d[k];
-    return 1;
-}
-
 /* World point -> MDI pixel coordinates and the node's depth, and the light-space point. */
 static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y, double *z,
                          double pl[3]) {
@@ -53,8 +44,70 @@ static double plane_depth(const mdi_view *light, const double pl[3], const doubl
     return light->perspective ? sqrt(mdi_dot3(q, q)) : -q[2];
 }
 
-void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
-                       const double cam_to_world[16], const mdi_view *light, mdi_receiver *r) {
+int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light) {
+    double c2w[16];
+    if (!mdi_invert4(camera->world_to_view, c2w)) return 0;
+    f->camera = camera;
+    f->light = light;
+    const double hx[3] = {0.5 * camera->pixel_x, 0.0, 0.0},
+                 hy[3] = {0.0, 0.5 * camera->pixel_y, 0.0};
+    const double zero[3] = {0.0, 0.0, 0.0}, minus_z[3] = {0.0, 0.0, -1.0};
+    mdi_xform_dir(c2w, hx, f->half_x);
+    mdi_xform_dir(c2w, hy, f->half_y);
+    mdi_xform_point(c2w, zero, f->eye);
+    mdi_xform_dir(c2w, minus_z, f->axis);
+    mdi_xform_dir(light->world_to_view, f->half_x, f->half_x_l);
+    mdi_xform_dir(light->world_to_view, f->half_y, f->half_y_l);
+    mdi_xform_point(light->world_to_view, f->eye, f->eye_l);
+    mdi_xform_dir(light->world_to_view, f->axis, f->axis_l);
+    return 1;
+}
+
+/* The footprint's half sizes on the MDI's image plane (view units): the camera pixel's four
+ * corner rays met with the fragment's tangent plane (each corner at most `reach` from p, world
+ * units), projected into the light, their largest offsets from the fragment's own projection
+ * (rx, ry). The corner rays, relative to p, as mdi_footprint_ctx says: (o - p) = bo + a ho_x +
+ * b ho_y and d = bd + a hd_x + b hd_y, with the world (w) and light-space (l) copies. */
+typedef struct corner_rays {
+    double bo[3], bd[3], bo_l[3], bd_l[3];
+    double ho_x[3], ho_y[3], hd_x[3], hd_y[3], ho_x_l[3], ho_y_l[3], hd_x_l[3], hd_y_l[3];
+} corner_rays;
+
+static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, const double n[3],
+                          const double pl[3], double reach, double rx, double ry, double *sx,
+                          double *sy) {
+    const double bo_n = mdi_dot3(c->bo, n), bd_n = mdi_dot3(c->bd, n);
+    const double hox_n = mdi_dot3(c->ho_x, n), hoy_n = mdi_dot3(c->ho_y, n);
+    const double hdx_n = mdi_dot3(c->hd_x, n), hdy_n = mdi_dot3(c->hd_y, n);
+    for (int k = 0; k < 4; ++k) {
+        /* Pixel x grows with +x; pixel y grows downward, toward -y. */
+        double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
+        double den = bd_n + a * hdx_n + b * hdy_n;
+        if (fabs(den) < 1e-12) continue; /* the ray runs along the plane */
+        double t = -(bo_n + a * hox_n + b * hoy_n) / den;
+        if (!(t > 0)) continue; /* the plane is behind the camera there */
+        double e[3], el[3];
+        for (int i = 0; i < 3; ++i) {
+            e[i] = c->bo[i] + a * c->ho_x[i] + b * c->ho_y[i] +
+                   t * (c->bd[i] + a * c->hd_x[i] + b * c->hd_y[i]);
+            el[i] = c->bo_l[i] + a * c->ho_x_l[i] + b * c->ho_y_l[i] +
+                    t * (c->bd_l[i] + a * c->hd_x_l[i] + b * c->hd_y_l[i]);
+        }
+        double len2 = mdi_dot3(e, e);
+        if (len2 > reach * reach) { /* a grazing plane: the corner pulled back to the reach */
+            double s = reach / sqrt(len2);
+            for (int i = 0; i < 3; ++i) el[i] *= s;
+        }
+        double ql[3] = {pl[0] + el[0], pl[1] + el[1], pl[2] + el[2]}, qx, qy;
+        if (!image_plane(f->light, ql, &qx, &qy)) qx = qy = 1e30; /* behind the light */
+        *sx = mdi_max(*sx, fabs(qx - rx));
+        *sy = mdi_max(*sy, fabs(qy - ry));
+    }
+}
+
+void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                       mdi_receiver *r) {
+    const mdi_view *camera = f->camera, *light = f->light;
     double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
     world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
     r->lx = pl[0];
@@ -69,24 +122,36 @@ void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camer
     if (mdi_project(camera, pc, 0, &cx, &cy, &cd)) {
         double reach = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y) *
                        (camera->perspective ? cd : 1.0);
-        for (int k = 0; k < 4; ++k) {
-            double o[3], d[3], ow[3], dw[3], q[3];
-            mdi_pixel_ray(camera, cx + ((k & 1) ? 0.5 : -0.5), cy + ((k & 2) ? 0.5 : -0.5), o, d);
-            mdi_xform_point(cam_to_world, o, ow);
-            mdi_xform_dir(cam_to_world, d, dw);
-            if (!ray_plane(ow, dw, p, n, q)) continue;
-            double e[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]}, len2 = mdi_dot3(e, e);
-            if (len2 > reach * reach) {
-                double s = reach / sqrt(len2);
-                for (int c = 0; c < 3; ++c) q[c] = p[c] + e[c] * s;
+        corner_rays c;
+        if (camera->perspective) {
+            /* From the eye through the pixel's corners: d = (p - eye) / w + the half pixel. */
+            double inv_w = 1.0 / cd;
+            for (int i = 0; i < 3; ++i) {
+                c.bo[i] = f->eye[i] - p[i];
+                c.bd[i] = (p[i] - f->eye[i]) * inv_w;
+                c.bo_l[i] = f->eye_l[i] - pl[i];
+                c.bd_l[i] = (pl[i] - f->eye_l[i]) * inv_w;
+                c.ho_x[i] = c.ho_y[i] = c.ho_x_l[i] = c.ho_y_l[i] = 0.0;
+                c.hd_x[i] = f->half_x[i];
+                c.hd_y[i] = f->half_y[i];
+                c.hd_x_l[i] = f->half_x_l[i];
+                c.hd_y_l[i] = f->half_y_l[i];
             }
-            /* The corner's offset from the receiver on the MDI's image plane; in pixels below. */
-            double ql[3], qx, qy;
-            mdi_xform_point(light->world_to_view, q, ql);
-            if (!image_plane(light, ql, &qx, &qy)) qx = qy = 1e30; /* behind the light */
-            sx = mdi_max(sx, fabs(qx - rx));
-            sy = mdi_max(sy, fabs(qy - ry));
+        } else {
+            /* Parallel rays from the pixel's corners on the camera's plane z = 0. */
+            for (int i = 0; i < 3; ++i) {
+                c.bo[i] = pc[2] * f->axis[i]; /* camera -z is the axis: z = 0 is pc[2] behind */
+                c.bd[i] = f->axis[i];
+                c.bo_l[i] = pc[2] * f->axis_l[i];
+                c.bd_l[i] = f->axis_l[i];
+                c.hd_x[i] = c.hd_y[i] = c.hd_x_l[i] = c.hd_y_l[i] = 0.0;
+                c.ho_x[i] = f->half_x[i];
+                c.ho_y[i] = f->half_y[i];
+                c.ho_x_l[i] = f->half_x_l[i];
+                c.ho_y_l[i] = f->half_y_l[i];
+            }
         }
+        corner_spread(f, &c, n, pl, reach, rx, ry, &sx, &sy);
     }
     r->fx = mdi_max(fx, sx / light->pixel_x);
     r->fy = mdi_max(fy, sy / light->pixel_y);
@@ -109,11 +174,11 @@ mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
     if (!camera || !light || n < 0 || (n > 0 && (!position || !normal || !out)) ||
         !(light->pixel_x > 0) || !(light->pixel_y > 0))
         return MDI_ERR_ARGUMENT;
-    double c2w[16];
-    if (!mdi_invert4(camera->world_to_view, c2w)) return MDI_ERR_ARGUMENT;
+    mdi_footprint_ctx f;
+    if (!mdi_footprint_begin(&f, camera, light)) return MDI_ERR_ARGUMENT;
 #pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
     for (int64_t i = 0; i < n; ++i)
-        mdi_footprint_one(position + i * 3, normal + i * 3, camera, c2w, light, &out[i]);
+        mdi_footprint_one(&f, position + i * 3, normal + i * 3, &out[i]);
     return MDI_OK;
 }
 

@@ -154,9 +154,24 @@ static inline double mdi_rng_uniform(mdi_rng *r) {
     return (double)(mdi_mix64(r->state) >> 11) * 0x1.0p-53;
 }
 
-/* footprint.c: fragment (position, normal) -> receiver in the MDI of `light`; c2w inverts the
- * camera's world_to_view. What mdi_footprints does for each fragment. */
-void mdi_footprint_one(const float *pos, const float *nrm, const mdi_view *camera,
-                       const double c2w[16], const mdi_view *light, mdi_receiver *r);
+/* footprint.c: what the footprints of one camera in one light's MDI share. A camera pixel's
+ * corner ray, relative to a fragment p, is (o - p) = bo + a ho_x + b ho_y, d = bd + a hd_x +
+ * b hd_y (a, b = +-1): the h vectors are fixed per camera (half a pixel along the image's x and
+ * y), kept in world space (the reach's lengths) and in the light's space (the projection). */
+typedef struct mdi_footprint_ctx {
+    const mdi_view *camera, *light;
+    double half_x[3], half_y[3];     /* world: the camera's half pixel, +x and +y */
+    double half_x_l[3], half_y_l[3]; /* the same in the light's space */
+    double eye[3], eye_l[3];         /* perspective: the camera centre, world and light space */
+    double axis[3], axis_l[3];       /* orthographic: the rays' direction (camera -z) */
+} mdi_footprint_ctx;
+
+/* Fill f; 0 when the camera's world_to_view is singular. */
+int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light);
+
+/* Fragment (position, normal) -> receiver in the MDI of f's light: what mdi_footprints does for
+ * each fragment. */
+void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                       mdi_receiver *r);
 
 #endif /* MDI_INTERNAL_H */

@@ -464,8 +464,8 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
 
 /* Camera pixel px: each of its fragments made a receiver and shaded, their coverage-weighted
  * sum its flat value. */
-static void shade_pixel(const node_run *run, const mdi_view *camera, const double c2w[16],
-                        int64_t k, const int32_t *nfrag, const float *position, const float *normal,
+static void shade_pixel(const node_run *run, const mdi_footprint_ctx *fp, int64_t k,
+                        const int32_t *nfrag, const float *position, const float *normal,
                         const float *coverage, int64_t px, float *per_fragment, float *flat,
                         shade_memo *memo) {
     int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
@@ -475,7 +475,7 @@ static void shade_pixel(const node_run *run, const mdi_view *camera, const doubl
         float value = 0.0f;
         if (s < used) {
             mdi_receiver r;
-            mdi_footprint_one(position + 3 * i, normal + 3 * i, camera, c2w, run->c.light, &r);
+            mdi_footprint_one(fp, position + 3 * i, normal + 3 * i, &r);
             value = node_shade(run, &r, (uint64_t)i, memo);
         }
         per_fragment[i] = value;
@@ -497,8 +497,8 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
     if (y0 == y1 || width == 0) return MDI_OK;
     if (!nfrag || !position || !normal || !coverage || !per_fragment || !flat)
         return MDI_ERR_ARGUMENT;
-    double c2w[16];
-    if (!mdi_invert4(camera->world_to_view, c2w)) return MDI_ERR_ARGUMENT;
+    mdi_footprint_ctx fp;
+    if (!mdi_footprint_begin(&fp, camera, light)) return MDI_ERR_ARGUMENT;
     node_run run;
     mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
     if (st != MDI_OK) return st;
@@ -515,8 +515,8 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y)
                 for (int64_t x = tx; x < tx + TILE && x < width; ++x)
-                    shade_pixel(&run, camera, c2w, k, nfrag, position, normal, coverage,
-                                y * width + x, per_fragment, flat, &memo);
+                    shade_pixel(&run, &fp, k, nfrag, position, normal, coverage, y * width + x,
+                                per_fragment, flat, &memo);
         }
         add_counts(&total, &memo.counts);
     }
