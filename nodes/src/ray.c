@@ -230,6 +230,17 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
     return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
 }
 
+/* Does the ray's run in bucket k start on its bit (the pixel of its crossing of boundary k + 1,
+ * which every form of the test looks at)? */
+static inline int run_starts_blocked(const shade_ctx *c, double sx, double sy, double su, double sv,
+                                     double zs, int64_t k, const double *gx, const double *gy) {
+    double x, y;
+    crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &x, &y);
+    int64_t ix = mdi_ifloor(x), iy = mdi_ifloor(y), w = c->mdi->width;
+    return ix >= 0 && iy >= 0 && ix < w && iy < c->mdi->height &&
+           (c->pyr->level[0][iy * w + ix] >> k & 1);
+}
+
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
  * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's). `live` holds the
  * buckets whose own filter holds their bit (the culling). A ray is blocked when any of its
@@ -241,8 +252,11 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
     if (bs < 2) return 0;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
     if (*hint >= 0 && (todo >> *hint & 1)) {
-        uint64_t one = 1ULL << *hint;
-        if (ray_buckets_hit(c, sx, sy, su, sv, zs, one, gx, gy)) return 1;
+        int k = *hint;
+        uint64_t one = 1ULL << k;
+        if (run_starts_blocked(c, sx, sy, su, sv, zs, k, gx, gy) ||
+            ray_buckets_hit(c, sx, sy, su, sv, zs, one, gx, gy))
+            return 1;
         todo &= ~one;
     }
     int hit = mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS)
