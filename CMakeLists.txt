@@ -13,6 +13,7 @@ find_package(OpenMP COMPONENTS C)
 # The pure native core: no Python, no USD, no EXR.
 add_library(mdi_core STATIC
   nodes/src/util.c
+  nodes/src/mesh.c
   nodes/src/raster.c
   nodes/src/camera.c
   nodes/src/footprint.c

@@ -261,7 +261,7 @@ def render_frame(stage_path: str, time: float | None, opts: RenderOptions, rows=
     from .stage import read_scene
 
     scene = read_scene(stage_path, time=time, camera=opts.camera, lights=opts.lights,
-                       refine=opts.refine)
+                       refine=opts.refine, nthreads=opts.nthreads)
     load = _time.perf_counter() - t0
     result = render_scene(scene, opts, rows, node)
     result.seconds = {"load": load, "mdi": 0.0, "camera": 0.0, "shadow": 0.0, **result.seconds}

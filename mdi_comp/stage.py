@@ -27,9 +27,11 @@ from collections.abc import Iterator
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender
 
+from . import _core
 from . import schema as _schema
 from .camera import CONFORM_POLICIES
 from .errors import MdiCompError
+from .native import default_threads
 from .scene import Camera, Light, Scene
 
 _schema.register()  # before the first stage of the process: USD reads its schemas once
@@ -814,8 +816,10 @@ def _is_tessellated(prim: Usd.Prim) -> bool:
 class _Geometry:
     """Accumulates world-space triangles of gprims and PointInstancer prototypes."""
 
-    def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn, refine: int = 0) -> None:
+    def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn, refine: int = 0,
+                 nthreads: int = 1) -> None:
         self.stage, self.tc, self.warn, self.refine = stage, tc, warn, int(refine)
+        self.nthreads = nthreads
         self.xforms = UsdGeom.XformCache(tc)
         self.triangles: list[np.ndarray] = []
         self.colors: list[np.ndarray] = []
@@ -846,24 +850,25 @@ class _Geometry:
         points, tri, colors, left = geo
         if not len(tri):
             return
-        hom = np.concatenate([points, np.ones((len(points), 1))], axis=1)
-        with np.errstate(invalid="ignore", over="ignore"):  # non-finite points: dropped below
-            # einsum, not matmul: BLAS threads left spinning would take the node's cores.
-            world = np.einsum("vi,kij->kvj", hom, mats[:, :, :3])  # (K, V, 3)
-        tris = world[:, tri]  # (K, T, 3, 3)
-        flip = (np.linalg.det(mats[:, :3, :3]) < 0) != left
-        if flip.any():
-            tris[flip] = tris[flip][:, :, ::-1]
-        tris = tris.reshape(-1, 3, 3)
-        cols = np.broadcast_to(colors, (len(mats), *colors.shape)).reshape(-1, 3)
-        finite = np.isfinite(tris).all(axis=(1, 2))
+        k = len(mats)
+        # Placed natively: corners moved in double, stored as float32, mirrored instances'
+        # corners reversed, each triangle marked finite (numpy's (V, 3) broadcasts cost 10x).
+        flip = ((np.linalg.det(mats[:, :3, :3]) < 0) != left).astype(np.uint8)
+        tris = np.empty((k * len(tri), 3, 3), np.float32)
+        finite = np.empty(k * len(tri), np.uint8)
+        _core.place_triangles(np.ascontiguousarray(points, np.float64),
+                              np.ascontiguousarray(tri, np.int64),
+                              np.ascontiguousarray(mats, np.float64), flip, tris, finite,
+                              self.nthreads)
+        cols = np.broadcast_to(colors, (k, *colors.shape)).reshape(-1, 3)
         if not finite.all():
-            self.non_finite[path] += int((~finite).sum())
-            tris, cols = tris[finite], cols[finite]
+            keep = finite.view(bool)
+            self.non_finite[path] += int((~keep).sum())
+            tris, cols = tris[keep], cols[keep]
         if not len(tris):
             return
         pid = self.paths.setdefault(path, len(self.paths))
-        self.triangles.append(tris.astype(np.float32))
+        self.triangles.append(tris)
         self.colors.append(np.asarray(cols, dtype=np.float32))
         self.ids.append(np.full(len(tris), pid, dtype=np.int32))
 
@@ -1200,7 +1205,8 @@ def _select_lights(lights: list[Light], hidden: list[Light], wanted, warn) -> li
 
 
 def read_scene(stage_or_path, time: float | None = None, camera: str | None = None,
-               lights: list[str] | None = None, refine: int = 0) -> Scene:
+               lights: list[str] | None = None, refine: int = 0,
+               nthreads: int | None = None) -> Scene:
     """Flatten a stage at one time code.
 
     Parameters
@@ -1218,6 +1224,8 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     refine : int
         Levels of subdivision for meshes whose ``subdivisionScheme`` is not ``none``
         (Catmull-Clark, Loop or bilinear as authored). 0 reads the control cage.
+    nthreads : int, optional
+        Threads for placing the triangles in the world (default: all cores).
 
     Returns
     -------
@@ -1245,7 +1253,8 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     tc = _time_code(time)
     diagnostics: list[str] = []
     with _captured_diagnostics(diagnostics):
-        scene = _read(stage, tc, camera, lights, warnings.add, int(refine))
+        scene = _read(stage, tc, camera, lights, warnings.add, int(refine),
+                      default_threads() if nthreads is None else max(1, int(nthreads)))
     warnings.extend(_first_line(d) for d in diagnostics)
     scene.time = 0.0 if time is None or tc.IsDefault() else float(tc.GetValue())
     scene.warnings = warnings.lines()
@@ -1294,9 +1303,9 @@ def _finish_lights(stage: Usd.Stage, lights: list[Light], paths: list[str], tc, 
 
 
 def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
-          refine: int = 0) -> Scene:
+          refine: int = 0, nthreads: int = 1) -> Scene:
     found = _collect(stage, tc, warn)
-    geometry = _Geometry(stage, tc, warn, refine)
+    geometry = _Geometry(stage, tc, warn, refine, nthreads)
     for prim in found["drawn"] + found["instancers"]:
         geometry.add(prim)
     geometry.warn_skipped()

@@ -70,6 +70,40 @@ static PyObject *py_raster_count(PyObject *self, PyObject *args) {
     return Py_BuildValue("dd", dmin, dmax);
 }
 
+static PyObject *py_place_triangles(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *opts, *otri, *omats, *oflip, *oout, *ofin;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOOOi", &opts, &otri, &omats, &oflip, &oout, &ofin, &nthreads))
+        return NULL;
+    Py_buffer pts = {0}, tri = {0}, mats = {0}, flip = {0}, out = {0}, fin = {0};
+    if (!get_buffer(opts, &pts, 0, -1, "points") || !get_buffer(otri, &tri, 0, -1, "tri") ||
+        !get_buffer(omats, &mats, 0, -1, "mats")) {
+        RELEASE(&pts, &tri, &mats);
+        return NULL;
+    }
+    Py_ssize_t np_ = pts.len / 24, nt = tri.len / 24, nk = mats.len / 128;
+    if (pts.len % 24 || tri.len % 24 || mats.len % 128) {
+        RELEASE(&pts, &tri, &mats);
+        PyErr_SetString(PyExc_ValueError,
+                        "points, tri, mats: expected (V,3) f8, (T,3) i8, (K,4,4) f8");
+        return NULL;
+    }
+    if (!get_buffer(oflip, &flip, 0, nk, "flip") ||
+        !get_buffer(oout, &out, 1, nk * nt * 36, "out") ||
+        !get_buffer(ofin, &fin, 1, nk * nt, "finite")) {
+        RELEASE(&pts, &tri, &mats, &flip, &out, &fin);
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_place_triangles(
+        (const double *)pts.buf, np_, (const int64_t *)tri.buf, nt, (const double *)mats.buf,
+        (const uint8_t *)flip.buf, nk, (float *)out.buf, (uint8_t *)fin.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&pts, &tri, &mats, &flip, &out, &fin);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_view_bounds(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otris, *oview;
@@ -478,6 +512,7 @@ static PyObject *py_denoise(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"denoise", py_denoise, METH_VARARGS, "Edge-aware a-trous wavelet denoiser."},
+    {"place_triangles", py_place_triangles, METH_VARARGS, "A mesh's triangles per instance."},
     {"view_bounds", py_view_bounds, METH_VARARGS, "Vertex bounds as a view sees them."},
     {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
     {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},

@@ -189,12 +189,35 @@ static void test_exr_zip_lines(void) {
     CHECK(mdi_exr_zip_lines(ch, size, 2, back, 2, out, 1) == MDI_ERR_ARGUMENT);
 }
 
+/* Two instances of one triangle: a translation, and a mirror that reverses the corners; a NaN
+ * point marks its triangle; an index out of range is refused. */
+static void test_place_triangles(void) {
+    const double pts[12] = {0, 0, 0, 1, 0, 0, 0, 1, 0, NAN, 0, 0};
+    const int64_t tri[6] = {0, 1, 2, 0, 1, 3};
+    double mats[32] = {0};
+    for (int k = 0; k < 2; ++k)
+        for (int i = 0; i < 4; ++i) mats[16 * k + 5 * i] = 1.0;
+    mats[12] = 10.0; /* instance 0: x + 10 */
+    mats[16] = -1.0; /* instance 1: x mirrored */
+    const uint8_t flip[2] = {0, 1};
+    float out[36];
+    uint8_t fin[4];
+    CHECK(mdi_place_triangles(pts, 4, tri, 2, mats, flip, 2, out, fin, 2) == MDI_OK);
+    CHECK(out[0] == 10.0f && out[3] == 11.0f && out[7] == 1.0f); /* instance 0, triangle 0 */
+    CHECK(fin[0] == 1 && fin[1] == 0 && fin[2] == 1 && fin[3] == 0);
+    /* Instance 1, triangle 0: corners 2, 1, 0 mirrored. */
+    CHECK(out[18] == 0.0f && out[19] == 1.0f && out[21] == -1.0f && out[24] == 0.0f);
+    const int64_t bad[3] = {0, 1, 4};
+    CHECK(mdi_place_triangles(pts, 4, bad, 1, mats, flip, 1, out, fin, 1) == MDI_ERR_ARGUMENT);
+}
+
 int main(void) {
     test_weights();
     test_pyramid();
     test_raster();
     test_growth();
     test_exr_zip_lines();
+    test_place_triangles();
     if (failures) {
         fprintf(stderr, "%d failed\n", failures);
         return 1;

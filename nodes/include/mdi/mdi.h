@@ -70,6 +70,15 @@ mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t np
                             int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
                             int nthreads);
 
+/* A mesh's triangles placed by each of ninst instance transforms (mats: ninst x 16, row-vector
+ * affine): out[(k ntri + t) * 9 ..] holds triangle t of instance k, its three corners
+ * points[tri[3t + c]] * mats[k] computed in double and stored as float, in reverse order where
+ * flip[k] is non-zero; finite[k ntri + t] = 1 when all nine floats are finite. Every index must
+ * lie in [0, npoints) (MDI_ERR_ARGUMENT otherwise, out untouched). */
+mdi_status mdi_place_triangles(const double *points, int64_t npoints, const int64_t *tri,
+                               int64_t ntri, const double *mats, const uint8_t *flip, int64_t ninst,
+                               float *out, uint8_t *finite, int nthreads);
+
 /* Bounds of the triangles' vertices as `view` sees them, ignoring its window: out[0..5] =
  * screen x min/max, screen y min/max (perspective: x/-z, y/-z, clamped to +-screen_limit, only
  * vertices with -z > near_clip), depth min/max (-z, or Euclidean for perspective). Returns
