@@ -245,6 +245,20 @@ void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double a
     *gy = half_span(light, x0, y0, x1, y1);
 }
 
+/* The light's points l = (+-a, 0, 0) lie in the light-space plane z = 0, so the ray from the
+ * receiver p toward l meets the shell |q| = d at q = (1 - t) p + t l, whose screen x is
+ * p_x / w + t / (1 - t) a / w (w = -p_z; y does not move). As |q| <= (1 - t) D + t a (D = |p|),
+ * the first crossing has t <= (D - d) / (D - a), so t / (1 - t) <= (D - d) / (d - a), and
+ * C = half span / (D / d - 1) <= a d / ((d - a) w); a margin covers the rounding. */
+int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, double ay, double dm,
+                     double *bx, double *by) {
+    double w = -r->lz;
+    if (!(w > 0) || !(dm > 1.000001 * mdi_max(ax, ay))) return 0;
+    *bx = ax / (w * light->pixel_x) * dm / (dm - ax) * (1.0 + 1e-9) + 1e-12;
+    *by = ay / (w * light->pixel_y) * dm / (dm - ay) * (1.0 + 1e-9) + 1e-12;
+    return 1;
+}
+
 void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
                              int spherical, double bucket_base, double bucket_size, int nb,
                              double *gx, double *gy) {

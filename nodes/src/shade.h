@@ -6,6 +6,13 @@
 
 #include "cull.h"
 
+/* Inlined into its one caller whatever the compiler's estimate (the node's hot path). */
+#if defined(__GNUC__)
+#define MDI_INLINE inline __attribute__((always_inline))
+#else
+#define MDI_INLINE inline
+#endif
+
 typedef struct shade_ctx {
     const mdi_image *mdi;
     const mdi_view *light;
@@ -105,7 +112,8 @@ typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
     mdi_shadow_counts counts;           /* and how the thread's receivers were decided */
-    int hint; /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
+    int last_lit; /* the thread's last receiver past the horizon test was certainly lit */
+    int hint;     /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

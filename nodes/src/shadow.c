@@ -76,6 +76,7 @@ void shade_memo_init(shade_memo *m) {
         m->seen[k][0] = m->seen[k][1] = -1;
     }
     memset(&m->counts, 0, sizeof m->counts);
+    m->last_lit = 1;
     m->hint = -1;
 }
 
@@ -260,6 +261,58 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
     }
 }
 
+/* A bound on a planar light's growth C (mdi_growth_bound), at the depth shade_mdi measures C. */
+static int growth_bound(const shade_ctx *c, const mdi_receiver *r, double *bx, double *by) {
+    const mdi_shadow_params *p = c->prm;
+    if (!p->perspective || p->spherical) return 0;
+    double dm = 0.5 * (c->mdi->bucket_base + r->dist);
+    return mdi_growth_bound(r, c->light, p->half_x, p->half_y, dm, bx, by);
+}
+
+/* The candidate buckets (in the reach of all rays, and tested by some sample's ray) whose bit
+ * lies in their own filter (footprint + growth at their near boundary, which holds their whole
+ * run): the paper's culling, bucket by bucket, exact. (cx, cy) is a finite light's C; fills the
+ * growth table gx, gy and the candidates' filters. */
+static MDI_INLINE uint64_t live_buckets(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
+                                        double cx, double cy, int64_t b_hi, double *gx, double *gy,
+                                        int64_t (*boxes)[4]) {
+    const mdi_image *m = c->mdi;
+    const mdi_shadow_params *p = c->prm;
+    double reach_x, reach_y;
+    if (p->perspective) {
+        double front = mdi_max(m->bucket_base, 1e-6 * r->dist);
+        reach_x = cx * mdi_max(r->dist / front - 1.0, 0.0);
+        reach_y = cy * mdi_max(r->dist / front - 1.0, 0.0);
+    } else {
+        double t = r->z - m->bucket_base;
+        reach_x = t * c->tan_x;
+        reach_y = t * c->tan_y;
+    }
+    double ex = r->fx + reach_x + 1.0, ey = r->fy + reach_y + 1.0;
+    uint64_t reach = or_pyramid_query(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey),
+                                      mdi_ifloor(r->x + ex), mdi_ifloor(r->y + ey));
+    uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
+    uint64_t cand = reach & ray_buckets, live = 0;
+    if (p->perspective) {
+        /* The growth at the boundaries the rays of candidate buckets k use: k and k + 1. */
+        uint64_t need = cand | (cand << 1);
+        while (need) {
+            int k = __builtin_ctzll(need);
+            need &= need - 1;
+            double ik = c->inv_boundary[k], f = ik > 0 ? mdi_max(r->dist * ik - 1.0, 0.0) : 0.0;
+            gx[k] = cx * f;
+            gy[k] = cy * f;
+        }
+    }
+    while (cand) {
+        int k = 63 - __builtin_clzll(cand);
+        cand &= ~(1ULL << k);
+        filter_box(c, r, k, gx, gy, boxes[k]);
+        if (bucket_live(c, memo, k, 1ULL << k, boxes[k])) live |= 1ULL << k;
+    }
+    return live;
+}
+
 float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
@@ -274,7 +327,23 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
         ++memo->counts.facing_away;
         return c->any_weight ? 1.0f : 0.0f;
     }
-    double gx[65], gy[65], reach_x, reach_y, cx = 0.0, cy = 0.0;
+    /* The samples' buckets after the bias; their rays test buckets 0 .. b_hi - 2. */
+    int64_t b_lo = bucket_of(c, r->z - p->bias_max), b_hi = bucket_of(c, r->z - p->bias_min);
+    double gx[65], gy[65], cx = 0.0, cy = 0.0, bx, by;
+    int64_t boxes[64][4]; /* the filters of the candidate buckets */
+    ztest_table zt;
+    int ztest = -1; /* not built yet */
+    /* Where the thread's last receiver was lit, its neighbour is tried with a bound on the
+     * growth first: lit under those wider filters is lit under the exact ones, and the exact
+     * growth (four shell crossings) is not needed. */
+    if (memo->last_lit && growth_bound(c, r, &bx, &by) &&
+        !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
+        ztest = ztest_build(c, r, b_lo, b_hi, &zt);
+        if (!ztest && all_above) {
+            ++memo->counts.lit;
+            return 0.0f;
+        }
+    }
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
          * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
@@ -287,46 +356,12 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
             cx = gmx / (r->dist / dm - 1.0);
             cy = gmy / (r->dist / dm - 1.0);
         }
-        double front = mdi_max(m->bucket_base, 1e-6 * r->dist);
-        reach_x = cx * mdi_max(r->dist / front - 1.0, 0.0);
-        reach_y = cy * mdi_max(r->dist / front - 1.0, 0.0);
-    } else {
-        double t = r->z - m->bucket_base;
-        reach_x = t * c->tan_x;
-        reach_y = t * c->tan_y;
     }
-    double ex = r->fx + reach_x + 1.0, ey = r->fy + reach_y + 1.0;
-    uint64_t reach = or_pyramid_query(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey),
-                                      mdi_ifloor(r->x + ex), mdi_ifloor(r->y + ey));
-    /* The samples' buckets after the bias, and the buckets their rays test: 0 .. b_hi - 2. */
-    int64_t b_lo = bucket_of(c, r->z - p->bias_max), b_hi = bucket_of(c, r->z - p->bias_min);
-    uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
-    /* Per bucket, whether its own filter (footprint + growth at its near boundary, which holds
-     * its whole run) holds its bit: a bucket whose bit is nowhere there is never visited (the
-     * paper's culling, bucket by bucket, exact). */
-    uint64_t cand = reach & ray_buckets, live = 0;
-    if (p->perspective) {
-        /* The growth at the boundaries the rays of candidate buckets k use: k and k + 1. */
-        uint64_t need = cand | (cand << 1);
-        while (need) {
-            int k = __builtin_ctzll(need);
-            need &= need - 1;
-            double ik = c->inv_boundary[k], f = ik > 0 ? mdi_max(r->dist * ik - 1.0, 0.0) : 0.0;
-            gx[k] = cx * f;
-            gy[k] = cy * f;
-        }
-    }
-    int64_t boxes[64][4]; /* the filters of the candidate buckets */
-    while (cand) {
-        int k = 63 - __builtin_clzll(cand);
-        cand &= ~(1ULL << k);
-        filter_box(c, r, k, gx, gy, boxes[k]);
-        if (bucket_live(c, memo, k, 1ULL << k, boxes[k])) live |= 1ULL << k;
-    }
+    uint64_t live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
-    ztest_table zt;
-    int ztest = ztest_build(c, r, b_lo, b_hi, &zt);
-    if (!live && !ztest && all_above) { /* nothing between it and the light */
+    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt);
+    memo->last_lit = !live && !ztest && all_above;
+    if (memo->last_lit) { /* nothing between it and the light */
         ++memo->counts.lit;
         return 0.0f;
     }

@@ -211,6 +211,45 @@ static void test_place_triangles(void) {
     CHECK(mdi_place_triangles(pts, 4, bad, 1, mats, flip, 1, out, fin, 1) == MDI_ERR_ARGUMENT);
 }
 
+/* The bound on a planar light's growth holds for receivers all over a wide field of view, light
+ * sizes up to near the shell's radius, and is within 2x of the exact value where a << d. */
+static void test_growth_bound(void) {
+    mdi_view v;
+    memset(&v, 0, sizeof v);
+    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
+    v.perspective = 1;
+    v.pixel_x = 0.004;
+    v.pixel_y = 0.003;
+    v.x_left = -2;
+    v.y_top = 1.5;
+    v.width = v.height = 1000;
+    unsigned seed = 7;
+    int tight = 0, n = 0;
+    for (int i = 0; i < 20000; ++i) {
+        seed = seed * 1103515245u + 12345u;
+        double u = (seed >> 8) / 16777216.0;
+        seed = seed * 1103515245u + 12345u;
+        double s = (seed >> 8) / 16777216.0;
+        seed = seed * 1103515245u + 12345u;
+        double q = (seed >> 8) / 16777216.0;
+        mdi_receiver r;
+        memset(&r, 0, sizeof r);
+        r.lz = -(5.0 + 40.0 * u);
+        r.lx = (4.0 * s - 2.0) * -r.lz; /* up to 63 degrees off axis */
+        r.ly = (3.0 * q - 1.5) * -r.lz;
+        r.dist = sqrt(r.lx * r.lx + r.ly * r.ly + r.lz * r.lz);
+        double ax = 0.05 + 3.0 * q, ay = 0.05 + 2.0 * s, dm = 0.5 * (4.0 + r.dist);
+        double gx, gy, bx, by;
+        if (!mdi_growth_bound(&r, &v, ax, ay, dm, &bx, &by)) continue;
+        mdi_growth_finite_at(&r, &v, ax, ay, 0, dm, &gx, &gy);
+        double f = r.dist / dm - 1.0;
+        CHECK(gx / f <= bx && gy / f <= by);
+        ++n;
+        if (ax < 0.1 * dm && ay < 0.1 * dm) tight += bx <= 2.0 * gx / f && by <= 2.0 * gy / f;
+    }
+    CHECK(n > 10000 && tight > 0);
+}
+
 int main(void) {
     test_weights();
     test_pyramid();
@@ -218,6 +257,7 @@ int main(void) {
     test_growth();
     test_exr_zip_lines();
     test_place_triangles();
+    test_growth_bound();
     if (failures) {
         fprintf(stderr, "%d failed\n", failures);
         return 1;
