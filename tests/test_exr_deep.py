@@ -80,3 +80,11 @@ def test_incompressible_lines_are_stored_raw(tmp_path):
     back_z = [dd.deep_value(p, 0, s) for p in range(w * h) for s in range(dd.samples(p))]
     assert np.array_equal(np.array(back_u, np.uint32), u)
     assert np.array_equal(np.array(back_z, np.float32), z)
+
+
+def test_native_pre_pass_refuses_line_starts_that_are_not_int64():
+    from mdi_comp import _core
+
+    out = np.empty(8, np.uint8)
+    with pytest.raises(ValueError, match="int64"):
+        _core.exr_zip_lines((np.zeros(2, np.float32),), np.array([0, 2], np.int32), out, 1)

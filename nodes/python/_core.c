@@ -378,9 +378,9 @@ static PyObject *py_exr_zip_lines(PyObject *self, PyObject *args) {
         size[c] = (int32_t)ch[c].itemsize;
         item += ch[c].itemsize;
     }
-    if (!get_buffer(ostart, &start, 0, -1, "line_start") || start.len < 8) {
+    if (!get_buffer(ostart, &start, 0, -1, "line_start") || start.len < 8 || start.itemsize != 8) {
         if (start.obj && !PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "exr_zip_lines: empty line_start");
+            PyErr_SetString(PyExc_ValueError, "exr_zip_lines: line_start must be int64, not empty");
         release_all(ch, (int)nch);
         RELEASE(&start);
         return NULL;
