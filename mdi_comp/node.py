@@ -171,8 +171,11 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
     y0, y1 = (0, h) if rows is None else (min(max(rows[0], 0), h), min(max(rows[1], 0), h))
     y1 = max(y0, y1)
     prm, weights = node_params(mdi, model, settings)
-    per_fragment = np.zeros((h, w, k), np.float32)
-    flat = np.zeros((h, w), np.float32)
+    # The kernel writes every slot of its rows: only rows outside a tile need zeros (and the
+    # pages of a whole image are first touched by the kernel's threads, not here).
+    alloc = np.empty if (y0, y1) == (0, h) else np.zeros
+    per_fragment = alloc((h, w, k), np.float32)
+    flat = alloc((h, w), np.float32)
     f32 = np.float32
     part = _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
                               mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights,

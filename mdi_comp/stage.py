@@ -27,11 +27,9 @@ from collections.abc import Iterator
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender
 
-from . import _core
 from . import schema as _schema
 from .camera import CONFORM_POLICIES
 from .errors import MdiCompError
-from .native import default_threads
 from .scene import Camera, Light, Scene
 
 _schema.register()  # before the first stage of the process: USD reads its schemas once
@@ -818,8 +816,10 @@ class _Geometry:
 
     def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn, refine: int = 0,
                  nthreads: int = 1) -> None:
+        from . import _core  # here, not at import: the schema registers without the extension
+
         self.stage, self.tc, self.warn, self.refine = stage, tc, warn, int(refine)
-        self.nthreads = nthreads
+        self.nthreads, self._place = nthreads, _core.place_triangles
         self.xforms = UsdGeom.XformCache(tc)
         self.triangles: list[np.ndarray] = []
         self.colors: list[np.ndarray] = []
@@ -856,10 +856,8 @@ class _Geometry:
         flip = ((np.linalg.det(mats[:, :3, :3]) < 0) != left).astype(np.uint8)
         tris = np.empty((k * len(tri), 3, 3), np.float32)
         finite = np.empty(k * len(tri), np.uint8)
-        _core.place_triangles(np.ascontiguousarray(points, np.float64),
-                              np.ascontiguousarray(tri, np.int64),
-                              np.ascontiguousarray(mats, np.float64), flip, tris, finite,
-                              self.nthreads)
+        self._place(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(tri, np.int64),
+                    np.ascontiguousarray(mats, np.float64), flip, tris, finite, self.nthreads)
         cols = np.broadcast_to(colors, (k, *colors.shape)).reshape(-1, 3)
         if not finite.all():
             keep = finite.view(bool)
@@ -1254,11 +1252,17 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     diagnostics: list[str] = []
     with _captured_diagnostics(diagnostics):
         scene = _read(stage, tc, camera, lights, warnings.add, int(refine),
-                      default_threads() if nthreads is None else max(1, int(nthreads)))
+                      _threads(nthreads))
     warnings.extend(_first_line(d) for d in diagnostics)
     scene.time = 0.0 if time is None or tc.IsDefault() else float(tc.GetValue())
     scene.warnings = warnings.lines()
     return scene
+
+
+def _threads(nthreads: int | None) -> int:
+    from .native import default_threads  # the extension, needed only once geometry is read
+
+    return default_threads() if nthreads is None else max(1, int(nthreads))
 
 
 def _collect(stage: Usd.Stage, tc: Usd.TimeCode, warn) -> dict:
