@@ -16,6 +16,23 @@ static int failures = 0;
         }                                                                            \
     } while (0)
 
+/* A view at the light-space origin looking down -z (identity world_to_view): its screen
+ * window's top-left corner, pixel sizes and pixel counts. */
+static mdi_view test_view(int perspective, double x_left, double y_top, double pixel_x,
+                          double pixel_y, int64_t width, int64_t height) {
+    mdi_view v;
+    memset(&v, 0, sizeof v);
+    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
+    v.perspective = perspective;
+    v.x_left = x_left;
+    v.y_top = y_top;
+    v.pixel_x = pixel_x;
+    v.pixel_y = pixel_y;
+    v.width = width;
+    v.height = height;
+    return v;
+}
+
 static void test_weights(void) {
     float w[36];
     CHECK(mdi_filter_weights(MDI_FILTER_BOX, 6, w) == MDI_OK);
@@ -32,14 +49,8 @@ static void test_weights(void) {
 /* One triangle covering the whole window of a 4 x 4 parallel MDI at depth 2 - y: counts,
  * sorted depths and bitmasks. */
 static void test_raster(void) {
-    mdi_view v;
-    memset(&v, 0, sizeof v);
-    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
-    v.x_left = 0;
-    v.y_top = 4;
-    v.pixel_x = v.pixel_y = 1;
+    mdi_view v = test_view(0, 0.0, 4.0, 1.0, 1.0, 4, 4);
     v.near_clip = -1e300;
-    v.width = v.height = 4;
     /* Two big triangles at z = -1 and z = -3 (depths 1 and 3). */
     float tris[18] = {-10, -10, -1, 30, -10, -1, -10, 30, -1,
                       -10, -10, -3, 30, -10, -3, -10, 30, -3};
@@ -69,14 +80,7 @@ static void test_raster(void) {
 
 static void test_growth(void) {
     /* On the axis the paper's closed form and the exact shell crossing agree. */
-    mdi_view v;
-    memset(&v, 0, sizeof v);
-    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
-    v.perspective = 1;
-    v.pixel_x = v.pixel_y = 0.01;
-    v.x_left = -1;
-    v.y_top = 1;
-    v.width = v.height = 200;
+    mdi_view v = test_view(1, -1.0, 1.0, 0.01, 0.01, 200, 200);
     mdi_receiver r;
     memset(&r, 0, sizeof r);
     r.lz = -20;
@@ -214,15 +218,7 @@ static void test_place_triangles(void) {
 /* The bound on a planar light's growth holds for receivers all over a wide field of view, light
  * sizes up to near the shell's radius, and is within 2x of the exact value where a << d. */
 static void test_growth_bound(void) {
-    mdi_view v;
-    memset(&v, 0, sizeof v);
-    for (int i = 0; i < 4; ++i) v.world_to_view[i * 5] = 1.0;
-    v.perspective = 1;
-    v.pixel_x = 0.004;
-    v.pixel_y = 0.003;
-    v.x_left = -2;
-    v.y_top = 1.5;
-    v.width = v.height = 1000;
+    mdi_view v = test_view(1, -2.0, 1.5, 0.004, 0.003, 1000, 1000);
     unsigned seed = 7;
     int tight = 0, n = 0;
     for (int i = 0; i < 20000; ++i) {
