@@ -497,8 +497,9 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
 /* Side of the square tiles of camera pixels the threads take in turn. */
 #define TILE 16
 
-/* Tiles a thread takes at once (a 192 x 16 strip): its receivers stay neighbours, so its memo
- * and caches keep serving them (2 threads: 1.97x one on the tree, 1.89x with one tile a grab). */
+/* Tiles a thread takes at once, at most (a 192 x 16 strip): its receivers stay neighbours, so its
+ * memo and caches keep serving them (2 threads: 1.97x one on the tree, 1.89x with one tile a
+ * grab). Small images take fewer, so that every thread gets 32 grabs or more to balance. */
 #define TILES_PER_GRAB 12
 
 /* Camera pixel px: each of its fragments made a receiver and shaded, their coverage-weighted
@@ -544,12 +545,14 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
     /* Camera pixels in tiles: neighbours in both directions read the same layered depth pixels
      * (the paper's own suggestion for MDI cache coherence) and ask the memo the same things. */
     int64_t tiles_x = (width + TILE - 1) / TILE, tiles_y = (y1 - y0 + TILE - 1) / TILE;
+    int64_t grab = tiles_x * tiles_y / (32 * (int64_t)mdi_threads(nthreads));
+    grab = grab < 1 ? 1 : grab > TILES_PER_GRAB ? TILES_PER_GRAB : grab;
     mdi_shadow_counts total = {0};
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
         shade_memo memo;
         shade_memo_init(&memo);
-#pragma omp for schedule(dynamic, TILES_PER_GRAB)
+#pragma omp for schedule(dynamic, grab)
         for (int64_t tile = 0; tile < tiles_x * tiles_y; ++tile) {
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y)
