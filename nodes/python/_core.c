@@ -83,7 +83,8 @@ static PyObject *py_place_triangles(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_ssize_t np_ = pts.len / 24, nt = tri.len / 24, nk = mats.len / 128;
-    if (pts.len % 24 || tri.len % 24 || mats.len % 128) {
+    if (pts.len % 24 || tri.len % 24 || mats.len % 128 || pts.itemsize != 8 || tri.itemsize != 8 ||
+        mats.itemsize != 8) {
         RELEASE(&pts, &tri, &mats);
         PyErr_SetString(PyExc_ValueError,
                         "points, tri, mats: expected (V,3) f8, (T,3) i8, (K,4,4) f8");

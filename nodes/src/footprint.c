@@ -66,32 +66,40 @@ int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_
 /* The footprint's half sizes on the MDI's image plane (view units): the camera pixel's four
  * corner rays met with the fragment's tangent plane (each corner at most `reach` from p, world
  * units), projected into the light, their largest offsets from the fragment's own projection
- * (rx, ry). The corner rays, relative to p, as mdi_footprint_ctx says: (o - p) = bo + a ho_x +
- * b ho_y and d = bd + a hd_x + b hd_y, with the world (w) and light-space (l) copies. */
+ * (rx, ry). The pixel centre's ray, relative to p, is origin bo and direction bd (world, and _l
+ * in the light's space); a corner adds a h_x + b h_y (a, b = +-1, half a camera pixel) to the
+ * direction of a perspective camera's ray, to the origin of an orthographic one's. */
 typedef struct corner_rays {
     double bo[3], bd[3], bo_l[3], bd_l[3];
-    double ho_x[3], ho_y[3], hd_x[3], hd_y[3], ho_x_l[3], ho_y_l[3], hd_x_l[3], hd_y_l[3];
+    const double *h_x, *h_y, *h_x_l, *h_y_l;
+    int shift_origin; /* orthographic: the half pixel moves the origin, not the direction */
 } corner_rays;
 
 static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, const double n[3],
                           const double pl[3], double reach, double rx, double ry, double *sx,
                           double *sy) {
     const double bo_n = mdi_dot3(c->bo, n), bd_n = mdi_dot3(c->bd, n);
-    const double hox_n = mdi_dot3(c->ho_x, n), hoy_n = mdi_dot3(c->ho_y, n);
-    const double hdx_n = mdi_dot3(c->hd_x, n), hdy_n = mdi_dot3(c->hd_y, n);
+    const double hx_n = mdi_dot3(c->h_x, n), hy_n = mdi_dot3(c->h_y, n);
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
         double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
-        double den = bd_n + a * hdx_n + b * hdy_n;
-        if (fabs(den) < 1e-12) continue; /* the ray runs along the plane */
-        double t = -(bo_n + a * hox_n + b * hoy_n) / den;
+        int so = c->shift_origin;
+        double on = so ? bo_n + a * hx_n + b * hy_n : bo_n;
+        double dn = so ? bd_n : bd_n + a * hx_n + b * hy_n;
+        double o[3], d[3], o_l[3], d_l[3];
+        for (int i = 0; i < 3; ++i) {
+            o[i] = so ? c->bo[i] + a * c->h_x[i] + b * c->h_y[i] : c->bo[i];
+            d[i] = so ? c->bd[i] : c->bd[i] + a * c->h_x[i] + b * c->h_y[i];
+            o_l[i] = so ? c->bo_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i] : c->bo_l[i];
+            d_l[i] = so ? c->bd_l[i] : c->bd_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i];
+        }
+        if (fabs(dn) < 1e-12) continue; /* the ray runs along the plane */
+        double t = -on / dn;
         if (!(t > 0)) continue; /* the plane is behind the camera there */
         double e[3], el[3];
         for (int i = 0; i < 3; ++i) {
-            e[i] = c->bo[i] + a * c->ho_x[i] + b * c->ho_y[i] +
-                   t * (c->bd[i] + a * c->hd_x[i] + b * c->hd_y[i]);
-            el[i] = c->bo_l[i] + a * c->ho_x_l[i] + b * c->ho_y_l[i] +
-                    t * (c->bd_l[i] + a * c->hd_x_l[i] + b * c->hd_y_l[i]);
+            e[i] = o[i] + t * d[i];
+            el[i] = o_l[i] + t * d_l[i];
         }
         double len2 = mdi_dot3(e, e);
         if (len2 > reach * reach) { /* a grazing plane: the corner pulled back to the reach */
@@ -122,33 +130,23 @@ void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float
     if (mdi_project(camera, pc, 0, &cx, &cy, &cd)) {
         double reach = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y) *
                        (camera->perspective ? cd : 1.0);
-        corner_rays c;
-        if (camera->perspective) {
-            /* From the eye through the pixel's corners: d = (p - eye) / w + the half pixel. */
-            double inv_w = 1.0 / cd;
-            for (int i = 0; i < 3; ++i) {
+        corner_rays c = {.h_x = f->half_x,
+                         .h_y = f->half_y,
+                         .h_x_l = f->half_x_l,
+                         .h_y_l = f->half_y_l,
+                         .shift_origin = !camera->perspective};
+        double inv_w = 1.0 / cd;
+        for (int i = 0; i < 3; ++i) {
+            if (camera->perspective) { /* from the eye: d = (p - eye) / w */
                 c.bo[i] = f->eye[i] - p[i];
                 c.bd[i] = (p[i] - f->eye[i]) * inv_w;
                 c.bo_l[i] = f->eye_l[i] - pl[i];
                 c.bd_l[i] = (pl[i] - f->eye_l[i]) * inv_w;
-                c.ho_x[i] = c.ho_y[i] = c.ho_x_l[i] = c.ho_y_l[i] = 0.0;
-                c.hd_x[i] = f->half_x[i];
-                c.hd_y[i] = f->half_y[i];
-                c.hd_x_l[i] = f->half_x_l[i];
-                c.hd_y_l[i] = f->half_y_l[i];
-            }
-        } else {
-            /* Parallel rays from the pixel's corners on the camera's plane z = 0. */
-            for (int i = 0; i < 3; ++i) {
-                c.bo[i] = pc[2] * f->axis[i]; /* camera -z is the axis: z = 0 is pc[2] behind */
+            } else { /* parallel, from the camera's plane z = 0, pc[2] behind p */
+                c.bo[i] = pc[2] * f->axis[i];
                 c.bd[i] = f->axis[i];
                 c.bo_l[i] = pc[2] * f->axis_l[i];
                 c.bd_l[i] = f->axis_l[i];
-                c.hd_x[i] = c.hd_y[i] = c.hd_x_l[i] = c.hd_y_l[i] = 0.0;
-                c.ho_x[i] = f->half_x[i];
-                c.ho_y[i] = f->half_y[i];
-                c.ho_x_l[i] = f->half_x_l[i];
-                c.ho_y_l[i] = f->half_y_l[i];
             }
         }
         corner_spread(f, &c, n, pl, reach, rx, ry, &sx, &sy);

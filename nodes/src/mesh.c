@@ -6,7 +6,8 @@
 
 #include "internal.h"
 
-/* Corner c of triangle t under the row-vector transform m, into o[0..2]; 1 when finite. */
+/* Point p under the row-vector affine transform m, stored as floats in o[0..2]; 1 when all three
+ * are finite. */
 static inline int place_corner(const double *p, const double *m, float *o) {
     int ok = 1;
     for (int a = 0; a < 3; ++a) {
