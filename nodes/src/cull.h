@@ -30,15 +30,22 @@ typedef struct or_pyramid {
 mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads);
 void or_pyramid_free(or_pyramid *p);
 
+/* [x0, x1] x [y0, y1] clipped to the image, into out (x0 > x1 or y0 > y1 when it misses). */
+static inline void or_pyramid_clip(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
+                                   int64_t y1, int64_t out[4]) {
+    out[0] = x0 < 0 ? 0 : x0;
+    out[1] = y0 < 0 ? 0 : y0;
+    out[2] = x1 >= p->width[0] ? p->width[0] - 1 : x1;
+    out[3] = y1 >= p->height[0] ? p->height[0] - 1 : y1;
+}
+
 /* A superset of the OR of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive, clipped to the
  * image): the level at which the rectangle spans at most 2 x 2 cells, those cells ORed. */
 static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
                                         int64_t y1) {
-    int64_t W = p->width[0], H = p->height[0];
-    if (x0 < 0) x0 = 0;
-    if (y0 < 0) y0 = 0;
-    if (x1 >= W) x1 = W - 1;
-    if (y1 >= H) y1 = H - 1;
+    int64_t box[4];
+    or_pyramid_clip(p, x0, y0, x1, y1, box);
+    x0 = box[0], y0 = box[1], x1 = box[2], y1 = box[3];
     if (x0 > x1 || y0 > y1) return 0;
     int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
     uint64_t v = 0;

@@ -80,15 +80,6 @@ void shade_memo_init(shade_memo *m) {
     m->hint = -1;
 }
 
-/* [x0, x1] x [y0, y1] clipped to the image, into out (x0 > x1 or y0 > y1 when it misses). */
-static inline void clip_to_image(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
-                                 int64_t y1, int64_t out[4]) {
-    out[0] = x0 < 0 ? 0 : x0;
-    out[1] = y0 < 0 ? 0 : y0;
-    out[2] = x1 >= p->width[0] ? p->width[0] - 1 : x1;
-    out[3] = y1 >= p->height[0] ? p->height[0] - 1 : y1;
-}
-
 /* A rectangle asked about is first widened by this much of its size (and 2 pixels) so that an
  * empty answer covers the next receivers' rectangles too. */
 #define MEMO_WIDEN 0.5
@@ -100,7 +91,7 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
                        const int64_t box[4]) {
     const or_pyramid *p = c->pyr;
     int64_t own[4], big[4], px, py;
-    clip_to_image(p, box[0], box[1], box[2], box[3], own);
+    or_pyramid_clip(p, box[0], box[1], box[2], box[3], own);
     int64_t x0 = own[0], y0 = own[1], x1 = own[2], y1 = own[3];
     if (x0 > x1 || y0 > y1) return 0;
     const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
@@ -108,7 +99,7 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
     if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
     int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
-    clip_to_image(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
+    or_pyramid_clip(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
     const int64_t *empty = big;
     if (or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
         if ((px >= x0 && px <= x1 && py >= y0 && py <= y1) ||
