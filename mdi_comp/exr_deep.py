@@ -32,6 +32,10 @@ COMPRESSION_ZIPS = 2
 PIXEL_TYPES = {"uint": (0, np.dtype("<u4")), "half": (1, np.dtype("<f2")),
                "float": (2, np.dtype("<f4"))}
 ZIP_LEVEL = 2  # ISA-L's default, of its 0-3
+# The count tables' lines are small (4 bytes a pixel) and the stream set-up of levels 1-3
+# (dynamic Huffman tables) is most of their cost: level 0 packs the example's tables 4-5x faster
+# for 25 % more table bytes, 2-3 % of a file.
+TABLE_ZIP_LEVEL = 0
 LINES_PER_TASK = 32  # scanlines compressed per thread-pool task
 
 
@@ -67,11 +71,11 @@ def _header(width: int, height: int, channels, max_samples: int) -> bytes:
 
 
 def _packed_lines(channels: list[np.ndarray], line_start: np.ndarray,
-                  threads: int) -> list[bytes]:
+                  threads: int, level: int = ZIP_LEVEL) -> list[bytes]:
     """OpenEXR's ZIP(S) packing of each line's samples ``line_start[l]:line_start[l+1]`` of
     ``channels`` (channel after channel): the layout, reorder and predictor of all lines in one
-    native call, then a zlib stream per line (in threads); a line's raw bytes where that is no
-    smaller (readers tell the two apart by size)."""
+    native call, then a zlib stream per line (ISA-L ``level``, in threads); a line's raw bytes
+    where that is no smaller (readers tell the two apart by size)."""
     item = sum(v.itemsize for v in channels)
     predicted = np.empty(int(line_start[-1]) * item, np.uint8)
     _core.exr_zip_lines(tuple(channels), line_start, predicted, threads)
@@ -82,7 +86,7 @@ def _packed_lines(channels: list[np.ndarray], line_start: np.ndarray,
         out = []
         for y in range(lo, hi):
             a, b = offsets[y], offsets[y + 1]
-            packed = isal_zlib.compress(view[a:b], ZIP_LEVEL) if b > a else b""
+            packed = isal_zlib.compress(view[a:b], level) if b > a else b""
             if len(packed) >= b - a:  # incompressible: stored as laid out, un-predicted
                 s, e = line_start[y], line_start[y + 1]
                 packed = b"".join(v[s:e].tobytes() for v in channels)
@@ -103,7 +107,7 @@ def count_tables(counts: np.ndarray, width: int, height: int,
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     cumulative = np.cumsum(counts, axis=1, dtype=np.int64).astype("<i4").reshape(-1)
     return _packed_lines([cumulative], np.arange(height + 1, dtype=np.int64) * width,
-                         threads or default_threads())
+                         threads or default_threads(), TABLE_ZIP_LEVEL)
 
 
 def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, channels,
