@@ -6,23 +6,21 @@
 #include "internal.h"
 
 /* OpenEXR's reorder puts a line's bytes 0, 2, 4 ... first, then 1, 3, 5 ...; channel runs of
- * even length keep their parity, so each run splits straight into the two halves. */
-static void reorder_run(const uint8_t *in, int64_t n, uint8_t *even, uint8_t *odd) {
+ * even length keep their parity, so each run splits straight into the two halves (restrict:
+ * the three never overlap, which lets the compiler vectorise the split). */
+static void reorder_run(const uint8_t *restrict in, int64_t n, uint8_t *restrict even,
+                        uint8_t *restrict odd) {
     for (int64_t i = 0; i < n / 2; ++i) {
         even[i] = in[2 * i];
         odd[i] = in[2 * i + 1];
     }
 }
 
-/* The predictor: each byte replaced by its difference from the one before plus 128, mod 256. */
+/* The predictor: each byte replaced by its difference from the one before plus 128, mod 256.
+ * Last byte first, so that each reads its predecessor before that is replaced: no carried
+ * value, and the loop vectorises. */
 static void predict(uint8_t *line, int64_t n) {
-    if (n <= 0) return;
-    uint8_t prev = line[0];
-    for (int64_t i = 1; i < n; ++i) {
-        uint8_t cur = line[i];
-        line[i] = (uint8_t)(cur - prev + 128);
-        prev = cur;
-    }
+    for (int64_t i = n - 1; i >= 1; --i) line[i] = (uint8_t)(line[i] - line[i - 1] + 128);
 }
 
 static void zip_line(const uint8_t *const *channel, const int32_t *size, int nchannels,
