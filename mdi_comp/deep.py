@@ -1,7 +1,7 @@
 """Deep EXR files: light MDIs, camera fragments and the deep shadow AOV (deep scanline OpenEXR).
 
-With ``exr.py`` the only module that imports OpenEXR and OpenImageIO. Three kinds of file, all
-deep scanline, ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
+With ``exr.py`` the only module that imports OpenImageIO. Three kinds of file, all deep scanline,
+ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
 
 - **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
   ``A`` = 1 (half), the light's camera matrices and ``mdi:*`` attributes that make the file enough
@@ -21,16 +21,13 @@ the sample shows ``A_i * prod_{j<i}(1 - A_j)`` of the pixel. We write
 coverage-weighted sums of the flat AOV (``sum c_i s_i``), and we read every file, ours or a
 renderer's, with ``c_i = A_i * prod_{j<i}(1 - A_j)`` (header ``mdi:alpha`` = ``"over"``).
 
-Samples move through OpenImageIO's ``DeepData``, one C-level call per sample value
-(``np.fromiter(map(deep.deep_value, pixels, channels, samples))`` and its ``set_deep_value``
-twin: no Python bytecode per sample). Measured against the OpenEXR bindings' per-pixel object
-arrays (one numpy array per pixel and channel, built and concatenated in bulk), it reads a
-1920x1080 camera deep EXR about 3x faster and writes it about 2x faster
-(``benchmarks/bench_deep_io.py``). The OpenEXR bindings keep two jobs: OpenImageIO's EXR writer
-drops double-typed attributes (``M44d``, ``V2d``, ``double``), so the file it writes is copied
-chunk for chunk under the full header by the bindings (:func:`_rewrite_header`, ~0.1 s for
-180 MB); and they write the typed ``deepImageState`` (which, in turn, their own reader refuses
-with "unsupported attribute type", one more reason to read with OpenImageIO).
+Files are written in one pass by :mod:`mdi_comp.exr_deep` (a native layout pass, zlib streams in
+threads, the whole header, typed ``deepImageState`` included). Samples are read through
+OpenImageIO's ``DeepData``, one C-level call per sample value
+(``np.fromiter(map(deep.deep_value, pixels, channels, samples))``: no Python bytecode per
+sample), about 3x faster than the OpenEXR bindings' per-pixel object arrays on a 1920x1080
+camera deep (``benchmarks/bench_deep_io.py``); the bindings' reader also refuses a typed
+``deepImageState`` ("unsupported attribute type"), which every file here carries.
 
 Every file is probed first (:func:`_probe`, our own header parser): not an EXR, a flat file
 where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table give one
@@ -39,11 +36,9 @@ MdiCompError line naming the file before any pixel is read.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import os
 import struct
-import tempfile
 import threading
 from dataclasses import dataclass
 
@@ -213,7 +208,7 @@ def _require_deep(probe: _Probe) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Reading and writing: OpenImageIO for the samples, the OpenEXR bindings for the header.
+# Reading with OpenImageIO, writing with mdi_comp.exr_deep.
 
 
 class _DeepFile:
@@ -343,12 +338,9 @@ class _Channel:
 def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
                 channels: list[_Channel], attributes: dict, extra: dict | None,
                 state: int, tables: list[bytes] | None = None) -> None:
-    """Write a deep scanline EXR through :func:`atomic_path`.
-
-    The samples go in through :mod:`mdi_comp.exr_deep` (one native layout pass and zlib streams
-    in threads: the bindings' deep paths take one call per sample or one object per pixel), the
-    header with the OpenEXR bindings, which copy the file chunk for chunk (no re-compression)
-    under the full header: our ``attributes`` as they are, the caller's ``extra`` through
+    """Write a deep scanline EXR through :func:`atomic_path`, in one pass
+    (:mod:`mdi_comp.exr_deep`: one native layout pass, zlib streams in threads, the header
+    encoded there): our ``attributes`` as they are, the caller's ``extra`` through
     :func:`_attr`, and a typed ``deepImageState``. ``tables``: the packed count tables, when
     another file of the same samples made them (see :func:`mdi_comp.exr_deep.count_tables`).
     """
@@ -357,36 +349,15 @@ def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
     height, width = shape
     counts = np.asarray(counts, np.int64).reshape(-1)
     header = {**attributes, **{k: _attr(v) for k, v in (extra or {}).items()}}
-    folder = os.path.dirname(os.path.abspath(path))
     with atomic_path(path) as tmp:
-        fd, pixels = tempfile.mkstemp(prefix=".pixels.", suffix=".exr", dir=folder)
-        os.close(fd)
         try:
-            try:
-                write_deep_scanline(pixels, width, height, counts,
-                                    [(c.name, c.type, c.values) for c in channels],
-                                    tables=tables)
-            except OSError as exc:
-                raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
-            _rewrite_header(pixels, tmp, header, state, path)
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(pixels)
-
-
-def _rewrite_header(src: str, dst: str, header: dict, state: int, path: str) -> None:
-    """Copy ``src``'s chunks into ``dst`` under ``src``'s header updated with ``header``."""
-    import OpenEXR
-
-    try:
-        f = OpenEXR.File(src, header_only=True)
-        h = f.header()
-        h.pop("DateTime", None)
-        h.update(header)
-        h["deepImageState"] = OpenEXR.OpaqueAttribute(bytes([state]), "deepImageState")
-        f.write(dst)
-    except Exception as exc:  # the bindings raise bare RuntimeErrors
-        raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
+            write_deep_scanline(tmp, width, height, counts,
+                                [(c.name, c.type, c.values) for c in channels], tables=tables,
+                                attributes=header, state=state)
+        except OSError as exc:
+            raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
+        except (TypeError, ValueError) as exc:
+            raise MdiCompError(f"cannot write {path}: {exc}") from exc
 
 
 def _attr(value):

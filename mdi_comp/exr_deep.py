@@ -11,8 +11,12 @@ the example shot's deep files 2.8x faster than libdeflate at OpenEXR's default l
 more bytes, and, unlike zlib-ng's binding, it releases the GIL, so the threads compress side by
 side.
 
-It writes only the attributes a deep scanline file needs; :mod:`mdi_comp.deep` then copies its
-chunks under the full header with the OpenEXR bindings, which also checks what this wrote.
+The header is encoded here too, the attributes the file needs and the caller's: the values the
+OpenEXR bindings take for their header dict (``int``, ``float``, ``str``, lists of floats or
+strings, float32 / float64 numpy vectors and matrices), stored as the bindings would store them,
+and the typed ``deepImageState``, which the bindings can only write as an opaque value (and then
+cannot read back). Before this, every deep file was written twice: once here, once copied under
+the full header by the bindings.
 """
 
 from __future__ import annotations
@@ -51,23 +55,66 @@ def _chlist(channels) -> bytes:
     return out + b"\0"
 
 
-def _header(width: int, height: int, channels, max_samples: int) -> bytes:
+# numpy attribute values by (kind, shape): OpenEXR's type name and struct code, float32 first.
+_ARRAY_TYPES = {(1,): ("float", "double"), (2,): ("v2f", "v2d"), (3,): ("v3f", "v3d"),
+                (3, 3): ("m33f", "m33d"), (4, 4): ("m44f", "m44d")}
+# What the file's layout fixes: the caller cannot set these.
+_RESERVED = {"channels", "chunkCount", "compression", "dataWindow", "displayWindow", "lineOrder",
+             "maxSamplesPerPixel", "type", "version", "deepImageState", "name", "tiles"}
+
+
+def _value(name: str, value) -> tuple[str, bytes]:
+    """OpenEXR's type name and value bytes for a header value, typed as the OpenEXR bindings
+    type it: ``int``, ``float`` (32-bit), ``str``, a list of floats (``floatvector``) or of
+    strings (``stringvector``), a float32 / float64 array of shape (1,) (``float``/``double``),
+    (2,), (3,), (3, 3) or (4, 4) (``v2f``/``v2d`` ... ``m44f``/``m44d``)."""
+    if isinstance(value, bool | np.bool_):
+        return "int", struct.pack("<i", int(value))
+    if isinstance(value, int | np.integer):
+        return "int", struct.pack("<i", int(value))
+    if isinstance(value, float):
+        return "float", struct.pack("<f", value)
+    if isinstance(value, str):
+        return "string", value.encode()
+    if isinstance(value, list | tuple) and value and all(isinstance(v, str) for v in value):
+        return "stringvector", b"".join(struct.pack("<i", len(v.encode())) + v.encode()
+                                        for v in value)
+    if isinstance(value, list | tuple) and all(isinstance(v, float | int) for v in value):
+        return "floatvector", struct.pack(f"<{len(value)}f", *value)
+    if isinstance(value, np.ndarray) and value.dtype in (np.float32, np.float64):
+        kinds = _ARRAY_TYPES.get(value.shape)
+        if kinds:
+            double = value.dtype == np.float64
+            return kinds[double], np.ascontiguousarray(value, "<f8" if double else "<f4").tobytes()
+    raise TypeError(f"header attribute {name!r}: cannot store a {type(value).__name__} "
+                    f"{getattr(value, 'shape', '')}".rstrip())
+
+
+def _header(width: int, height: int, channels, max_samples: int, attributes: dict | None = None,
+            state: int | None = None) -> bytes:
     box = struct.pack("<4i", 0, 0, width - 1, height - 1)
-    attrs = [
-        _attr("channels", "chlist", _chlist(channels)),
-        _attr("chunkCount", "int", struct.pack("<i", height)),
-        _attr("compression", "compression", bytes([COMPRESSION_ZIPS])),
-        _attr("dataWindow", "box2i", box),
-        _attr("displayWindow", "box2i", box),
-        _attr("lineOrder", "lineOrder", bytes([0])),
-        _attr("maxSamplesPerPixel", "int", struct.pack("<i", max_samples)),
-        _attr("pixelAspectRatio", "float", struct.pack("<f", 1.0)),
-        _attr("screenWindowCenter", "v2f", struct.pack("<2f", 0.0, 0.0)),
-        _attr("screenWindowWidth", "float", struct.pack("<f", 1.0)),
-        _attr("type", "string", b"deepscanline"),
-        _attr("version", "int", struct.pack("<i", 1)),
-    ]
-    return struct.pack("<ii", MAGIC, VERSION_DEEP) + b"".join(attrs) + b"\0"
+    attrs = {
+        "channels": ("chlist", _chlist(channels)),
+        "chunkCount": ("int", struct.pack("<i", height)),
+        "compression": ("compression", bytes([COMPRESSION_ZIPS])),
+        "dataWindow": ("box2i", box),
+        "displayWindow": ("box2i", box),
+        "lineOrder": ("lineOrder", bytes([0])),
+        "maxSamplesPerPixel": ("int", struct.pack("<i", max_samples)),
+        "pixelAspectRatio": ("float", struct.pack("<f", 1.0)),
+        "screenWindowCenter": ("v2f", struct.pack("<2f", 0.0, 0.0)),
+        "screenWindowWidth": ("float", struct.pack("<f", 1.0)),
+        "type": ("string", b"deepscanline"),
+        "version": ("int", struct.pack("<i", 1)),
+    }
+    for name, value in (attributes or {}).items():
+        if name in _RESERVED:
+            raise ValueError(f"header attribute {name!r} is fixed by the file's layout")
+        attrs[name] = _value(name, value)
+    if state is not None:
+        attrs["deepImageState"] = ("deepImageState", bytes([state]))
+    return (struct.pack("<ii", MAGIC, VERSION_DEEP)
+            + b"".join(_attr(n, t, v) for n, (t, v) in sorted(attrs.items())) + b"\0")
 
 
 def _packed_lines(channels: list[np.ndarray], line_start: np.ndarray,
@@ -111,7 +158,8 @@ def count_tables(counts: np.ndarray, width: int, height: int,
 
 
 def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, channels,
-                        threads: int | None = None, tables: list[bytes] | None = None) -> None:
+                        threads: int | None = None, tables: list[bytes] | None = None,
+                        attributes: dict | None = None, state: int | None = None) -> None:
     """Write a deep scanline EXR.
 
     Parameters
@@ -129,10 +177,17 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
         Threads compressing scanlines (default: all cores this process may use).
     tables : list of bytes, optional
         ``count_tables(counts, width, height)``, when the caller has them already.
+    attributes : dict, optional
+        More header attributes (see :func:`_value` for the types); they may replace
+        ``pixelAspectRatio``, ``screenWindowCenter`` and ``screenWindowWidth``, not what the
+        layout fixes (``ValueError``). A value of another type raises ``TypeError``.
+    state : int, optional
+        ``deepImageState`` (0 messy, 1 sorted, 2 non-overlapping, 3 tidy); none when omitted.
     """
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     channels = sorted(((n, k, np.ascontiguousarray(v, PIXEL_TYPES[k][1]).reshape(-1))
                        for n, k, v in channels), key=lambda c: c[0])
+    head = _header(width, height, channels, int(counts.max(initial=0)), attributes, state)
     line_start = np.zeros(height + 1, np.int64)
     np.cumsum(counts.sum(axis=1), out=line_start[1:])
     workers = threads or default_threads()
@@ -143,7 +198,6 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     packed = _packed_lines([v for _, _, v in channels], line_start, workers)
     item = sum(v.itemsize for _, _, v in channels)
     data_off = line_start * item
-    head = _header(width, height, channels, int(counts.max(initial=0)))
     chunks = [struct.pack("<iQQQ", y, len(tables[y]), len(packed[y]),
                           int(data_off[y + 1] - data_off[y])) + tables[y] + packed[y]
               for y in range(height)]

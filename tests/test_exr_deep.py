@@ -88,3 +88,58 @@ def test_native_pre_pass_refuses_line_starts_that_are_not_int64():
     out = np.empty(8, np.uint8)
     with pytest.raises(ValueError, match="int64"):
         _core.exr_zip_lines((np.zeros(2, np.float32),), np.array([0, 2], np.int32), out, 1)
+
+
+# One value of every type the header encoder takes, as the deep writers pass them.
+_HEADER_VALUES = {
+    "worldToCamera": np.arange(16, dtype=np.float32).reshape(4, 4) / 7,
+    "mdi:cameraToWorld": np.arange(16, dtype=np.float64).reshape(4, 4) / 7,
+    "mdi:m33": np.arange(9, dtype=np.float32).reshape(3, 3) / 3,
+    "screenWindowCenter": np.array([0.25, -0.5], np.float32),
+    "screenWindowWidth": 1.75,
+    "mdi:windowMin": np.array([-0.3, 0.1], np.float64),
+    "mdi:lightOrigin": np.array([1.0, 2.5, -3.0], np.float64),
+    "mdi:v3f": np.array([1.0, 2.5, -3.0], np.float32),
+    "mdi:near": np.array([0.1], np.float64),
+    "mdi:window": [-0.5, 0.5, -0.25, 0.25],
+    "mdi:lights": ["sun", "square"],
+    "mdi:file": "shadow",
+    "mdi:buckets": 32,
+}
+
+
+def test_header_is_encoded_as_the_openexr_bindings_encode_it(tmp_path):
+    """Every attribute type the writers use, byte for byte what the bindings store for the same
+    value (the bindings' own write of the same header, chunks copied), and a typed
+    deepImageState."""
+    import OpenEXR
+
+    from mdi_comp.deep import _probe
+
+    counts = np.array([1, 0, 2, 1, 1, 3])
+    z = np.linspace(1, 2, int(counts.sum())).astype(np.float32)
+    ours, plain, theirs = (str(tmp_path / f"{n}.exr") for n in ("ours", "plain", "theirs"))
+    write_deep_scanline(ours, 3, 2, counts, [("Z", "float", z)], attributes=_HEADER_VALUES,
+                        state=3)
+    write_deep_scanline(plain, 3, 2, counts, [("Z", "float", z)])
+    f = OpenEXR.File(plain, header_only=True)
+    f.header().update(_HEADER_VALUES)
+    f.write(theirs)
+    a, b = _probe(ours).attrs, _probe(theirs).attrs
+    assert a.pop("deepImageState") == ("deepImageState", bytes([3]))
+    assert a == b
+
+
+@pytest.mark.parametrize("attributes, error", [
+    ({"mdi:bad": {"a": 1}}, TypeError),
+    ({"mdi:bad": np.zeros(5)}, TypeError),
+    ({"mdi:bad": np.zeros(2, np.int32)}, TypeError),
+    ({"compression": "none"}, ValueError),
+    ({"dataWindow": [0.0, 1.0]}, ValueError),
+])
+def test_header_refuses_values_it_cannot_store(tmp_path, attributes, error):
+    path = tmp_path / "d.exr"
+    with pytest.raises(error, match="compression|dataWindow|mdi:bad"):
+        write_deep_scanline(str(path), 1, 1, np.array([1]), [("Z", "float", np.ones(1))],
+                            attributes=attributes)
+    assert not path.exists()  # refused before anything is written
