@@ -59,6 +59,13 @@ def _umask() -> int:
     return mask
 
 
+def header_int(value: int) -> int | str:
+    """An integer as an EXR header value: an ``int`` attribute where it fits OpenEXR's 32 bits,
+    else its decimal string (exact: the OpenEXR bindings would wrap it modulo 2^32)."""
+    value = int(value)
+    return value if -2**31 <= value < 2**31 else str(value)
+
+
 def _m44f(m: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
 

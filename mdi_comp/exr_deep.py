@@ -71,6 +71,8 @@ def _value(name: str, value) -> tuple[str, bytes]:
     if isinstance(value, bool | np.bool_):
         return "int", struct.pack("<i", int(value))
     if isinstance(value, int | np.integer):
+        if not -2**31 <= int(value) < 2**31:
+            raise ValueError(f"header attribute {name!r}: {value} does not fit an int attribute")
         return "int", struct.pack("<i", int(value))
     if isinstance(value, float):
         return "float", struct.pack("<f", value)

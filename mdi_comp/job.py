@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 from .errors import MdiCompError
+from .exr import header_int
 from .frames import check_pattern, expand
 from .native import default_threads
 from .pipeline import RenderOptions, render_frame
@@ -78,7 +79,7 @@ def frame_done(job: Job, frame) -> bool:
 
 def _attributes(job: Job, result, frame) -> dict:
     return {"mdi:stage": os.path.abspath(job.stage), "mdi:camera": result.scene.camera.path,
-            "mdi:seed": int(job.options.seed),
+            "mdi:seed": header_int(job.options.seed),
             "mdi:frame": "default" if frame is None else float(frame)}
 
 
@@ -108,7 +109,7 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
         path = expand(o.deep_aov, frame)
         shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
         out.append((path, lambda p=path: deep.write_deep_aov(p, result.fragments, view,
-                                                              shadows)))
+                                                              shadows, attrs)))
     return out
 
 

@@ -143,3 +143,9 @@ def test_header_refuses_values_it_cannot_store(tmp_path, attributes, error):
         write_deep_scanline(str(path), 1, 1, np.array([1]), [("Z", "float", np.ones(1))],
                             attributes=attributes)
     assert not path.exists()  # refused before anything is written
+
+
+def test_header_refuses_an_int_past_32_bits(tmp_path):
+    with pytest.raises(ValueError, match="mdi:seed"):
+        write_deep_scanline(str(tmp_path / "d.exr"), 1, 1, np.array([1]),
+                            [("Z", "float", np.ones(1))], attributes={"mdi:seed": 2**31})

@@ -142,3 +142,24 @@ def test_light_from_usd_layer_warps_the_camera_samples(tmp_path):
     full = stage_aov["A"] > 0.999
     assert warped["shadow.rect"].max() > 0.5  # the box the camera sees casts its shadow
     assert abs(warped["shadow.rect"] - stage_aov["shadow.rect"])[full].mean() < 0.02
+
+
+def test_a_seed_past_32_bits_reaches_every_header_exactly(tmp_path):
+    """EXR int attributes are 32-bit: a larger --seed is kept as its decimal string in every
+    file (the flat AOV, the MDI and both deep files), never wrapped; every file names the stage."""
+    import usd_builders as ub
+
+    from mdi_comp.cli.main import main
+    from mdi_comp.deep import _probe
+
+    stage = ub.plane_box_rect(tmp_path / "s.usda", width=2.0, height=2.0,
+                              light_center=(0.5, 5.0, 0.0), resolution=(32, 24))
+    folder = tmp_path / "shot"
+    assert main([stage, "--output-dir", str(folder), "--samples", "4", "--seed",
+                 "5000000000", "-q"]) == 0
+    files = sorted(folder.glob("*.exr"))
+    assert len(files) == 4
+    for path in files:
+        attrs = _probe(str(path)).attrs
+        assert attrs["mdi:seed"] == ("string", b"5000000000"), path.name
+        assert attrs["mdi:stage"][1].decode().endswith("s.usda"), path.name

@@ -16,7 +16,7 @@ import click
 
 from ..deep import read_camera_deep_file, read_mdi_exr, write_deep_aov
 from ..errors import MdiCompError, UsageError
-from ..exr import atomic_path, write_flat_aov
+from ..exr import atomic_path, header_int, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
 from ..pipeline import DEFAULT_BUCKETS, DEFAULT_MDI_RESOLUTION, DEFAULT_SAMPLES, image_weights_for
@@ -152,7 +152,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
 def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: str | None,
            deep_path: str, mdi_paths, seed: int) -> None:
     attrs = {k: inputs.header[k] for k in _CARRIED if k in inputs.header}
-    attrs.update({"mdi:deep": os.path.abspath(deep_path), "mdi:seed": int(seed)})
+    attrs.update({"mdi:deep": os.path.abspath(deep_path), "mdi:seed": header_int(seed)})
     if mdi_paths:  # none with --light-from alone (and EXR has no empty lists)
         attrs["mdi:mdis"] = [os.path.abspath(p) for p in mdi_paths]
     channels = {"A": inputs.fragments.alpha}
