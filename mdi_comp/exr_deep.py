@@ -15,8 +15,7 @@ The header is encoded here too, the attributes the file needs and the caller's: 
 OpenEXR bindings take for their header dict (``int``, ``float``, ``str``, lists of floats or
 strings, float32 / float64 numpy vectors and matrices), stored as the bindings would store them,
 and the typed ``deepImageState``, which the bindings can only write as an opaque value (and then
-cannot read back). Before this, every deep file was written twice: once here, once copied under
-the full header by the bindings.
+cannot read back): each file is written once, with no copy under a header the bindings complete.
 """
 
 from __future__ import annotations
@@ -55,7 +54,7 @@ def _chlist(channels) -> bytes:
     return out + b"\0"
 
 
-# numpy attribute values by (kind, shape): OpenEXR's type name and struct code, float32 first.
+# numpy attribute values by shape: OpenEXR's type names for float32 and for float64 values.
 _ARRAY_TYPES = {(1,): ("float", "double"), (2,): ("v2f", "v2d"), (3,): ("v3f", "v3d"),
                 (3, 3): ("m33f", "m33d"), (4, 4): ("m44f", "m44d")}
 # What the file's layout fixes: the caller cannot set these.
