@@ -93,7 +93,7 @@ static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, cons
             o_l[i] = so ? c->bo_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i] : c->bo_l[i];
             d_l[i] = so ? c->bd_l[i] : c->bd_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i];
         }
-        if (fabs(dn) < 1e-12) continue; /* the ray runs along the plane */
+        if (fabs(dn) < MDI_PARALLEL_EPS) continue; /* the ray runs along the plane */
         double t = -on / dn;
         if (!(t > 0)) continue; /* the plane is behind the camera there */
         double e[3], el[3];

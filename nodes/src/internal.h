@@ -17,6 +17,14 @@
 
 static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
 
+/* Inlined into its callers whatever the compiler's estimate (the hot paths: the scan converter's
+ * visitors, the node's culling). */
+#if defined(__GNUC__) || defined(__clang__)
+#define MDI_ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define MDI_ALWAYS_INLINE
+#endif
+
 /* floor(x) as an integer, clamped to +-4e18 (NaN to the low end): inline, where floor() is a
  * library call on baseline x86-64; one roundsd where SSE4.1 is there (x86-64-v2, the build's
  * default). Both give the same integer. */
@@ -72,12 +80,15 @@ static inline int64_t mdi_bucket(double d, double base, double inv_size, int64_t
     return k;
 }
 
+/* |d . n| below this: a ray (nearly) parallel to a plane, which it is taken not to meet. */
+#define MDI_PARALLEL_EPS 1e-12
+
 /* The ray o + t d against the plane through p with normal n: 0 when (nearly) parallel, else 1
  * and *t. */
 static inline int mdi_ray_plane(const double o[3], const double d[3], const double p[3],
                                 const double n[3], double *t) {
     double den = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
-    if (fabs(den) < 1e-12) return 0;
+    if (fabs(den) < MDI_PARALLEL_EPS) return 0;
     *t = ((p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]) / den;
     return 1;
 }

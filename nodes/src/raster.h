@@ -14,12 +14,6 @@
 
 #include "internal.h"
 
-#if defined(__GNUC__) || defined(__clang__)
-#define MDI_ALWAYS_INLINE __attribute__((always_inline))
-#else
-#define MDI_ALWAYS_INLINE
-#endif
-
 /* A triangle set up for scanning: what a visitor may ask of it. */
 typedef struct raster_tri {
     int perspective, euclidean;

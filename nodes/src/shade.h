@@ -6,13 +6,6 @@
 
 #include "cull.h"
 
-/* Inlined into its one caller whatever the compiler's estimate (the node's hot path). */
-#if defined(__GNUC__)
-#define MDI_INLINE inline __attribute__((always_inline))
-#else
-#define MDI_INLINE inline
-#endif
-
 typedef struct shade_ctx {
     const mdi_image *mdi;
     const mdi_view *light;

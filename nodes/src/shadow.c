@@ -264,9 +264,10 @@ static int growth_bound(const shade_ctx *c, const mdi_receiver *r, double *bx, d
  * lies in their own filter (footprint + growth at their near boundary, which holds their whole
  * run): the paper's culling, bucket by bucket, exact. (cx, cy) is a finite light's C; fills the
  * growth table gx, gy and the candidates' filters. */
-static MDI_INLINE uint64_t live_buckets(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
-                                        double cx, double cy, int64_t b_hi, double *gx, double *gy,
-                                        int64_t (*boxes)[4]) {
+MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const mdi_receiver *r,
+                                                      shade_memo *memo, double cx, double cy,
+                                                      int64_t b_hi, double *gx, double *gy,
+                                                      int64_t (*boxes)[4]) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     double reach_x, reach_y;
