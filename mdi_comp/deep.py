@@ -773,6 +773,7 @@ class _CameraSamples:
     alpha: np.ndarray
     z: np.ndarray
     state: int
+    shape: tuple[int, int]  # (H, W) of the camera image
     _tables: list[bytes] | None = None
 
     def take(self, dense: np.ndarray) -> np.ndarray:
@@ -780,13 +781,13 @@ class _CameraSamples:
         h, w, k = dense.shape[:3]
         return dense.reshape((h * w * k,) + dense.shape[3:])[self.index]
 
-    def tables(self, shape: tuple[int, int]) -> list[bytes]:
+    def tables(self) -> list[bytes]:
         """The files' packed count tables, made by the first writer that asks."""
         from .exr_deep import count_tables
 
         with _TABLES_LOCK:  # module-wide: a lock would stop Fragments pickling (Dask)
             if self._tables is None:
-                self._tables = count_tables(self.counts, shape[1], shape[0])
+                self._tables = count_tables(self.counts, self.shape[1], self.shape[0])
             return self._tables
 
 
@@ -812,7 +813,7 @@ def _sorted_samples(frags: Fragments) -> _CameraSamples:
     if order is not None:
         index, z = index[order], z[order]
     alpha = coverage_to_alpha(frags.coverage.reshape(-1)[index], counts)
-    return _CameraSamples(counts, index, alpha, z, _sample_state(z, counts))
+    return _CameraSamples(counts, index, alpha, z, _sample_state(z, counts), frags.nfrag.shape)
 
 
 def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict | None = None,
@@ -855,7 +856,7 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
     if positions:
         attrs["mdi:positionsPremultiplied"] = 1
     _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
-                cs.tables(frags.nfrag.shape))
+                cs.tables())
 
 
 @dataclass
@@ -1112,4 +1113,4 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
     attrs = {**_camera_attributes(view), "mdi:file": "shadow", "mdi:alpha": "over",
              "mdi:lights": list(shadows) or [""]}
     _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
-                cs.tables(frags.nfrag.shape))
+                cs.tables())
