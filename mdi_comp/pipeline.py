@@ -170,8 +170,10 @@ def camera_bytes(w: int, h: int, opts: RenderOptions) -> int:
 
 
 def mdi_bytes_before_depths(n: int, buckets: int) -> int:
-    """The MDI's fixed part, the fill's cursor and the OR pyramid (about 4/3 of level 0)."""
-    return n * n * (4 + 4 + buckets // 8 + 4 + 11)
+    """The MDI's fixed part, the fill's cursor, the OR pyramid (8 bytes a pixel at level 0, then
+    an OR and an AND level of a quarter each time: 8 + 2 * 8/3) and the node's squares (five
+    levels in the mask's width, built when the culling searches deep: cull.h)."""
+    return n * n * (4 + 4 + buckets // 8 + 4 + 14 + 5 * (buckets // 8))
 
 
 def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:

@@ -1,4 +1,4 @@
-/* cull.c: the OR pyramid of bucket bitmasks. */
+/* cull.c: the OR pyramid of bucket bitmasks, and its squares. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -68,7 +68,8 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
  * the box? Descends to that pixel, through the children nearest the box's centre first: a
  * witness near the centre stays inside the next, shifted, boxes that ask. */
 static int cell_find(const or_pyramid *p, int l, int64_t cx, int64_t cy, const int64_t *box,
-                     uint64_t bit, int64_t *wx, int64_t *wy) {
+                     uint64_t bit, int64_t *wx, int64_t *wy, int64_t *cells) {
+    ++*cells;
     if (!(p->level[l][cy * p->width[l] + cx] & bit)) return 0;
     if (l == 0) {
         *wx = cx;
@@ -84,19 +85,78 @@ static int cell_find(const or_pyramid *p, int l, int64_t cx, int64_t cy, const i
             int64_t qx = 2 * cx + dx, qy = 2 * cy + dy, qx0 = qx * half, qy0 = qy * half;
             if (qx < p->width[l - 1] && qy < p->height[l - 1] && qx0 <= box[2] && qy0 <= box[3] &&
                 qx0 + half > box[0] && qy0 + half > box[1] &&
-                cell_find(p, l - 1, qx, qy, box, bit, wx, wy))
+                cell_find(p, l - 1, qx, qy, box, bit, wx, wy, cells))
                 return 1;
         }
     return 0;
 }
 
 int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
-                    uint64_t bit, int64_t *wx, int64_t *wy) {
+                    uint64_t bit, int64_t *wx, int64_t *wy, int64_t *cells) {
     if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
     int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
     const int64_t box[4] = {x0, y0, x1, y1};
     for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
         for (int64_t x = x0 >> l; x <= (x1 >> l); ++x)
-            if (cell_find(p, l, x, y, box, bit, wx, wy)) return 1;
+            if (cell_find(p, l, x, y, box, bit, wx, wy, cells)) return 1;
     return 0;
+}
+
+void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after) {
+    q->mdi = m;
+    q->levels = 0;
+    for (int j = 0; j < OR_SQUARE_LEVELS; ++j) q->table[j] = NULL;
+    q->build_after = build_after;
+    atomic_init(&q->cells, 0);
+    atomic_init(&q->state, OR_SQUARES_NONE);
+}
+
+void or_squares_free(or_squares *q) {
+    for (int j = 1; j < q->levels; ++j) free(q->table[j]);
+    q->levels = 0;
+}
+
+/* Row y of the squares of side 2s: each the OR of the four of side s it is made of (rows y and
+ * y + s of the table below). */
+#define SQUARE_ROW(T, dst, src, w, y, s)                                  \
+    do {                                                                  \
+        const T *a_ = (const T *)(src) + (y) * (w), *b_ = a_ + (s) * (w); \
+        T *d_ = (T *)(dst) + (y) * (w);                                   \
+        for (int64_t x_ = 0; x_ <= (w) - 2 * (s); ++x_)                   \
+            d_[x_] = a_[x_] | a_[x_ + (s)] | b_[x_] | b_[x_ + (s)];       \
+    } while (0)
+
+/* The squares of side 2^j for j = 1 .. while they fit, on the calling thread. */
+static mdi_status squares_build(or_squares *q) {
+    const mdi_image *m = q->mdi;
+    int64_t w = m->width, h = m->height;
+    size_t cell = m->nbuckets == 32 ? sizeof(uint32_t) : sizeof(uint64_t);
+    q->table[0] = (void *)m->mask;
+    q->levels = 1;
+    for (int j = 1; j < OR_SQUARE_LEVELS; ++j) {
+        int64_t s = (int64_t)1 << j, half = s / 2;
+        if (s > w || s > h) break;
+        void *dst = malloc(cell * (size_t)(w * h));
+        if (!dst) return MDI_ERR_MEMORY;
+        q->table[j] = dst;
+        q->levels = j + 1;
+        const void *src = q->table[j - 1];
+        for (int64_t y = 0; y <= h - s; ++y) {
+            if (m->nbuckets == 32)
+                SQUARE_ROW(uint32_t, dst, src, w, y, half);
+            else
+                SQUARE_ROW(uint64_t, dst, src, w, y, half);
+        }
+    }
+    return MDI_OK;
+}
+
+void or_squares_note(or_squares *q, int64_t cells) {
+    int64_t total = atomic_fetch_add_explicit(&q->cells, cells, memory_order_relaxed) + cells;
+    if (total < q->build_after) return;
+    int expected = OR_SQUARES_NONE;
+    if (!atomic_compare_exchange_strong(&q->state, &expected, OR_SQUARES_BUILDING)) return;
+    int ok = squares_build(q) == MDI_OK;
+    atomic_store_explicit(&q->state, ok ? OR_SQUARES_READY : OR_SQUARES_FAILED,
+                          memory_order_release);
 }

@@ -1,6 +1,9 @@
-/* cull.h: the OR pyramid of bucket bitmasks (§3.2's culling, in constant time). */
+/* cull.h: the OR pyramid of bucket bitmasks (§3.2's culling, in constant time), and the
+ * squares that make its exact question a few reads. */
 #ifndef MDI_CULL_H
 #define MDI_CULL_H
+
+#include <stdatomic.h>
 
 #include "internal.h"
 
@@ -58,9 +61,10 @@ static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t
 
 /* Is `bit` set in some layered depth pixel of [x0, x1] x [y0, y1] (inclusive, within the image)?
  * Exact: the cells or_pyramid_query reads, refined into the children that hold the bit and meet
- * the rectangle. On a yes, (*wx, *wy) is such a pixel (a witness). */
+ * the rectangle. On a yes, (*wx, *wy) is such a pixel (a witness). The pyramid cells it looked at
+ * are added to *cells (the search's cost). */
 int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
-                    uint64_t bit, int64_t *wx, int64_t *wy);
+                    uint64_t bit, int64_t *wx, int64_t *wy, int64_t *cells);
 
 /* A subset of the AND of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive): the AND of the
  * same cells, 0 unless the rectangle lies inside the image. A bit set in it is set in every
@@ -75,6 +79,83 @@ static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_
     for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
         for (int64_t x = x0 >> l; x <= (x1 >> l); ++x) v &= lv[y * w + x];
     return v;
+}
+
+/* Squares tabled for the exact OR: sides 1, 2, 4, 8, 16 and 32 layered depth pixels (measured
+ * with the largest at 16, 32 and 64, and with sides 1, 4 and 16 only). */
+#define OR_SQUARE_LEVELS 6
+
+/* Squares an exact OR reads at most: rectangles whose short side is under 4 times the largest
+ * square's (128 pixels); larger ones are left to or_pyramid_find. */
+#define OR_SQUARE_MAX_READS 16
+
+/* The squares of ORed bitmasks: table[j][y * width + x] is the OR of the 2^j x 2^j layered depth
+ * pixels from (x, y), for every square inside the image (x, y <= side - 2^j; the rest is never
+ * read); table[0] is the MDI's own masks. In the MDI's own width (32 or 64 bits), so 16 MB for
+ * a 1024 x 1024 MDI of 32 buckets.
+ *
+ * They cost a pass over the MDI per level, which pays only where the exact culling searches
+ * deep (wide lights over porous geometry: a filter of tens of pixels whose edges cross many
+ * pyramid cells holding the bit). So they are built during the node's run, by the first thread
+ * whose searches bring the run's total of pyramid cells past `build_after`, while the others go
+ * on searching; answers are exact either way, so outputs do not depend on when (or whether)
+ * they were built. */
+typedef struct or_squares {
+    const mdi_image *mdi;
+    int levels;
+    void *table[OR_SQUARE_LEVELS];
+    int64_t build_after;
+    atomic_int_fast64_t cells; /* pyramid cells searched so far, all threads */
+    atomic_int state;          /* OR_SQUARES_NONE, _BUILDING, _READY or _FAILED */
+} or_squares;
+
+enum { OR_SQUARES_NONE, OR_SQUARES_BUILDING, OR_SQUARES_READY, OR_SQUARES_FAILED };
+
+/* Not built yet; built once `build_after` pyramid cells have been searched (0: at the first). */
+void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after);
+void or_squares_free(or_squares *q);
+
+/* A thread's searches of `cells` more pyramid cells: builds the squares (on this thread) when
+ * the total passes build_after and no other thread has begun them. A failed allocation leaves
+ * them unbuilt, which costs time, not answers. */
+void or_squares_note(or_squares *q, int64_t cells);
+
+/* The OR of the squares of side s from (x0, y0) in steps of s, the last of each row and column
+ * moved back to end on x1, y1, in a table of type T. */
+#define OR_SQUARES_READ(T, table, w, x0, y0, x1, y1, s, v)  \
+    do {                                                    \
+        const T *t_ = (const T *)(table);                   \
+        int64_t lx_ = (x1) - (s) + 1, ly_ = (y1) - (s) + 1; \
+        for (int64_t y_ = (y0);; y_ += (s)) {               \
+            int64_t yy_ = y_ < ly_ ? y_ : ly_;              \
+            for (int64_t x_ = (x0);; x_ += (s)) {           \
+                int64_t xx_ = x_ < lx_ ? x_ : lx_;          \
+                (v) |= t_[yy_ * (w) + xx_];                 \
+                if (xx_ == lx_) break;                      \
+            }                                               \
+            if (yy_ == ly_) break;                          \
+        }                                                   \
+    } while (0)
+
+/* The exact OR of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive, within the image,
+ * x0 <= x1, y0 <= y1), in *out: the rectangle covered by overlapping squares of the largest
+ * tabled side that fits its short side (2 x 2 of them for a square). Returns 0, leaving *out
+ * alone, while the squares are not built or when it would take more than OR_SQUARE_MAX_READS. */
+static inline int or_squares_query(const or_squares *q, int64_t x0, int64_t y0, int64_t x1,
+                                   int64_t y1, uint64_t *out) {
+    if (atomic_load_explicit(&q->state, memory_order_acquire) != OR_SQUARES_READY) return 0;
+    int64_t side = (x1 - x0) < (y1 - y0) ? (x1 - x0 + 1) : (y1 - y0 + 1);
+    int j = 63 - __builtin_clzll((uint64_t)side);
+    if (j > q->levels - 1) j = q->levels - 1;
+    int64_t s = (int64_t)1 << j, w = q->mdi->width;
+    if (((x1 - x0) / s + 1) * ((y1 - y0) / s + 1) > OR_SQUARE_MAX_READS) return 0;
+    uint64_t v = 0;
+    if (q->mdi->nbuckets == 32)
+        OR_SQUARES_READ(uint32_t, q->table[j], w, x0, y0, x1, y1, s, v);
+    else
+        OR_SQUARES_READ(uint64_t, q->table[j], w, x0, y0, x1, y1, s, v);
+    *out = v;
+    return 1;
 }
 
 #endif /* MDI_CULL_H */

@@ -17,6 +17,7 @@ typedef struct shade_ctx {
     double inv_n;            /* 1 / n: cell size of the n x n samples in [0, 1] */
     double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
     double inv_bucket_size;  /* 1 / D, as the MDI's bitmasks were built with */
+    or_squares *squares;     /* the exact OR's squares, built on demand (cull.h) */
 } shade_ctx;
 
 static inline int64_t bucket_of(const shade_ctx *c, double d) {
@@ -105,8 +106,9 @@ typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
     mdi_shadow_counts counts;           /* and how the thread's receivers were decided */
-    int last_lit; /* the thread's last receiver past the horizon test was certainly lit */
-    int hint;     /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
+    int last_lit;  /* the thread's last receiver past the horizon test was certainly lit */
+    int hint;      /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
+    int64_t cells; /* pyramid cells searched, not yet told to the squares */
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

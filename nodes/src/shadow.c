@@ -78,15 +78,19 @@ void shade_memo_init(shade_memo *m) {
     memset(&m->counts, 0, sizeof m->counts);
     m->last_lit = 1;
     m->hint = -1;
+    m->cells = 0;
 }
 
 /* A rectangle asked about is first widened by this much of its size (and 2 pixels) so that an
  * empty answer covers the next receivers' rectangles too. */
 #define MEMO_WIDEN 0.5
 
-/* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? The memo's `slot`
- * answers when its pixel lies in the rectangle or its empty rectangle holds it; otherwise the
- * pyramid does, on a widened rectangle first. */
+/* Pyramid cells a thread searches before it tells the squares (one atomic add per batch). */
+#define CELLS_BATCH 4096
+
+/* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? The squares answer
+ * once they are built; before, the memo's `slot` answers when its pixel lies in the rectangle or
+ * its empty rectangle holds it, and otherwise the pyramid does, on a widened rectangle first. */
 static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
                        const int64_t box[4]) {
     const or_pyramid *p = c->pyr;
@@ -94,6 +98,12 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
     or_pyramid_clip(p, box[0], box[1], box[2], box[3], own);
     int64_t x0 = own[0], y0 = own[1], x1 = own[2], y1 = own[3];
     if (x0 > x1 || y0 > y1) return 0;
+    uint64_t v;
+    if (or_squares_query(c->squares, x0, y0, x1, y1, &v)) return (v & bit) != 0;
+    if (memo->cells >= CELLS_BATCH) {
+        or_squares_note(c->squares, memo->cells);
+        memo->cells = 0;
+    }
     const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
     if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
     if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
@@ -101,9 +111,9 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
     or_pyramid_clip(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
     const int64_t *empty = big;
-    if (or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py)) {
+    if (or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py, &memo->cells)) {
         if ((px >= x0 && px <= x1 && py >= y0 && py <= y1) ||
-            or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py)) {
+            or_pyramid_find(p, x0, y0, x1, y1, bit, &px, &py, &memo->cells)) {
             memo->seen[slot][0] = px;
             memo->seen[slot][1] = py;
             return 1;
@@ -403,10 +413,16 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
            light->height == mdi->height;
 }
 
-/* The node's per-call state: the OR/AND pyramid and the method. */
+/* Pyramid cells searched, per layered depth pixel of the MDI, after which the squares are built:
+ * a level of squares costs about what searching one cell a pixel does (fence, forest and
+ * production stages search 4 to 18 cells a pixel in all; the tree under a small sun 1). */
+#define SQUARES_AFTER_CELLS_PER_PIXEL 2
+
+/* The node's per-call state: the OR/AND pyramid, its squares and the method. */
 typedef struct node_run {
     shade_ctx c;
     or_pyramid pyr;
+    or_squares squares;
     float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t, shade_memo *);
 } node_run;
 
@@ -414,6 +430,7 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                              const mdi_shadow_params *params, const float *weights, int nthreads) {
     mdi_status st = or_pyramid_build(&run->pyr, mdi, nthreads);
     if (st != MDI_OK) return st;
+    or_squares_init(&run->squares, mdi, SQUARES_AFTER_CELLS_PER_PIXEL * mdi->width * mdi->height);
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi,
@@ -426,7 +443,8 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    any_weight,
                    1.0 / (double)params->n,
                    {0},
-                   1.0 / mdi->bucket_size};
+                   1.0 / mdi->bucket_size,
+                   &run->squares};
     for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
         double dk = boundary(mdi, k);
         c.inv_boundary[k] = dk > 0 ? 1.0 / dk : 0.0;
@@ -437,6 +455,11 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                   : params->method == MDI_METHOD_PCSS    ? shade_pcss
                                                          : shade_mdi;
     return MDI_OK;
+}
+
+static void node_end(node_run *run) {
+    or_squares_free(&run->squares);
+    or_pyramid_free(&run->pyr);
 }
 
 /* One receiver's occluded fraction; behind a planar light (it emits only toward -Z) it is 1. */
@@ -481,7 +504,7 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
         for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
         add_counts(&total, &memo.counts);
     }
-    or_pyramid_free(&run.pyr);
+    node_end(&run);
     if (counts) *counts = total;
     return MDI_OK;
 }
@@ -554,7 +577,7 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
         }
         add_counts(&total, &memo.counts);
     }
-    or_pyramid_free(&run.pyr);
+    node_end(&run);
     if (counts) *counts = total;
     return MDI_OK;
 }

@@ -150,7 +150,8 @@ static void test_pyramid(void) {
         int64_t cx0 = x0 < 0 ? 0 : x0, cy0 = y0 < 0 ? 0 : y0;
         int64_t cx1 = x1 >= W ? W - 1 : x1, cy1 = y1 >= H ? H - 1 : y1;
         int64_t wx = -1, wy = -1;
-        int hit = or_pyramid_find(&p, cx0, cy0, cx1, cy1, 1ULL << k, &wx, &wy);
+        int64_t cells = 0;
+        int hit = or_pyramid_find(&p, cx0, cy0, cx1, cy1, 1ULL << k, &wx, &wy, &cells);
         CHECK(hit == (int)((any >> k) & 1));
         if (hit) {
             ++found;
@@ -160,6 +161,60 @@ static void test_pyramid(void) {
     }
     CHECK(found > 300); /* the test saw both answers */
     or_pyramid_free(&p);
+}
+
+/* The squares' exact OR against brute force, in both mask widths, on an image whose sides are
+ * not powers of two (wider than the largest square in x, narrower than two in y), from thin
+ * rectangles to ones past OR_SQUARE_MAX_READS (refused, never wrong); and nothing answered
+ * before they are built. */
+static void test_squares(int nbuckets) {
+    enum { W = 157, H = 45 };
+    static uint64_t wide[W * H];
+    static uint32_t narrow[W * H];
+    uint64_t seed = 777;
+    uint64_t keep = nbuckets == 32 ? 0xFFFFFFFFULL : ~0ULL;
+    for (int i = 0; i < W * H; ++i) {
+        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        /* a few bits in a few pixels: most rectangles hold some buckets, not all */
+        uint64_t b = (seed >> 61) == 0 ? (1ULL << ((seed >> 20) % 64)) : 0;
+        wide[i] = b & keep;
+        narrow[i] = (uint32_t)(b & 0xFFFFFFFFULL);
+    }
+    mdi_image m;
+    memset(&m, 0, sizeof m);
+    m.width = W;
+    m.height = H;
+    m.nbuckets = nbuckets;
+    m.mask = nbuckets == 32 ? (const void *)narrow : (const void *)wide;
+    or_squares q;
+    or_squares_init(&q, &m, 100);
+    uint64_t v = 0;
+    CHECK(!or_squares_query(&q, 0, 0, 3, 3, &v)); /* not built: no answer */
+    or_squares_note(&q, 60);
+    CHECK(!or_squares_query(&q, 0, 0, 3, 3, &v)); /* 60 < 100 cells: still not */
+    or_squares_note(&q, 60);
+    CHECK(or_squares_query(&q, 0, 0, 3, 3, &v));
+    int answered = 0, refused = 0;
+    for (int t = 0; t < 4000; ++t) {
+        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        int64_t x0 = (int64_t)((seed >> 20) % W), y0 = (int64_t)((seed >> 30) % H);
+        int64_t x1 = x0 + (int64_t)((seed >> 40) % (W - x0)),
+                y1 = y0 + (int64_t)((seed >> 50) % (H - y0));
+        uint64_t any = 0;
+        for (int64_t y = y0; y <= y1; ++y)
+            for (int64_t x = x0; x <= x1; ++x)
+                any |= nbuckets == 32 ? narrow[y * W + x] : wide[y * W + x];
+        v = 0xDEADULL;
+        if (or_squares_query(&q, x0, y0, x1, y1, &v)) {
+            ++answered;
+            CHECK(v == any);
+        } else {
+            ++refused;
+            CHECK(v == 0xDEADULL);
+        }
+    }
+    CHECK(answered > 2000 && refused > 0); /* the test saw both */
+    or_squares_free(&q);
 }
 
 /* The ZIP pre-pass against the file layout done by hand: each line's channels one after the
@@ -249,6 +304,8 @@ static void test_growth_bound(void) {
 int main(void) {
     test_weights();
     test_pyramid();
+    test_squares(32);
+    test_squares(64);
     test_raster();
     test_growth();
     test_exr_zip_lines();

@@ -236,10 +236,12 @@ typedef struct mdi_shadow_counts {
  * that a ray moving many pixels per bucket would otherwise step over. A ray that leaves below the
  * receiver's tangent plane (its normal faces the camera) is shadowed by the receiver itself, as a
  * ray traced against the real surface would be. Culling ORs the bitmasks the
- * rays can reach (an OR pyramid). Returns sum(w * shadowed) / sum(w) over the rays of non-zero
- * weight. The random numbers of receiver i derive from (seed, id[i]) alone, so the output does not
- * depend on nthreads or on how receivers are split into calls. `counts` (may be NULL) receives
- * how the receivers were decided. */
+ * rays can reach (an OR pyramid, and where its exact searches go deep, squares of ORed masks:
+ * up to 5 more tables of the MDI's size in its mask width, built during the call; without the
+ * memory for them the call goes on, slower, with the same answers). Returns sum(w * shadowed) /
+ * sum(w) over the rays of non-zero weight. The random numbers of receiver i derive from (seed,
+ * id[i]) alone, so the output does not depend on nthreads or on how receivers are split into calls.
+ * `counts` (may be NULL) receives how the receivers were decided. */
 mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_shadow_params *params,
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
                       int64_t n, float *shadow, mdi_shadow_counts *counts, int nthreads);
