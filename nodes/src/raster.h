@@ -70,6 +70,14 @@ static inline double depth_at(const raster_tri *t, double px, double py) {
     return w * sqrt(1.0 + sx * sx + sy * sy);
 }
 
+/* Is pixel centre (px, py) on the inner side of (or on) all three edges, no edge function
+ * e_k = A_k px + B_k py + C_k below 0? */
+static inline int edges_inside(const double A[3], const double B[3], const double C[3], double px,
+                               double py) {
+    return !(A[0] * px + B[0] * py + C[0] < 0) && !(A[1] * px + B[1] * py + C[1] < 0) &&
+           !(A[2] * px + B[2] * py + C[2] < 0);
+}
+
 /* Scan one projected triangle (pixel coordinates X, Y; interpolant q per vertex). */
 MDI_ALWAYS_INLINE static inline void scan(raster_tri *t, const double X[3], const double Y[3],
                                           const double q[3], raster_visit visit, void *ctx) {
@@ -119,14 +127,14 @@ MDI_ALWAYS_INLINE static inline void scan(raster_tri *t, const double X[3], cons
         int64_t a = -mdi_ifloor(0.5 - lo), b = mdi_ifloor(hi - 0.5);
         if (a < i0) a = i0;
         if (b > i1) b = i1;
-        for (int64_t i = a; i <= b; ++i) {
-            double px = (double)i + 0.5;
-            /* The solved span can round past an edge by an ulp: re-test exactly. */
-            if (A[0] * px + B[0] * py + C[0] < 0 || A[1] * px + B[1] * py + C[1] < 0 ||
-                A[2] * px + B[2] * py + C[2] < 0)
-                continue;
-            visit(ctx, t, i, j, depth_at(t, px, py));
-        }
+        /* The solved span can round past an edge by an ulp: its ends are re-tested exactly.
+         * Along a row each edge function, as evaluated (a product, then two sums, each rounded
+         * monotonically), never decreases in px where A > 0 and never increases where A < 0,
+         * so the pixels that pass all three tests are one run: pixels inside two that pass
+         * pass too, and only the ends need the test. */
+        while (a <= b && !edges_inside(A, B, C, (double)a + 0.5, py)) ++a;
+        while (b > a && !edges_inside(A, B, C, (double)b + 0.5, py)) --b;
+        for (int64_t i = a; i <= b; ++i) visit(ctx, t, i, j, depth_at(t, (double)i + 0.5, py));
     }
 }
 
