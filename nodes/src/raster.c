@@ -79,25 +79,58 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
         MDI_ATOMIC_OR(&((uint32_t *)ctx->mask)[idx], (uint32_t)bits);
 }
 
-static int cmp_float(const void *a, const void *b) {
-    float x = *(const float *)a, y = *(const float *)b;
-    return (x > y) - (x < y);
+/* A float's bits as an unsigned key in the floats' order (negatives flipped whole, positives
+ * above them), and back. */
+static inline uint32_t float_key(float f) {
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return (b & 0x80000000u) ? ~b : b | 0x80000000u;
 }
 
-static void sort_depths(float *d, int32_t n) {
-    if (n > 24) {
-        qsort(d, (size_t)n, sizeof(float), cmp_float);
+static inline float key_float(uint32_t k) {
+    uint32_t b = (k & 0x80000000u) ? k & 0x7fffffffu : ~k;
+    float f;
+    memcpy(&f, &b, sizeof f);
+    return f;
+}
+
+/* Layered depth pixels of at most this many depths are sorted by insertion, deeper ones by
+ * radix (measured on the production stage, whose pixels hold up to 646). */
+#define INSERTION_DEPTHS 32
+
+/* Sort a layered depth pixel's depths, ascending. `key` and `tmp` hold n entries each (radix
+ * only): an LSD radix sort of the keys, a byte a pass, skipping the bytes all keys share (the
+ * exponent's, mostly: one pixel's depths lie close together). */
+static void sort_depths(float *d, int32_t n, uint32_t *key, uint32_t *tmp) {
+    if (n <= INSERTION_DEPTHS) {
+        for (int32_t i = 1; i < n; ++i) {
+            float v = d[i];
+            int32_t k = i - 1;
+            while (k >= 0 && d[k] > v) {
+                d[k + 1] = d[k];
+                --k;
+            }
+            d[k + 1] = v;
+        }
         return;
     }
-    for (int32_t i = 1; i < n; ++i) {
-        float v = d[i];
-        int32_t k = i - 1;
-        while (k >= 0 && d[k] > v) {
-            d[k + 1] = d[k];
-            --k;
+    for (int32_t i = 0; i < n; ++i) key[i] = float_key(d[i]);
+    for (int shift = 0; shift < 32; shift += 8) {
+        int32_t start[256] = {0};
+        for (int32_t i = 0; i < n; ++i) ++start[(key[i] >> shift) & 255u];
+        if (start[(key[0] >> shift) & 255u] == n) continue; /* one byte for all */
+        int32_t sum = 0;
+        for (int b = 0; b < 256; ++b) {
+            int32_t c = start[b];
+            start[b] = sum;
+            sum += c;
         }
-        d[k + 1] = v;
+        for (int32_t i = 0; i < n; ++i) tmp[start[(key[i] >> shift) & 255u]++] = key[i];
+        uint32_t *t = key;
+        key = tmp;
+        tmp = t;
     }
+    for (int32_t i = 0; i < n; ++i) d[i] = key_float(key[i]);
 }
 
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
@@ -114,21 +147,34 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     if (!cursor) return MDI_ERR_MEMORY;
     fill_ctx base = {offset,   count,       cursor,           depth, mask, wide,
                      nbuckets, bucket_base, 1.0 / bucket_size};
-    int bad = 0;
+    int32_t deepest = 0;
+    for (int64_t p = 0; p < npix; ++p) deepest = count[p] > deepest ? count[p] : deepest;
+    int bad = 0, nomem = 0;
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
         fill_ctx ctx = base;
 #pragma omp for schedule(dynamic, 256)
         for (int64_t k = 0; k < ntris; ++k)
             raster_triangle(view, tris + k * 9, 1, k, visit_fill, &ctx);
+        /* The radix sort's two key arrays, for the deepest pixel. */
+        uint32_t *keys = NULL;
+        if (deepest > INSERTION_DEPTHS) {
+            keys = (uint32_t *)malloc(sizeof(uint32_t) * 2 * (size_t)deepest);
+            if (!keys) {
+#pragma omp atomic write
+                nomem = 1;
+            }
+        }
 #pragma omp for schedule(dynamic, 1024) reduction(| : bad)
         for (int64_t p = 0; p < npix; ++p) {
             if (cursor[p] != count[p]) bad |= 1;
-            if (count[p] > 1) sort_depths(depth + offset[p], count[p]);
+            if (count[p] > 1 && (keys || count[p] <= INSERTION_DEPTHS))
+                sort_depths(depth + offset[p], count[p], keys, keys ? keys + deepest : NULL);
         }
+        free(keys);
     }
     free(cursor);
-    return bad ? MDI_ERR_ARGUMENT : MDI_OK;
+    return nomem ? MDI_ERR_MEMORY : bad ? MDI_ERR_ARGUMENT : MDI_OK;
 }
 
 mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
