@@ -95,10 +95,22 @@ static void hit_on_plane(const pixel_ctx *c, const float *t, const double n[3], 
     *depth = -pv[2];
 }
 
-static int cmp_depth(const void *a, const void *b) {
-    const frag *x = (const frag *)a, *y = (const frag *)b;
-    if (x->depth != y->depth) return (x->depth > y->depth) - (x->depth < y->depth);
-    return (x->tri > y->tri) - (x->tri < y->tri);
+/* Nearer first, then the lower triangle index (a pixel's groups are distinct triangles). */
+static inline int frag_before(const frag *x, const frag *y) {
+    return x->depth != y->depth ? x->depth < y->depth : x->tri < y->tri;
+}
+
+/* A pixel's groups (at most subpixel^2 = 64) in that order, by insertion. */
+static void sort_frags(frag *g, int n) {
+    for (int i = 1; i < n; ++i) {
+        frag v = g[i];
+        int k = i - 1;
+        while (k >= 0 && frag_before(&v, &g[k])) {
+            g[k + 1] = g[k];
+            --k;
+        }
+        g[k + 1] = v;
+    }
 }
 
 static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, int64_t y,
@@ -141,7 +153,7 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
         for (int k = 0; k < 3; ++k) g[i].col[k] = c->colors ? c->colors[g[i].tri * 3 + k] : 0.18;
         g[i].nmain = g[i].n;
     }
-    qsort(g, (size_t)ng, sizeof(frag), cmp_depth);
+    sort_frags(g, ng);
     /* Neighbours in depth that are one surface (1 % apart, normals within ~25 degrees) merge. */
     int nf = 0;
     for (int i = 0; i < ng; ++i) {
