@@ -68,15 +68,21 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
     int64_t idx = j * t->width + i;
     int32_t slot = MDI_ATOMIC_ADD(&ctx->cursor[idx], 1);
     if (slot >= ctx->count[idx]) return; /* count from another view: reported after the pass */
-    /* The bucket of the depth as stored (a float), so that the bitmasks can be rebuilt from
-     * the depths alone (a deep EXR reader) without a per-sample mask channel. */
-    float stored = (float)d;
-    ctx->depth[ctx->offset[idx] + slot] = stored;
-    uint64_t bits = 1ULL << bucket_of(ctx, (double)stored);
-    if (ctx->wide)
-        MDI_ATOMIC_OR(&((uint64_t *)ctx->mask)[idx], bits);
+    ctx->depth[ctx->offset[idx] + slot] = (float)d;
+}
+
+/* A layered depth pixel's bitmask, from its depths once all are in: the bucket of each depth
+ * as stored (a float), so that the bitmasks can be rebuilt from the depths alone (a deep EXR
+ * reader, mdi_bucket_masks) without a per-sample mask channel. One write a pixel, where an
+ * atomic OR a depth pixel during the scan cost as much as the depth's store. */
+static void pixel_mask(const fill_ctx *c, int64_t p) {
+    uint64_t bits = 0;
+    const float *d = c->depth + c->offset[p];
+    for (int32_t i = 0; i < c->count[p]; ++i) bits |= 1ULL << bucket_of(c, (double)d[i]);
+    if (c->wide)
+        ((uint64_t *)c->mask)[p] = bits;
     else
-        MDI_ATOMIC_OR(&((uint32_t *)ctx->mask)[idx], (uint32_t)bits);
+        ((uint32_t *)c->mask)[p] = (uint32_t)bits;
 }
 
 /* A float's bits as an unsigned key in the floats' order (negatives flipped whole, positives
@@ -170,6 +176,7 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
             if (cursor[p] != count[p]) bad |= 1;
             if (count[p] > 1 && (keys || count[p] <= INSERTION_DEPTHS))
                 sort_depths(depth + offset[p], count[p], keys, keys ? keys + deepest : NULL);
+            if (count[p] > 0 && cursor[p] == count[p]) pixel_mask(&ctx, p);
         }
         free(keys);
     }
