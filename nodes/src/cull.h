@@ -148,7 +148,7 @@ static inline int or_squares_query(const or_squares *q, int64_t x0, int64_t y0, 
     int j = 63 - __builtin_clzll((uint64_t)side);
     if (j > q->levels - 1) j = q->levels - 1;
     int64_t s = (int64_t)1 << j, w = q->mdi->width;
-    if (((x1 - x0) / s + 1) * ((y1 - y0) / s + 1) > OR_SQUARE_MAX_READS) return 0;
+    if ((((x1 - x0) >> j) + 1) * (((y1 - y0) >> j) + 1) > OR_SQUARE_MAX_READS) return 0;
     uint64_t v = 0;
     if (q->mdi->nbuckets == 32)
         OR_SQUARES_READ(uint32_t, q->table[j], w, x0, y0, x1, y1, s, v);
