@@ -18,6 +18,8 @@ typedef struct shade_ctx {
     double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
     double inv_bucket_size;  /* 1 / D, as the MDI's bitmasks were built with */
     or_squares *squares;     /* the exact OR's squares, built on demand (cull.h) */
+    int fixed_axes;          /* the light's half axes are the same for every receiver: */
+    double ex[3], ey[3];     /* these (all but a spherical light's) */
 } shade_ctx;
 
 static inline int64_t bucket_of(const shade_ctx *c, double d) {
@@ -90,7 +92,24 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
                       int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint);
 
 /* The light's half axes as receiver r sees them (a direction offset for parallel lights). */
-light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r);
+static inline light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
+    const mdi_shadow_params *p = c->prm;
+    light_axes a;
+    if (c->fixed_axes) {
+        for (int i = 0; i < 3; ++i) {
+            a.ex[i] = c->ex[i];
+            a.ey[i] = c->ey[i];
+        }
+    } else {
+        double q[3] = {r->lx, r->ly, r->lz};
+        mdi_light_half_axes(q, p->half_x, p->half_y, (int)p->spherical, a.ex, a.ey);
+    }
+    const double n[3] = {r->nx, r->ny, r->nz}, l[3] = {r->lx, r->ly, r->lz};
+    a.hu = mdi_dot3(a.ex, n);
+    a.hv = mdi_dot3(a.ey, n);
+    a.h0 = p->perspective ? -mdi_dot3(l, n) : r->nz; /* toward a parallel light is +z */
+    return a;
+}
 
 /* Does the ray toward light point (su, sv) leave above the receiver's tangent plane? */
 static inline int shade_above_horizon(const light_axes *a, double su, double sv) {

@@ -22,23 +22,6 @@
 
 #include "shade.h"
 
-light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {
-    const mdi_shadow_params *p = c->prm;
-    light_axes a;
-    if (!p->perspective) {
-        double z[3] = {0, 0, -1};
-        mdi_light_half_axes(z, p->tan_half_angle, p->tan_half_angle, 0, a.ex, a.ey);
-    } else {
-        double q[3] = {r->lx, r->ly, r->lz};
-        mdi_light_half_axes(q, p->half_x, p->half_y, (int)p->spherical, a.ex, a.ey);
-    }
-    const double n[3] = {r->nx, r->ny, r->nz}, l[3] = {r->lx, r->ly, r->lz};
-    a.hu = mdi_dot3(a.ex, n);
-    a.hv = mdi_dot3(a.ey, n);
-    a.h0 = p->perspective ? -mdi_dot3(l, n) : r->nz; /* toward a parallel light is +z */
-    return a;
-}
-
 /* Slack on a filter's half size, in layered depth pixels: far above the rounding of the
  * crossings (|x| < 1e5, eps 1e-16), so a run's pixels never fall outside its filter. */
 #define FILTER_SLACK 1e-6
@@ -444,7 +427,17 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    1.0 / (double)params->n,
                    {0},
                    1.0 / mdi->bucket_size,
-                   &run->squares};
+                   &run->squares,
+                   !params->perspective || !params->spherical,
+                   {0},
+                   {0}};
+    if (c.fixed_axes) {
+        double z[3] = {0, 0, -1}; /* unused: only a spherical light's axes turn */
+        if (params->perspective)
+            mdi_light_half_axes(z, params->half_x, params->half_y, 0, c.ex, c.ey);
+        else
+            mdi_light_half_axes(z, params->tan_half_angle, params->tan_half_angle, 0, c.ex, c.ey);
+    }
     for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
         double dk = boundary(mdi, k);
         c.inv_boundary[k] = dk > 0 ? 1.0 / dk : 0.0;
