@@ -121,6 +121,8 @@ static inline int shade_above_horizon(const light_axes *a, double su, double sv)
  * rectangle known to hold no bit k and a layered depth pixel known to hold it. Answers stay exact
  * whatever it holds, so outputs do not depend on which thread shaded which receiver. */
 #define SHADE_MEMO_SLOTS (64 * 5)
+#define SHADE_FRONT_BITS 10
+#define SHADE_FRONT_SLOTS (1 << SHADE_FRONT_BITS) /* 4096 and 16384 measured the same */
 typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
@@ -128,6 +130,11 @@ typedef struct shade_memo {
     int last_lit;  /* the thread's last receiver past the horizon test was certainly lit */
     int hint;      /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
     int64_t cells; /* pyramid cells searched, not yet told to the squares */
+    /* The z-test's depth lookups (the first depth of a layered depth pixel at or behind a
+     * bucket's lower boundary), by pixel and bucket, direct-mapped: neighbouring receivers'
+     * footprints share most of their pixels. key 0: empty. */
+    uint64_t front_key[SHADE_FRONT_SLOTS];
+    float front[SHADE_FRONT_SLOTS];
 } shade_memo;
 
 void shade_memo_init(shade_memo *m);

@@ -62,6 +62,7 @@ void shade_memo_init(shade_memo *m) {
     m->last_lit = 1;
     m->hint = -1;
     m->cells = 0;
+    memset(m->front_key, 0, sizeof m->front_key);
 }
 
 /* A rectangle asked about is first widened by this much of its size (and 2 pixels) so that an
@@ -137,6 +138,19 @@ static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs, int32_t *
     return *i < n ? (double)d[*i] : INFINITY;
 }
 
+/* front_depth(idx, bs) from index 0, through the thread's memo: a float holds it exactly (a
+ * stored depth, or +inf). */
+static double front_depth_memo(const shade_ctx *c, shade_memo *memo, int64_t idx, int64_t bs) {
+    uint64_t key = ((uint64_t)idx << 7 | (uint64_t)bs) + 1; /* bs < 64 */
+    uint64_t h = (key * 0x9E3779B97F4A7C15ULL) >> (64 - SHADE_FRONT_BITS);
+    if (memo->front_key[h] != key) {
+        int32_t i = 0;
+        memo->front_key[h] = key;
+        memo->front[h] = (float)front_depth(c, idx, bs, &i);
+    }
+    return (double)memo->front[h];
+}
+
 /* The upper end of the z-test's two buckets bs - 1, bs: boundary bs + 1 (none for the last). */
 static inline double ztest_upper(const mdi_image *m, int64_t bs) {
     return bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
@@ -157,7 +171,7 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
 /* Fill the table; returns whether the z-test can hit for some sample (always 1 without a table):
  * a superset of every sample's own test, so a "no" skips them exactly. */
 static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, int64_t b_hi,
-                       ztest_table *t) {
+                       ztest_table *t, shade_memo *memo) {
     const mdi_image *m = c->mdi;
     int64_t x0 = mdi_ifloor(r->x - r->fx), x1 = mdi_ifloor(r->x + r->fx);
     int64_t y0 = mdi_ifloor(r->y - r->fy), y1 = mdi_ifloor(r->y + r->fy);
@@ -180,10 +194,9 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
             t->plane[e] = shade_plane_at(r, ix, iy);
             if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
             int64_t idx = iy * m->width + ix;
-            int32_t i = 0;
             double up = t->plane[e] - c->prm->bias_min;
             for (int k = 0; k < nb; ++k) {
-                t->front[e][k] = front_depth(c, idx, b_lo + k, &i);
+                t->front[e][k] = front_depth_memo(c, memo, idx, b_lo + k);
                 any |= t->front[e][k] < mdi_min(t->upper[k], up);
             }
         }
@@ -323,7 +336,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
      * growth (four shell crossings) is not needed. */
     if (memo->last_lit && growth_bound(c, r, &bx, &by) &&
         !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
-        ztest = ztest_build(c, r, b_lo, b_hi, &zt);
+        ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
         if (!ztest && all_above) {
             ++memo->counts.lit;
             return 0.0f;
@@ -344,7 +357,7 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     }
     uint64_t live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
-    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt);
+    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
     memo->last_lit = !live && !ztest && all_above;
     if (memo->last_lit) { /* nothing between it and the light */
         ++memo->counts.lit;
