@@ -27,6 +27,194 @@ static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
     }
 }
 
+/* ---- hierarchical z: triangles front to back, those hidden behind what is already drawn skipped.
+ *
+ * The z-buffer ends as the minimum key of every triangle at every sub-sample whatever the order,
+ * so a triangle that cannot lower any key it covers may be left out: the result is the same, bit
+ * for bit. Triangles are drawn nearest first, in phases; between phases each tile of sub-samples
+ * gets the largest key it holds (empty sub-samples hold the largest of all). A triangle whose
+ * smallest possible key exceeds the largest key of every tile its box touches is hidden. */
+
+/* Side of a tile, in sub-samples. */
+#define HIZ_TILE 16
+
+/* Tiles a triangle's box may touch and still be tested (larger ones are drawn). */
+#define HIZ_MAX_TILES 16
+
+/* Hierarchical z only where there are at least one triangle for this many sub-samples (the
+ * production stage has one for 6; the tree, the forest and the example stage, one for 60 or
+ * more, were 20-30 % slower with it). */
+#define HIZ_SAMPLES_PER_TRIANGLE 8
+
+/* Vertices farther than this many image sides from the origin: no bound (always drawn). */
+#define HIZ_REACH 3.0
+
+/* The smallest depth a triangle's sub-samples can get (1/w is interpolated, so inside the
+ * triangle w is at least its vertices' least), lowered by a relative 1e-5, as a key's upper half.
+ * The margin is far above the interpolation's rounding wherever the vertices lie within a few
+ * image widths and the triangle covers a hundredth of a sub-sample or more (its plane's rounding
+ * grows with the coordinates over the triangle's height); elsewhere, and for a vertex at or
+ * behind the near plane, the bound is 0: such triangles are always drawn. */
+typedef struct hiz_tri {
+    uint32_t near_key;
+    int32_t tx0, ty0, tx1, ty1; /* its box's tiles, inclusive */
+} hiz_tri;
+
+static hiz_tri hiz_bound(const mdi_view *fine, const float *t) {
+    hiz_tri h = {0, 0, 0, -1, -1};
+    double lo = INFINITY, x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY, X[3], Y[3];
+    for (int k = 0; k < 3; ++k) {
+        double p[3] = {t[3 * k], t[3 * k + 1], t[3 * k + 2]}, v[3], px, py, d;
+        mdi_xform_point(fine->world_to_view, p, v);
+        if (!(-v[2] > fine->near_clip) || !mdi_project(fine, v, 0, &px, &py, &d) || !isfinite(px) ||
+            !isfinite(py) || !(d > 0))
+            return h;
+        if (fabs(px) > HIZ_REACH * (double)fine->width ||
+            fabs(py) > HIZ_REACH * (double)fine->height)
+            return h;
+        X[k] = px;
+        Y[k] = py;
+        lo = mdi_min(lo, d);
+        x0 = mdi_min(x0, px);
+        x1 = mdi_max(x1, px);
+        y0 = mdi_min(y0, py);
+        y1 = mdi_max(y1, py);
+    }
+    if (!(0.5 * fabs((X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0])) >= 0.01))
+        return h;
+    int64_t ntx = (fine->width + HIZ_TILE - 1) / HIZ_TILE,
+            nty = (fine->height + HIZ_TILE - 1) / HIZ_TILE;
+    int64_t a = mdi_ifloor(x0) / HIZ_TILE, b = mdi_ifloor(x1) / HIZ_TILE;
+    int64_t c = mdi_ifloor(y0) / HIZ_TILE, e = mdi_ifloor(y1) / HIZ_TILE;
+    h.tx0 = (int32_t)(a < 0 ? 0 : a > ntx - 1 ? ntx - 1 : a);
+    h.tx1 = (int32_t)(b < 0 ? 0 : b > ntx - 1 ? ntx - 1 : b);
+    h.ty0 = (int32_t)(c < 0 ? 0 : c > nty - 1 ? nty - 1 : c);
+    h.ty1 = (int32_t)(e < 0 ? 0 : e > nty - 1 ? nty - 1 : e);
+    float f = (float)(lo * (1.0 - 1e-5));
+    memcpy(&h.near_key, &f, sizeof f); /* positive: orders like its bits */
+    return h;
+}
+
+/* Is the triangle behind everything drawn in every tile its box touches? */
+static int hiz_hidden(const hiz_tri *h, const uint64_t *tile_max, int64_t ntx) {
+    if (!h->near_key) return 0;
+    if ((int64_t)(h->tx1 - h->tx0 + 1) * (h->ty1 - h->ty0 + 1) > HIZ_MAX_TILES) return 0;
+    uint64_t near = (uint64_t)h->near_key << 32;
+    for (int32_t y = h->ty0; y <= h->ty1; ++y)
+        for (int32_t x = h->tx0; x <= h->tx1; ++x)
+            if (tile_max[y * ntx + x] >= near) return 0;
+    return 1;
+}
+
+/* Each tile's largest key. */
+static void hiz_tiles(const uint64_t *keys, int64_t w, int64_t h, uint64_t *tile_max, int nt) {
+    int64_t ntx = (w + HIZ_TILE - 1) / HIZ_TILE, nty = (h + HIZ_TILE - 1) / HIZ_TILE;
+#pragma omp parallel for schedule(static) num_threads(nt)
+    for (int64_t ty = 0; ty < nty; ++ty)
+        for (int64_t tx = 0; tx < ntx; ++tx) {
+            uint64_t m = 0;
+            for (int64_t y = ty * HIZ_TILE; y < (ty + 1) * HIZ_TILE && y < h; ++y) {
+                const uint64_t *row = keys + y * w;
+                for (int64_t x = tx * HIZ_TILE; x < (tx + 1) * HIZ_TILE && x < w; ++x)
+                    m = row[x] > m ? row[x] : m;
+            }
+            tile_max[ty * ntx + tx] = m;
+        }
+}
+
+/* order[0 .. n): the triangles by ascending near key, to 16 bits of the keys' range (the order
+ * only makes the skipping pay: any order gives the same z-buffer), then by index: one counting
+ * pass. Triangles without a bound go first. */
+static int hiz_order(const hiz_tri *h, int64_t n, uint32_t *order) {
+    uint32_t lo = UINT32_MAX, hi = 0;
+    for (int64_t i = 0; i < n; ++i)
+        if (h[i].near_key) {
+            lo = h[i].near_key < lo ? h[i].near_key : lo;
+            hi = h[i].near_key > hi ? h[i].near_key : hi;
+        }
+    int shift = 0;
+    while (hi > lo && ((hi - lo) >> shift) > 65534u) ++shift;
+    int64_t *start = (int64_t *)calloc(65536, sizeof(int64_t));
+    uint16_t *bin = (uint16_t *)malloc(sizeof(uint16_t) * (size_t)(n ? n : 1));
+    if (!start || !bin) {
+        free(start);
+        free(bin);
+        return 0;
+    }
+    for (int64_t i = 0; i < n; ++i) {
+        bin[i] = h[i].near_key ? (uint16_t)(((h[i].near_key - lo) >> shift) + 1) : 0;
+        ++start[bin[i]];
+    }
+    int64_t sum = 0;
+    for (int b = 0; b < 65536; ++b) {
+        int64_t c = start[b];
+        start[b] = sum;
+        sum += c;
+    }
+    for (int64_t i = 0; i < n; ++i) order[start[bin[i]]++] = (uint32_t)i;
+    free(start);
+    free(bin);
+    return 1;
+}
+
+/* The z-buffer pass: every triangle, nearest first, in phases that end at these fractions of the
+ * list; the hidden ones skipped (the production stage, 1.4M triangles at a depth complexity of
+ * 22: 80 % skipped, the pass 0.60 -> 0.33 s on 2 threads; phases at 1/16, 1/4, 1 skip 49 %, and
+ * thirteen phases cost more in tile passes than they save). */
+static const double HIZ_PHASES[] = {1.0 / 16, 1.0 / 8, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0};
+
+static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view *fine,
+                               uint64_t *keys, int hiz, int nt) {
+    zbuf_ctx zc = {keys};
+    if (hiz < 0) hiz = ntris >= fine->width * fine->height / HIZ_SAMPLES_PER_TRIANGLE;
+    if (!hiz) {
+        /* Few triangles for the sub-samples: the phases' tile passes would cost more than the
+         * skipping saves. */
+#pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
+        for (int64_t k = 0; k < ntris; ++k)
+            raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+        return MDI_OK;
+    }
+    int64_t ntx = (fine->width + HIZ_TILE - 1) / HIZ_TILE;
+    int64_t nty = (fine->height + HIZ_TILE - 1) / HIZ_TILE;
+    hiz_tri *h = (hiz_tri *)malloc(sizeof(hiz_tri) * (size_t)(ntris ? ntris : 1));
+    uint32_t *order = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)(ntris ? ntris : 1));
+    uint64_t *tile_max = (uint64_t *)malloc(sizeof(uint64_t) * (size_t)(ntx * nty));
+    if (!h || !order || !tile_max) {
+        free(h);
+        free(order);
+        free(tile_max);
+        return MDI_ERR_MEMORY;
+    }
+#pragma omp parallel for schedule(static) num_threads(nt)
+    for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, tris + k * 9);
+    if (!hiz_order(h, ntris, order)) {
+        free(h);
+        free(order);
+        free(tile_max);
+        return MDI_ERR_MEMORY;
+    }
+    for (int64_t i = 0; i < ntx * nty; ++i) tile_max[i] = UINT64_MAX; /* nothing drawn yet */
+    int64_t begin = 0;
+    for (size_t ph = 0; ph < sizeof HIZ_PHASES / sizeof HIZ_PHASES[0]; ++ph) {
+        int64_t end = ph + 1 == sizeof HIZ_PHASES / sizeof HIZ_PHASES[0]
+                          ? ntris
+                          : (int64_t)((double)ntris * HIZ_PHASES[ph]);
+        if (ph > 0) hiz_tiles(keys, fine->width, fine->height, tile_max, nt);
+#pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
+        for (int64_t i = begin; i < end; ++i) {
+            int64_t k = order[i];
+            if (!hiz_hidden(&h[k], tile_max, ntx))
+                raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+        }
+        begin = end;
+    }
+    free(h);
+    free(order);
+    free(tile_max);
+    return MDI_OK;
+}
+
 /* A group of sub-samples (or a merged fragment). */
 typedef struct frag {
     int64_t tri; /* triangle of the largest contributor */
@@ -183,6 +371,12 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
 mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris,
                            const mdi_view *camera, int subpixel, int max_frags,
                            const mdi_fragments *out, int nthreads) {
+    return mdi_camera_pass_hiz(tris, colors, ntris, camera, subpixel, max_frags, out, -1, nthreads);
+}
+
+mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t ntris,
+                               const mdi_view *camera, int subpixel, int max_frags,
+                               const mdi_fragments *out, int hiz, int nthreads) {
     if (!camera || !out || subpixel < 1 || subpixel > 8 || max_frags < 1 || max_frags > 64 ||
         ntris < 0 || (ntris > 0 && !tris) || ntris > (int64_t)UINT32_MAX - 1 || camera->width < 1 ||
         camera->height < 1 || !(camera->pixel_x > 0) || !(camera->pixel_y > 0))
@@ -198,10 +392,12 @@ mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris
     uint64_t *keys = (uint64_t *)malloc(nfine * sizeof(uint64_t));
     if (!keys) return MDI_ERR_MEMORY;
     memset(keys, 0xff, nfine * sizeof(uint64_t));
-    zbuf_ctx zc = {keys};
     int nt = mdi_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
-    for (int64_t k = 0; k < ntris; ++k) raster_triangle(&fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+    mdi_status zst = zbuffer_pass(tris, ntris, &fine, keys, hiz, nt);
+    if (zst != MDI_OK) {
+        free(keys);
+        return zst;
+    }
 
     int64_t W = camera->width, H = camera->height;
     int failed = 0;

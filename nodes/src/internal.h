@@ -17,6 +17,12 @@
 
 static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
 
+/* camera.c: mdi_camera_pass with its hierarchical z forced on (1) or off (0), or chosen by the
+ * triangle count (-1, what mdi_camera_pass does). The output is the same either way. */
+mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t ntris,
+                               const mdi_view *camera, int subpixel, int max_frags,
+                               const mdi_fragments *out, int hiz, int nthreads);
+
 /* Inlined into its callers whatever the compiler's estimate (the hot paths: the scan converter's
  * visitors, the node's culling). */
 #if defined(__GNUC__) || defined(__clang__)

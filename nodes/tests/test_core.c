@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "../src/cull.h"
+#include "../src/internal.h"
 #include "mdi/mdi.h"
 
 static int failures = 0;
@@ -217,6 +218,56 @@ static void test_squares(int nbuckets) {
     or_squares_free(&q);
 }
 
+/* The camera pass with its hierarchical z on and off, over a pile of small triangles at random
+ * depths (most hidden, some crossing the near plane, some slivers, some off screen, some huge):
+ * every output array the same, byte for byte. */
+static void test_camera_hiz(void) {
+    enum { W = 24, H = 16, K = 4, SUB = 4, N = 3000 };
+    mdi_view cam = test_view(1, -0.6, 0.4, 1.2 / W, 0.8 / H, W, H);
+    cam.near_clip = 0.5;
+    static float tris[N * 9], colors[N * 3];
+    uint64_t seed = 99;
+    for (int k = 0; k < N; ++k) {
+        /* Half in 20 layers, half crossing each other in a thin band (where a bound a per cent
+         * off would skip winners). */
+        double z = k % 2 ? -(1.0 + 19.0 * (double)(k % 20) / 19.0) : -5.0, u[9];
+        for (int i = 0; i < 9; ++i) {
+            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+            u[i] = (double)(seed >> 11) * 0x1.0p-53;
+        }
+        double cx = (u[0] - 0.5) * 1.4 * -z, cy = (u[1] - 0.5) * 1.0 * -z, r = 0.08 * -z;
+        if (k % 97 == 0) r *= 40.0;  /* huge */
+        if (k % 89 == 0) z = -0.3;   /* in front of the near plane */
+        if (k % 83 == 0) cx += 50.0; /* off screen */
+        for (int v = 0; v < 3; ++v) {
+            tris[k * 9 + v * 3 + 0] = (float)(cx + r * (u[2 + 2 * v] - 0.5));
+            tris[k * 9 + v * 3 + 1] =
+                (float)(cy + r * (u[3 + 2 * v] - 0.5) * (k % 79 ? 1.0 : 1e-7));
+            tris[k * 9 + v * 3 + 2] =
+                (float)(z + (k % 2 ? 0.3 : 0.2) * (u[8] - 0.5) * (double)(v - 1));
+        }
+        for (int c = 0; c < 3; ++c) colors[k * 3 + c] = (float)u[c];
+    }
+    static float pos[2][W * H * K * 3], nrm[2][W * H * K * 3], dep[2][W * H * K], cov[2][W * H * K],
+        col[2][W * H * K * 3];
+    static int32_t prim[2][W * H * K], nfrag[2][W * H];
+    for (int hiz = 0; hiz < 2; ++hiz) {
+        mdi_fragments out = {pos[hiz], nrm[hiz],  dep[hiz],  cov[hiz],
+                             col[hiz], prim[hiz], nfrag[hiz]};
+        CHECK(mdi_camera_pass_hiz(tris, colors, N, &cam, SUB, K, &out, hiz, 2) == MDI_OK);
+    }
+    CHECK(memcmp(pos[0], pos[1], sizeof pos[0]) == 0);
+    CHECK(memcmp(nrm[0], nrm[1], sizeof nrm[0]) == 0);
+    CHECK(memcmp(dep[0], dep[1], sizeof dep[0]) == 0);
+    CHECK(memcmp(cov[0], cov[1], sizeof cov[0]) == 0);
+    CHECK(memcmp(col[0], col[1], sizeof col[0]) == 0);
+    CHECK(memcmp(prim[0], prim[1], sizeof prim[0]) == 0);
+    CHECK(memcmp(nfrag[0], nfrag[1], sizeof nfrag[0]) == 0);
+    int covered = 0;
+    for (int i = 0; i < W * H; ++i) covered += nfrag[0][i] > 0;
+    CHECK(covered > W * H / 2); /* the pile covers the image */
+}
+
 /* The ZIP pre-pass against the file layout done by hand: each line's channels one after the
  * other, bytes reordered even-then-odd, each minus the one before plus 128. */
 static void test_exr_zip_lines(void) {
@@ -306,6 +357,7 @@ int main(void) {
     test_pyramid();
     test_squares(32);
     test_squares(64);
+    test_camera_hiz();
     test_raster();
     test_growth();
     test_exr_zip_lines();
