@@ -162,11 +162,12 @@ def check_memory(flag: str, value: str, nbytes: int) -> None:
                            f"{avail / 2**30:.1f} GiB available")
 
 
-def camera_bytes(w: int, h: int, opts: RenderOptions) -> int:
-    """Peak memory of the camera pass and the node's per-fragment arrays."""
+def camera_bytes(w: int, h: int, opts: RenderOptions, triangles: int = 0) -> int:
+    """Peak memory of the camera pass and the node's per-fragment arrays (and, for a dense
+    asset, the camera pass's hierarchical z: 28 bytes a triangle)."""
     sub = opts.subpixel * opts.subpixel
     per_frag = 4 * (3 + 3 + 1 + 1 + 3 + 1) + 112 + 8 + 4 + 4  # fragments, receiver, id, out
-    return w * h * (8 * sub + opts.max_fragments * per_frag + 4 + 8)
+    return w * h * (8 * sub + opts.max_fragments * per_frag + 4 + 8) + 28 * triangles
 
 
 def mdi_bytes_before_depths(n: int, buckets: int) -> int:
@@ -181,7 +182,8 @@ def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
     if w < 1 or h < 1 or w * h > MAX_PIXELS:
         raise MdiCompError(f"--resolution {w}x{h}: must be at least 1x1 and at most "
                            f"{MAX_PIXELS} pixels")
-    check_memory("--resolution", f"{w}x{h}", camera_bytes(int(w), int(h), opts))
+    check_memory("--resolution", f"{w}x{h}",
+                 camera_bytes(int(w), int(h), opts, int(scene.triangles.shape[0])))
     return int(w), int(h)
 
 
