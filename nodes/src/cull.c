@@ -102,11 +102,13 @@ int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int
     return 0;
 }
 
-void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after) {
+void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after, int64_t work) {
     q->mdi = m;
     q->levels = 0;
     for (int j = 0; j < OR_SQUARE_LEVELS; ++j) q->table[j] = NULL;
     q->build_after = build_after;
+    q->work = work;
+    atomic_init(&q->done, 0);
     atomic_init(&q->cells, 0);
     atomic_init(&q->state, OR_SQUARES_NONE);
 }
@@ -151,9 +153,21 @@ static mdi_status squares_build(or_squares *q) {
     return MDI_OK;
 }
 
+/* Work done below this share of the run is counted as this share (the first searches say
+ * little of the rest). */
+#define SQUARES_MIN_SHARE 64
+
 void or_squares_note(or_squares *q, int64_t cells) {
     int64_t total = atomic_fetch_add_explicit(&q->cells, cells, memory_order_relaxed) + cells;
-    if (total < q->build_after) return;
+    if (q->work > 0) {
+        int64_t done = atomic_load_explicit(&q->done, memory_order_relaxed);
+        if (2 * done > q->work) return; /* past half the run */
+        int64_t floor = q->work / SQUARES_MIN_SHARE;
+        double share = (double)(done > floor ? done : floor) / (double)q->work;
+        if ((double)total * (1.0 - share) / share < (double)q->build_after) return;
+    } else if (total < q->build_after) {
+        return;
+    }
     int expected = OR_SQUARES_NONE;
     if (!atomic_compare_exchange_strong(&q->state, &expected, OR_SQUARES_BUILDING)) return;
     int ok = squares_build(q) == MDI_OK;

@@ -96,28 +96,37 @@ static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_
  *
  * They cost a pass over the MDI per level, which pays only where the exact culling searches
  * deep (wide lights over porous geometry: a filter of tens of pixels whose edges cross many
- * pyramid cells holding the bit). So they are built during the node's run, by the first thread
- * whose searches bring the run's total of pyramid cells past `build_after`, while the others go
- * on searching; answers are exact either way, so outputs do not depend on when (or whether)
- * they were built. */
+ * pyramid cells holding the bit). So they are built during the node's run, on the thread whose
+ * searches show that those still to come will visit `build_after` pyramid cells or more (the
+ * cells so far, scaled by the work left over the work done), while the others go on searching;
+ * never past half the run, when a thread alone building them would hold up the end. Answers are
+ * exact either way, so outputs do not depend on when (or whether) they were built. */
 typedef struct or_squares {
     const mdi_image *mdi;
     int levels;
     void *table[OR_SQUARE_LEVELS];
     int64_t build_after;
+    int64_t work;              /* the run's units of work (0: unknown, build on the cells alone) */
+    atomic_int_fast64_t done;  /* units done so far, all threads */
     atomic_int_fast64_t cells; /* pyramid cells searched so far, all threads */
     atomic_int state;          /* OR_SQUARES_NONE, _BUILDING, _READY or _FAILED */
 } or_squares;
 
 enum { OR_SQUARES_NONE, OR_SQUARES_BUILDING, OR_SQUARES_READY, OR_SQUARES_FAILED };
 
-/* Not built yet; built once `build_after` pyramid cells have been searched (0: at the first). */
-void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after);
+/* Not built yet; built once the searches to come promise `build_after` pyramid cells, over a run
+ * of `work` units (see or_squares_done; with 0, once build_after cells have been searched). */
+void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after, int64_t work);
 void or_squares_free(or_squares *q);
 
+/* A thread's `units` more of the run's work done. */
+static inline void or_squares_done(or_squares *q, int64_t units) {
+    atomic_fetch_add_explicit(&q->done, units, memory_order_relaxed);
+}
+
 /* A thread's searches of `cells` more pyramid cells: builds the squares (on this thread) when
- * the total passes build_after and no other thread has begun them. A failed allocation leaves
- * them unbuilt, which costs time, not answers. */
+ * they pay, as above, and no other thread has begun them. A failed allocation leaves them
+ * unbuilt, which costs time, not answers. */
 void or_squares_note(or_squares *q, int64_t cells);
 
 /* The OR of the squares of side s from (x0, y0) in steps of s, the last of each row and column

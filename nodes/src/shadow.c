@@ -409,9 +409,11 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
            light->height == mdi->height;
 }
 
-/* Pyramid cells searched, per layered depth pixel of the MDI, after which the squares are built:
- * a level of squares costs about what searching one cell a pixel does (fence, forest and
- * production stages search 4 to 18 cells a pixel in all; the tree under a small sun 1). */
+/* Pyramid cells still to be searched, per layered depth pixel of the MDI, for which the squares
+ * are built: a level of squares costs about what searching one cell a pixel does. Through the
+ * image path (whose memo answers most questions) the fence, forest and production stages search
+ * 2.1 to 2.4 cells a pixel in all, the tree under a small sun 0.8; through receiver arrays, 4 to
+ * 18. */
 #define SQUARES_AFTER_CELLS_PER_PIXEL 2
 
 /* The node's per-call state: the OR/AND pyramid, its squares and the method. */
@@ -422,11 +424,14 @@ typedef struct node_run {
     float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t, shade_memo *);
 } node_run;
 
+/* `work`: the run's units of work, which its loop reports done to the squares. */
 static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view *light,
-                             const mdi_shadow_params *params, const float *weights, int nthreads) {
+                             const mdi_shadow_params *params, const float *weights, int64_t work,
+                             int nthreads) {
     mdi_status st = or_pyramid_build(&run->pyr, mdi, nthreads);
     if (st != MDI_OK) return st;
-    or_squares_init(&run->squares, mdi, SQUARES_AFTER_CELLS_PER_PIXEL * mdi->width * mdi->height);
+    or_squares_init(&run->squares, mdi, SQUARES_AFTER_CELLS_PER_PIXEL * mdi->width * mdi->height,
+                    work);
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi,
@@ -499,7 +504,7 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
         (n > 0 && (!receivers || !ids || !shadow)))
         return MDI_ERR_ARGUMENT;
     node_run run;
-    mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
+    mdi_status st = node_begin(&run, mdi, light, params, weights, n, nthreads);
     if (st != MDI_OK) return st;
     mdi_shadow_counts total = {0};
 #pragma omp parallel num_threads(mdi_threads(nthreads))
@@ -507,7 +512,10 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
         shade_memo memo;
         shade_memo_init(&memo);
 #pragma omp for schedule(dynamic, 64)
-        for (int64_t i = 0; i < n; ++i) shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
+        for (int64_t i = 0; i < n; ++i) {
+            shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
+            if ((i & 63) == 63) or_squares_done(&run.squares, 64);
+        }
         add_counts(&total, &memo.counts);
     }
     node_end(&run);
@@ -560,12 +568,12 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
         return MDI_ERR_ARGUMENT;
     mdi_footprint_ctx fp;
     if (!mdi_footprint_begin(&fp, camera, light)) return MDI_ERR_ARGUMENT;
-    node_run run;
-    mdi_status st = node_begin(&run, mdi, light, params, weights, nthreads);
-    if (st != MDI_OK) return st;
     /* Camera pixels in tiles: neighbours in both directions read the same layered depth pixels
      * (the paper's own suggestion for MDI cache coherence) and ask the memo the same things. */
     int64_t tiles_x = (width + TILE - 1) / TILE, tiles_y = (y1 - y0 + TILE - 1) / TILE;
+    node_run run;
+    mdi_status st = node_begin(&run, mdi, light, params, weights, tiles_x * tiles_y, nthreads);
+    if (st != MDI_OK) return st;
     int64_t grab = tiles_x * tiles_y / (32 * (int64_t)mdi_threads(nthreads));
     grab = grab < 1 ? 1 : grab > TILES_PER_GRAB ? TILES_PER_GRAB : grab;
     mdi_shadow_counts total = {0};
@@ -580,6 +588,7 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                 for (int64_t x = tx; x < tx + TILE && x < width; ++x)
                     shade_pixel(&run, &fp, k, nfrag, position, normal, coverage, y * width + x,
                                 per_fragment, flat, &memo);
+            or_squares_done(&run.squares, 1);
         }
         add_counts(&total, &memo.counts);
     }

@@ -188,7 +188,7 @@ static void test_squares(int nbuckets) {
     m.nbuckets = nbuckets;
     m.mask = nbuckets == 32 ? (const void *)narrow : (const void *)wide;
     or_squares q;
-    or_squares_init(&q, &m, 100);
+    or_squares_init(&q, &m, 100, 0);
     uint64_t v = 0;
     CHECK(!or_squares_query(&q, 0, 0, 3, 3, &v)); /* not built: no answer */
     or_squares_note(&q, 60);
@@ -215,6 +215,20 @@ static void test_squares(int nbuckets) {
         }
     }
     CHECK(answered > 2000 && refused > 0); /* the test saw both */
+    or_squares_free(&q);
+    /* Over a run of 100 units: built when the cells so far, scaled by the work left over the work
+     * done, reach build_after; never past half the run. */
+    or_squares_init(&q, &m, 1000, 100);
+    or_squares_done(&q, 10);
+    or_squares_note(&q, 50); /* 50 cells in a tenth: 450 to come */
+    CHECK(!or_squares_query(&q, 0, 0, 3, 3, &v));
+    or_squares_note(&q, 100); /* 150: 1350 to come */
+    CHECK(or_squares_query(&q, 0, 0, 3, 3, &v));
+    or_squares_free(&q);
+    or_squares_init(&q, &m, 1000, 100);
+    or_squares_done(&q, 60);
+    or_squares_note(&q, 100000); /* past half the run */
+    CHECK(!or_squares_query(&q, 0, 0, 3, 3, &v));
     or_squares_free(&q);
 }
 
