@@ -8,8 +8,13 @@
 
 #include "raster.h"
 
+/* Side of a tile of the hierarchical z (below), in sub-samples. */
+#define HIZ_TILE 16
+
 typedef struct zbuf_ctx {
     uint64_t *key;
+    uint8_t *dirty; /* per tile of the hierarchical z, set where a key was lowered (or NULL) */
+    int64_t tiles_x;
 } zbuf_ctx;
 
 static inline uint64_t depth_key(double d, int64_t tri) {
@@ -20,10 +25,16 @@ static inline uint64_t depth_key(double d, int64_t tri) {
 }
 
 static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
-    uint64_t *slot = &((zbuf_ctx *)c)->key[j * t->width + i];
+    const zbuf_ctx *z = (const zbuf_ctx *)c;
+    uint64_t *slot = &z->key[j * t->width + i];
     uint64_t k = depth_key(d, t->index), cur = __atomic_load_n(slot, __ATOMIC_RELAXED);
-    while (k < cur &&
-           !__atomic_compare_exchange_n(slot, &cur, k, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+    while (k < cur) {
+        if (__atomic_compare_exchange_n(slot, &cur, k, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+            if (z->dirty)
+                __atomic_store_n(&z->dirty[(j / HIZ_TILE) * z->tiles_x + i / HIZ_TILE], 1,
+                                 __ATOMIC_RELAXED);
+            break;
+        }
     }
 }
 
@@ -34,9 +45,6 @@ static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
  * for bit. Triangles are drawn nearest first, in phases; between phases each tile of sub-samples
  * gets the largest key it holds (empty sub-samples hold the largest of all). A triangle whose
  * smallest possible key exceeds the largest key of every tile its box touches is hidden. */
-
-/* Side of a tile, in sub-samples. */
-#define HIZ_TILE 16
 
 /* Tiles a triangle's box may touch and still be tested (larger ones are drawn). */
 #define HIZ_MAX_TILES 16
@@ -106,12 +114,15 @@ static int hiz_hidden(const hiz_tri *h, const uint64_t *tile_max, int64_t ntx) {
     return 1;
 }
 
-/* Each tile's largest key. */
-static void hiz_tiles(const uint64_t *keys, int64_t w, int64_t h, uint64_t *tile_max, int nt) {
+/* The largest key of each tile where one was lowered since the last call. */
+static void hiz_tiles(const uint64_t *keys, int64_t w, int64_t h, uint8_t *dirty,
+                      uint64_t *tile_max, int nt) {
     int64_t ntx = (w + HIZ_TILE - 1) / HIZ_TILE, nty = (h + HIZ_TILE - 1) / HIZ_TILE;
 #pragma omp parallel for schedule(static) num_threads(nt)
     for (int64_t ty = 0; ty < nty; ++ty)
         for (int64_t tx = 0; tx < ntx; ++tx) {
+            if (!dirty[ty * ntx + tx]) continue;
+            dirty[ty * ntx + tx] = 0;
             uint64_t m = 0;
             for (int64_t y = ty * HIZ_TILE; y < (ty + 1) * HIZ_TILE && y < h; ++y) {
                 const uint64_t *row = keys + y * w;
@@ -165,7 +176,7 @@ static const double HIZ_PHASES[] = {1.0 / 16, 1.0 / 8, 0.25, 0.375, 0.5, 0.625, 
 
 static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view *fine,
                                uint64_t *keys, int hiz, int nt) {
-    zbuf_ctx zc = {keys};
+    zbuf_ctx zc = {keys, NULL, 0};
     if (hiz < 0) hiz = ntris >= fine->width * fine->height / HIZ_SAMPLES_PER_TRIANGLE;
     if (!hiz) {
         /* Few triangles for the sub-samples: the phases' tile passes would cost more than the
@@ -180,39 +191,36 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
     hiz_tri *h = (hiz_tri *)malloc(sizeof(hiz_tri) * (size_t)(ntris ? ntris : 1));
     uint32_t *order = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)(ntris ? ntris : 1));
     uint64_t *tile_max = (uint64_t *)malloc(sizeof(uint64_t) * (size_t)(ntx * nty));
-    if (!h || !order || !tile_max) {
-        free(h);
-        free(order);
-        free(tile_max);
-        return MDI_ERR_MEMORY;
-    }
+    uint8_t *dirty = (uint8_t *)calloc((size_t)(ntx * nty), 1);
+    int ok = h && order && tile_max && dirty;
+    if (ok) {
 #pragma omp parallel for schedule(static) num_threads(nt)
-    for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, tris + k * 9);
-    if (!hiz_order(h, ntris, order)) {
-        free(h);
-        free(order);
-        free(tile_max);
-        return MDI_ERR_MEMORY;
+        for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, tris + k * 9);
+        ok = hiz_order(h, ntris, order);
     }
-    for (int64_t i = 0; i < ntx * nty; ++i) tile_max[i] = UINT64_MAX; /* nothing drawn yet */
-    int64_t begin = 0;
-    for (size_t ph = 0; ph < sizeof HIZ_PHASES / sizeof HIZ_PHASES[0]; ++ph) {
-        int64_t end = ph + 1 == sizeof HIZ_PHASES / sizeof HIZ_PHASES[0]
-                          ? ntris
-                          : (int64_t)((double)ntris * HIZ_PHASES[ph]);
-        if (ph > 0) hiz_tiles(keys, fine->width, fine->height, tile_max, nt);
+    if (ok) {
+        zc.dirty = dirty;
+        zc.tiles_x = ntx;
+        for (int64_t i = 0; i < ntx * nty; ++i) tile_max[i] = UINT64_MAX; /* nothing drawn yet */
+        int64_t begin = 0;
+        size_t nph = sizeof HIZ_PHASES / sizeof HIZ_PHASES[0];
+        for (size_t ph = 0; ph < nph; ++ph) {
+            int64_t end = ph + 1 == nph ? ntris : (int64_t)((double)ntris * HIZ_PHASES[ph]);
+            if (ph > 0) hiz_tiles(keys, fine->width, fine->height, dirty, tile_max, nt);
 #pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
-        for (int64_t i = begin; i < end; ++i) {
-            int64_t k = order[i];
-            if (!hiz_hidden(&h[k], tile_max, ntx))
-                raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+            for (int64_t i = begin; i < end; ++i) {
+                int64_t k = order[i];
+                if (!hiz_hidden(&h[k], tile_max, ntx))
+                    raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+            }
+            begin = end;
         }
-        begin = end;
     }
     free(h);
     free(order);
     free(tile_max);
-    return MDI_OK;
+    free(dirty);
+    return ok ? MDI_OK : MDI_ERR_MEMORY;
 }
 
 /* A group of sub-samples (or a merged fragment). */
