@@ -49,9 +49,9 @@ static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
 /* Tiles a triangle's box may touch and still be tested (larger ones are drawn). */
 #define HIZ_MAX_TILES 16
 
-/* Hierarchical z only where there are at least one triangle for this many sub-samples (the
- * production stage has one for 6; the tree, the forest and the example stage, one for 60 or
- * more, were 20-30 % slower with it). */
+/* Hierarchical z only where there is a triangle for every this many sub-samples or fewer (the
+ * production stage has one for 6; the tree, the forest and the example stage, with one for 50
+ * or more, were 20-30 % slower with it). */
 #define HIZ_SAMPLES_PER_TRIANGLE 8
 
 /* Vertices farther than this many image sides from the origin: no bound (always drawn). */
