@@ -11,6 +11,9 @@
 /* Side of a tile of the hierarchical z (below), in sub-samples. */
 #define HIZ_TILE 16
 
+/* Tiles across n sub-samples (the last one partial). */
+static inline int64_t hiz_tiles_across(int64_t n) { return (n + HIZ_TILE - 1) / HIZ_TILE; }
+
 typedef struct zbuf_ctx {
     uint64_t *key;
     uint8_t *dirty; /* per tile of the hierarchical z, set where a key was lowered (or NULL) */
@@ -90,8 +93,7 @@ static hiz_tri hiz_bound(const mdi_view *fine, const float *t) {
     }
     if (!(0.5 * fabs((X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0])) >= 0.01))
         return h;
-    int64_t ntx = (fine->width + HIZ_TILE - 1) / HIZ_TILE,
-            nty = (fine->height + HIZ_TILE - 1) / HIZ_TILE;
+    int64_t ntx = hiz_tiles_across(fine->width), nty = hiz_tiles_across(fine->height);
     int64_t a = mdi_ifloor(x0) / HIZ_TILE, b = mdi_ifloor(x1) / HIZ_TILE;
     int64_t c = mdi_ifloor(y0) / HIZ_TILE, e = mdi_ifloor(y1) / HIZ_TILE;
     h.tx0 = (int32_t)(a < 0 ? 0 : a > ntx - 1 ? ntx - 1 : a);
@@ -117,7 +119,7 @@ static int hiz_hidden(const hiz_tri *h, const uint64_t *tile_max, int64_t ntx) {
 /* The largest key of each tile where one was lowered since the last call. */
 static void hiz_tiles(const uint64_t *keys, int64_t w, int64_t h, uint8_t *dirty,
                       uint64_t *tile_max, int nt) {
-    int64_t ntx = (w + HIZ_TILE - 1) / HIZ_TILE, nty = (h + HIZ_TILE - 1) / HIZ_TILE;
+    int64_t ntx = hiz_tiles_across(w), nty = hiz_tiles_across(h);
 #pragma omp parallel for schedule(static) num_threads(nt)
     for (int64_t ty = 0; ty < nty; ++ty)
         for (int64_t tx = 0; tx < ntx; ++tx) {
@@ -186,8 +188,8 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
             raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
         return MDI_OK;
     }
-    int64_t ntx = (fine->width + HIZ_TILE - 1) / HIZ_TILE;
-    int64_t nty = (fine->height + HIZ_TILE - 1) / HIZ_TILE;
+    int64_t ntx = hiz_tiles_across(fine->width);
+    int64_t nty = hiz_tiles_across(fine->height);
     hiz_tri *h = (hiz_tri *)malloc(sizeof(hiz_tri) * (size_t)(ntris ? ntris : 1));
     uint32_t *order = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)(ntris ? ntris : 1));
     uint64_t *tile_max = (uint64_t *)malloc(sizeof(uint64_t) * (size_t)(ntx * nty));

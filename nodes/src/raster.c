@@ -59,10 +59,6 @@ typedef struct fill_ctx {
     double base, inv_size;
 } fill_ctx;
 
-static inline int64_t bucket_of(const fill_ctx *c, double d) {
-    return mdi_bucket(d, c->base, c->inv_size, c->nbuckets);
-}
-
 static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
     fill_ctx *ctx = (fill_ctx *)c;
     int64_t idx = j * t->width + i;
@@ -71,18 +67,25 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
     ctx->depth[ctx->offset[idx] + slot] = (float)d;
 }
 
-/* A layered depth pixel's bitmask, from its depths once all are in: the bucket of each depth
- * as stored (a float), so that the bitmasks can be rebuilt from the depths alone (a deep EXR
- * reader, mdi_bucket_masks) without a per-sample mask channel. One write a pixel, where an
- * atomic OR a depth pixel during the scan cost as much as the depth's store. */
-static void pixel_mask(const fill_ctx *c, int64_t p) {
+/* Layered depth pixel p's bitmask from its depths as stored (floats), depth[begin .. end): what
+ * the fill sets and mdi_bucket_masks rebuilds from a deep EXR's depths alone (no per-sample mask
+ * channel). */
+static inline void store_mask(void *mask, int wide, int64_t p, const float *depth, int64_t begin,
+                              int64_t end, double base, double inv_size, int64_t nbuckets) {
     uint64_t bits = 0;
-    const float *d = c->depth + c->offset[p];
-    for (int32_t i = 0; i < c->count[p]; ++i) bits |= 1ULL << bucket_of(c, (double)d[i]);
-    if (c->wide)
-        ((uint64_t *)c->mask)[p] = bits;
+    for (int64_t i = begin; i < end; ++i)
+        bits |= 1ULL << mdi_bucket((double)depth[i], base, inv_size, nbuckets);
+    if (wide)
+        ((uint64_t *)mask)[p] = bits;
     else
-        ((uint32_t *)c->mask)[p] = (uint32_t)bits;
+        ((uint32_t *)mask)[p] = (uint32_t)bits;
+}
+
+/* A layered depth pixel's bitmask, once all its depths are in: one write a pixel, where an atomic
+ * OR a depth pixel during the scan cost as much as the depth's store. */
+static void pixel_mask(const fill_ctx *c, int64_t p) {
+    store_mask(c->mask, c->wide, p, c->depth, c->offset[p], c->offset[p] + c->count[p], c->base,
+               c->inv_size, c->nbuckets);
 }
 
 /* A float's bits as an unsigned key in the floats' order (negatives flipped whole, positives
@@ -206,15 +209,8 @@ mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t np
     double inv = 1.0 / bucket_size;
     int wide = nbuckets == 64;
 #pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
-    for (int64_t p = 0; p < npix; ++p) {
-        uint64_t bits = 0;
-        for (int64_t i = start[p]; i < start[p + 1]; ++i)
-            bits |= 1ULL << mdi_bucket((double)depth[i], bucket_base, inv, nbuckets);
-        if (wide)
-            ((uint64_t *)mask)[p] = bits;
-        else
-            ((uint32_t *)mask)[p] = (uint32_t)bits;
-    }
+    for (int64_t p = 0; p < npix; ++p)
+        store_mask(mask, wide, p, depth, start[p], start[p + 1], bucket_base, inv, nbuckets);
     free(start);
     return MDI_OK;
 }

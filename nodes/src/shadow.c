@@ -124,29 +124,27 @@ typedef struct ztest_table {
     double front[ZTEST_TABLE_PIXELS][2], plane[ZTEST_TABLE_PIXELS];
 } ztest_table;
 
-/* The first depth of pixel idx at or behind bucket bs's lower boundary, from index i on, when its
- * bits of buckets bs and bs - 1 allow one (the paper's bitmask shortcut); +inf otherwise. *i is
- * where it was found. */
-static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs, int32_t *i) {
+/* The first depth of pixel idx at or behind bucket bs's lower boundary, when its bits of buckets
+ * bs and bs - 1 allow one (the paper's bitmask shortcut); +inf otherwise. */
+static double front_depth(const shade_ctx *c, int64_t idx, int64_t bs) {
     const mdi_image *m = c->mdi;
     uint64_t two = bs > 0 ? (3ULL << (bs - 1)) : 1ULL;
     if (!(c->pyr->level[0][idx] & two)) return INFINITY;
     const float *d = m->depth + m->offset[idx];
     int32_t n = m->count[idx];
     double lower = bs >= 2 ? boundary(m, bs - 1) : -INFINITY;
-    *i += lower_bound(d + *i, n - *i, lower);
-    return *i < n ? (double)d[*i] : INFINITY;
+    int32_t i = lower_bound(d, n, lower);
+    return i < n ? (double)d[i] : INFINITY;
 }
 
-/* front_depth(idx, bs) from index 0, through the thread's memo: a float holds it exactly (a
- * stored depth, or +inf). */
+/* front_depth(idx, bs) through the thread's memo: a float holds it exactly (a stored depth, or
+ * +inf). */
 static double front_depth_memo(const shade_ctx *c, shade_memo *memo, int64_t idx, int64_t bs) {
     uint64_t key = ((uint64_t)idx << 7 | (uint64_t)bs) + 1; /* bs < 64 */
     uint64_t h = (key * 0x9E3779B97F4A7C15ULL) >> (64 - SHADE_FRONT_BITS);
     if (memo->front_key[h] != key) {
-        int32_t i = 0;
         memo->front_key[h] = key;
-        memo->front[h] = (float)front_depth(c, idx, bs, &i);
+        memo->front[h] = (float)front_depth(c, idx, bs);
     }
     return (double)memo->front[h];
 }
@@ -163,8 +161,7 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     const mdi_image *m = c->mdi;
     int64_t ix = mdi_ifloor(sx), iy = mdi_ifloor(sy);
     if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
-    int32_t i = 0;
-    return front_depth(c, iy * m->width + ix, bs, &i) <
+    return front_depth(c, iy * m->width + ix, bs) <
            mdi_min(ztest_upper(m, bs), shade_plane_at(r, ix, iy) - bias);
 }
 
@@ -451,10 +448,9 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    {0}};
     if (c.fixed_axes) {
         double z[3] = {0, 0, -1}; /* unused: only a spherical light's axes turn */
-        if (params->perspective)
-            mdi_light_half_axes(z, params->half_x, params->half_y, 0, c.ex, c.ey);
-        else
-            mdi_light_half_axes(z, params->tan_half_angle, params->tan_half_angle, 0, c.ex, c.ey);
+        double ax = params->perspective ? params->half_x : params->tan_half_angle;
+        double ay = params->perspective ? params->half_y : params->tan_half_angle;
+        mdi_light_half_axes(z, ax, ay, 0, c.ex, c.ey);
     }
     for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
         double dk = boundary(mdi, k);
