@@ -27,6 +27,7 @@ SHADOW_PARAMS_DTYPE = np.dtype([
     ("tan_half_angle", "<f8"), ("half_x", "<f8"), ("half_y", "<f8"),
     ("bias_min", "<f8"), ("bias_max", "<f8"), ("seed", "<u8"), ("method", "<i8"),
     ("pcf_radius", "<f8"), ("slab_sides", "<i8"), ("planar", "<i8"),
+    ("coverage_samples", "<i8"),
 ])
 METHODS = {"mdi": 0, "nobuckets": 1, "pcf": 2, "pcss": 3}
 for _dtype, _size in ((VIEW_DTYPE, _core.SIZEOF_VIEW), (RECEIVER_DTYPE, _core.SIZEOF_RECEIVER),
@@ -71,3 +72,18 @@ def filter_weights(name: str, n: int) -> np.ndarray:
     w = np.zeros((n, n), np.float32)
     _core.filter_weights(FILTERS[name], n, w)
     return w
+
+
+def resample_weights(weights: np.ndarray, m: int) -> np.ndarray:
+    """(n, n) filter weights on a coarser (m, m) grid, each the area-weighted mean of the
+    weights its cell overlaps (the grid a fragment of partial coverage is sampled on)."""
+    w = np.ascontiguousarray(weights, np.float32)
+    out = np.zeros((m, m), np.float32)
+    _core.filter_weights_resample(w, w.shape[0], m, out)
+    return out
+
+
+def coverage_samples(n: int, coverage: float) -> int:
+    """Samples per axis the node gives a fragment of ``coverage`` out of n (see
+    ``NodeSettings.coverage_samples``)."""
+    return _core.coverage_samples(n, float(coverage))

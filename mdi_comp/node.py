@@ -54,6 +54,12 @@ class NodeSettings:
         light slips through a wall steep in the MDI under a wide light (the paper's §5 "complete
         solution"); False keeps the paper's §3.2 test of two bits per boundary crossing. The two
         agree wherever a ray moves less than one MDI pixel per bucket.
+    coverage_samples : bool
+        Image path: a fragment of coverage c gets m x m samples, m = ceil(n sqrt(c)) (at least
+        2), with the filter weights resampled to that grid, so that a pixel's fragments share
+        about the n x n rays of one surface; its noise weighted by its coverage stays that of
+        n x n rays. Fully covered fragments are unchanged. False gives every fragment n x n (a
+        deep AOV's partial fragments then as clean as whole ones, at up to K times the rays).
     """
 
     samples: int = 36
@@ -65,6 +71,7 @@ class NodeSettings:
     method: str = "mdi"
     pcf_radius: float = 1.5
     slab_sides: bool = True
+    coverage_samples: bool = True
 
 
 def samples_per_axis(samples: int) -> int:
@@ -120,6 +127,7 @@ def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np
     prm["method"] = METHODS[settings.method]
     prm["pcf_radius"] = float(settings.pcf_radius)
     prm["slab_sides"] = int(bool(settings.slab_sides))
+    prm["coverage_samples"] = int(bool(settings.coverage_samples))
     return prm, weights
 
 

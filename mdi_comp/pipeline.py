@@ -35,7 +35,8 @@ class RenderOptions:
     """What a run was asked for; None means "not given" (the schema, then the default, decide).
 
     Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them:
-    ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test (see ``NodeSettings``),
+    ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test and
+    ``coverage_samples=False`` gives every fragment all the samples (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
     """
@@ -51,6 +52,7 @@ class RenderOptions:
     fit_depth: bool = True
     method: str = "mdi"
     slab_sides: bool = True
+    coverage_samples: bool = True
     refine: int = 0
     denoise: bool = False
     subpixel: int = SUBPIXEL
@@ -215,7 +217,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
                             weights=image_weights_for(light, samples), method=opts.method,
-                            slab_sides=opts.slab_sides)
+                            slab_sides=opts.slab_sides, coverage_samples=opts.coverage_samples)
     counts: dict = {}
     if node:
         flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows,
@@ -232,7 +234,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     seconds["shadow"] = seconds.get("shadow", 0.0) + (t2 - t1)
     st = mdi.stats()
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
-             "samples": samples, **st, "bucket_base": mdi.bucket_base,
+             "samples": samples, "coverage_samples": opts.coverage_samples, **st,
+             "bucket_base": mdi.bucket_base,
              "bucket_size": mdi.bucket_size, "receivers": counts}
     return LightResult(light, flat, per_fragment, stats, mdi, model)
 

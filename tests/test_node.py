@@ -38,7 +38,7 @@ def test_image_kernel_equals_receiver_kernel(name):
     from mdi_comp import node
 
     result = run(scenes.closed_room_under_rect() if name.startswith("closed") else
-                 getattr(scenes, name)(), threads=2)
+                 getattr(scenes, name)(), threads=2, coverage_samples=False)
     lr, frags = result.lights[0], result.fragments
     valid = frags.valid
     rcv = node.receivers(frags, result.view, lr.mdi, 2)
@@ -47,6 +47,60 @@ def test_image_kernel_equals_receiver_kernel(name):
     assert lr.per_fragment[valid].tobytes() == alone.tobytes()
     flat = (lr.per_fragment * frags.coverage).sum(axis=2, dtype=np.float32)
     assert flat.tobytes() == lr.flat.tobytes()
+
+
+@pytest.mark.parametrize("name", ["fence_under_rect", "foliage"])
+def test_coverage_samples_are_the_coarser_grids(name):
+    """With coverage samples (the default) a fragment of coverage c is shaded exactly as a
+    receiver array run with m x m samples, m = coverage_samples(6, c), and the filter weights
+    resampled to m x m: fully covered fragments keep their 36 samples and their bits."""
+    from mdi_comp import node
+    from mdi_comp.native import coverage_samples, resample_weights
+
+    result = run(getattr(scenes, name)(), threads=2)
+    full = run(getattr(scenes, name)(), threads=2, coverage_samples=False)
+    lr, frags = result.lights[0], result.fragments
+    valid = frags.valid
+    cov = frags.coverage[valid]
+    rcv = node.receivers(frags, result.view, lr.mdi, 2)
+    ids = np.flatnonzero(valid).astype(np.uint64)
+    m = np.array([coverage_samples(6, c) for c in cov])
+    assert set(np.unique(m)) > {6}  # partial fragments on coarser grids
+    assert np.all(m[cov == 1.0] == 6) and np.all(m >= 2)
+    weights = node.node_params(lr.mdi, lr.model, node.NodeSettings())[1]
+    got = lr.per_fragment[valid]
+    for k in np.unique(m):
+        sel = m == k
+        settings = node.NodeSettings(samples=int(k * k), weights=resample_weights(weights, k))
+        alone = node.shade(lr.mdi, lr.model, rcv[sel], ids[sel], settings, 2)
+        assert got[sel].tobytes() == alone.tobytes(), k
+    whole = cov == 1.0
+    assert got[whole].tobytes() == full.lights[0].per_fragment[valid][whole].tobytes()
+    # Fewer rays where the fragments are partial, and the flat AOV as close as its noise allows.
+    assert result.lights[0].stats["receivers"]["rays"] < full.lights[0].stats["receivers"]["rays"]
+    assert np.abs(result.lights[0].flat - full.lights[0].flat).mean() < 0.01
+
+
+def test_resampled_weights_keep_the_filter():
+    """A box stays all ones on every grid; a disk's weights keep their area (sum / m^2) to float
+    rounding and stay symmetric; m = n copies; m outside 1 .. n is refused."""
+    from mdi_comp.native import coverage_samples, filter_weights, resample_weights
+
+    for m in range(1, 7):
+        assert np.all(resample_weights(filter_weights("box", 6), m) == 1.0)
+        d = resample_weights(filter_weights("disk", 6), m)
+        assert abs(d.sum() / m**2 - filter_weights("disk", 6).sum() / 36) < 1e-6
+        assert np.allclose(d, d[::-1]) and np.allclose(d, d.T)
+    line = resample_weights(filter_weights("line", 6), 3)
+    assert line[1].min() > 0 and line[0].max() == 0  # the centre row alone
+    w = filter_weights("corners", 8)
+    assert resample_weights(w, 8).tobytes() == w.tobytes()
+    for bad in (0, 7):
+        with pytest.raises(ValueError):
+            resample_weights(filter_weights("box", 6), bad)
+    assert [coverage_samples(6, c) for c in (1.0, 0.5, 0.25, 0.2500001, 1 / 16, 0.0)] == \
+        [6, 5, 3, 3, 2, 2]
+    assert coverage_samples(6, float("nan")) == 6 and coverage_samples(1, 0.1) == 1
 
 
 @pytest.mark.parametrize("name", ["fence_under_rect", "closed_room_under_rect"])

@@ -26,6 +26,10 @@ def node_options(f):
                      help="Rays per receiver, a square number [schema, else 36]."),
         click.option("--seed", type=int, default=0, show_default=True,
                      help="Seed of the jitter and bias; same seed, same pixels."),
+        click.option("--full-fragment-samples", is_flag=True,
+                     help="Every camera fragment gets all --samples rays (by default one of "
+                     "coverage c gets about c x --samples: a pixel's fragments share one "
+                     "surface's rays)."),
         click.option("--threads", type=click.IntRange(min=1), default=None,
                      help="Threads [all cores]; the output does not depend on it."),
         click.option("--stats", "stats_path", type=click.Path(dir_okay=False), default=None,

@@ -105,7 +105,7 @@ def write_stats(path: str, doc: dict) -> None:
 def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
            write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution,
            buckets, method, refine, denoise, skip_existing, scheduler, tiles, log_format, quiet,
-           verbose, samples, seed, threads, stats_path):
+           verbose, samples, seed, full_fragment_samples, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
     Without --output, writes one folder per shot (<stage>_mdi/) holding the AOV, the camera deep
@@ -119,7 +119,8 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     opts = RenderOptions(camera=camera, lights=list(lights) or None,
                          resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
-                         threads=threads, method=method, refine=refine, denoise=denoise)
+                         threads=threads, method=method, refine=refine, denoise=denoise,
+                         coverage_samples=not full_fragment_samples)
     if tiles > 1 and not scheduler:
         raise UsageError("--tiles needs --scheduler (tiles are Dask tasks)")
     if contact_sheet and not preview:

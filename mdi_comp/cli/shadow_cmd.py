@@ -89,7 +89,8 @@ def load_inputs(mdi_paths: list[str], deep_path: str, light_from: str | None = N
     return inputs
 
 
-def node_settings(info: dict, samples: int | None, seed: int) -> NodeSettings:
+def node_settings(info: dict, samples: int | None, seed: int,
+                  coverage_samples: bool = True) -> NodeSettings:
     """The node's settings for one light: --samples > the light's MdiShadowAPI > 36, as
     ``mdi-comp STAGE`` picks them (the MDI header carries the light's settings)."""
     light = info["light"]
@@ -98,14 +99,14 @@ def node_settings(info: dict, samples: int | None, seed: int) -> NodeSettings:
     samples_per_axis(n)
     return NodeSettings(samples=n, filter=st.get("filter"), bias_min=st.get("biasMin"),
                         bias_max=st.get("biasMax"), seed=int(seed),
-                        weights=image_weights_for(light, n))
+                        weights=image_weights_for(light, n), coverage_samples=coverage_samples)
 
 
 def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0,
-                 threads: int | None = None) -> list[dict]:
+                 threads: int | None = None, coverage_samples: bool = True) -> list[dict]:
     """Run the node for every light. Returns per light: name, path, flat, per_fragment, stats."""
     nthreads = threads or default_threads()
-    settings = [node_settings(info, samples, seed) for _, info in inputs.lights]
+    settings = [node_settings(info, samples, seed, coverage_samples) for _, info in inputs.lights]
     out = []
     for (mdi, info), st in zip(inputs.lights, settings, strict=True):
         t0 = time.perf_counter()
@@ -115,6 +116,7 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
         out.append({"name": info["name"], "path": info["path"], "flat": flat,
                     "per_fragment": per_fragment,
                     "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,
+                              "coverage_samples": st.coverage_samples,
                               **mdi.stats(), "buckets": mdi.nbuckets,
                               "bucket_base": mdi.bucket_base, "bucket_size": mdi.bucket_size,
                               "receivers": counts, "seconds": time.perf_counter() - t0}})
@@ -124,7 +126,7 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
 def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
                  deep_output: str | None = None, samples: int | None = None, seed: int = 0,
                  threads: int | None = None, light_from: str | None = None,
-                 mdi_resolution: int | None = None) -> dict:
+                 mdi_resolution: int | None = None, coverage_samples: bool = True) -> dict:
     """The ``shadow`` command as a function: read, shade, write; returns a stats document.
 
     Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
@@ -138,7 +140,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
     t0 = time.perf_counter()
     inputs = load_inputs(list(mdi_paths), deep_path, light_from, mdi_resolution, threads)
     t1 = time.perf_counter()
-    results = shade_inputs(inputs, samples, seed, threads)
+    results = shade_inputs(inputs, samples, seed, threads, coverage_samples)
     t2 = time.perf_counter()
     _write(inputs, results, output, deep_output, deep_path, mdi_paths, seed)
     t3 = time.perf_counter()
@@ -187,7 +189,7 @@ def _write_stats(path: str, doc: dict) -> None:
               help="With --light-from: the warped MDIs' size [schema, else 1024].")
 @node_options
 def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, samples, seed,
-           threads, stats_path):
+           full_fragment_samples, threads, stats_path):
     """Shadow AOVs from a camera deep EXR and light MDIs alone (no stage).
 
     \b
@@ -197,7 +199,7 @@ def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, sam
     if stats_path:
         _check_output("--stats", stats_path)
     doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads,
-                       light_from, mdi_resolution)
+                       light_from, mdi_resolution, not full_fragment_samples)
     if stats_path:
         _write_stats(stats_path, doc)
     for p in doc["outputs"]:

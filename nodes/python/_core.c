@@ -454,6 +454,34 @@ static PyObject *py_filter_weights(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_filter_weights_resample(PyObject *self, PyObject *args) {
+    (void)self;
+    int n, m;
+    PyObject *oin, *oout;
+    if (!PyArg_ParseTuple(args, "OiiO", &oin, &n, &m, &oout)) return NULL;
+    if (n < 1 || m < 1 || m > n) return status_error(MDI_ERR_ARGUMENT);
+    Py_buffer in = {0}, out = {0};
+    if (!get_buffer(oin, &in, 0, (Py_ssize_t)n * n * 4, "weights")) return NULL;
+    if (!get_buffer(oout, &out, 1, (Py_ssize_t)m * m * 4, "out")) {
+        PyBuffer_Release(&in);
+        return NULL;
+    }
+    mdi_status st = mdi_filter_weights_resample((const float *)in.buf, n, m, (float *)out.buf);
+    PyBuffer_Release(&in);
+    PyBuffer_Release(&out);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_coverage_samples(PyObject *self, PyObject *args) {
+    (void)self;
+    long long n;
+    double c;
+    if (!PyArg_ParseTuple(args, "Ld", &n, &c)) return NULL;
+    if (n < 1) return status_error(MDI_ERR_ARGUMENT);
+    return PyLong_FromLongLong((long long)mdi_coverage_samples((int64_t)n, c));
+}
+
 static PyObject *py_growth_finite(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *orcv, *olight, *ogx, *ogy;
@@ -524,6 +552,10 @@ static PyMethodDef methods[] = {
     {"shadow_image", py_shadow_image, METH_VARARGS,
      "The node over an image of fragments (receivers made on the fly), rows y0..y1."},
     {"filter_weights", py_filter_weights, METH_VARARGS, "n x n filter weights of a shape."},
+    {"filter_weights_resample", py_filter_weights_resample, METH_VARARGS,
+     "n x n filter weights resampled to m x m (area-weighted)."},
+    {"coverage_samples", py_coverage_samples, METH_VARARGS,
+     "Samples per axis for a fragment of coverage c out of n."},
     {"bucket_masks", py_bucket_masks, METH_VARARGS, "Bucket bitmasks from sorted depths."},
     {"exr_zip_lines", py_exr_zip_lines, METH_VARARGS,
      "OpenEXR's ZIP pre-pass (reorder + predictor) of many deep scanlines' channels."},

@@ -98,17 +98,18 @@ static int ray_hits_depths(const shade_ctx *c, const mdi_receiver *r, const ligh
     return 0;
 }
 
-float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+float shade_nobuckets(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                      shade_memo *memo) {
     ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(p->seed, id);
-    int64_t n = p->n;
+    int64_t n = g->n;
     double sum_w = 0.0, sum_s = 0.0;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
             int hit = !shade_above_horizon(&axes, s.su, s.sv) ||
                       shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c, zs)) ||
@@ -120,14 +121,14 @@ float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, sh
 }
 
 /* Percentage-closer filtering of the single layer over half sizes (hx, hy) around the receiver. */
-static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a, double hx,
-                  double hy, mdi_rng *rng) {
-    int64_t n = c->prm->n;
+static double pcf(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
+                  const light_axes *a, double hx, double hy, mdi_rng *rng) {
+    int64_t n = g->n;
     double sum_w = 0.0, sum_s = 0.0;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, r, rng, i, j, hx, hy, &s)) continue;
+            if (!shade_draw(c, g, r, rng, i, j, hx, hy, &s)) continue;
             int64_t ix = mdi_ifloor(s.sx), iy = mdi_ifloor(s.sy);
             int hit = !shade_above_horizon(a, s.su, s.sv) ||
                       nearest_depth(c->mdi, ix, iy) < shade_plane_at(r, ix, iy) - s.bias;
@@ -137,12 +138,13 @@ static double pcf(const shade_ctx *c, const mdi_receiver *r, const light_axes *a
     return sum_w > 0 ? sum_s / sum_w : 0.0;
 }
 
-float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+float shade_pcf(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                shade_memo *memo) {
     ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     light_axes axes = shade_axes(c, r);
     mdi_rng rng = mdi_rng_seed(c->prm->seed, id);
     double k = c->prm->pcf_radius;
-    return (float)pcf(c, r, &axes, r->fx + k, r->fy + k, &rng);
+    return (float)pcf(c, g, r, &axes, r->fx + k, r->fy + k, &rng);
 }
 
 /* Half size, in MDI pixels, of the light's penumbra at blocker depth d for receiver r. */
@@ -158,7 +160,8 @@ static void penumbra_at(const shade_ctx *c, const mdi_receiver *r, double d, dou
                             hy);
 }
 
-float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+float shade_pcss(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                 shade_memo *memo) {
     ++memo->counts.sampled; /* a baseline samples every receiver it is given */
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
@@ -168,7 +171,7 @@ float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_m
     penumbra_at(c, r, c->mdi->bucket_base, &sx, &sy);
     sx += r->fx;
     sy += r->fy;
-    int64_t n = p->n;
+    int64_t n = g->n;
     double sum = 0.0;
     int found = 0;
     for (int64_t j = 0; j < n; ++j)
@@ -182,8 +185,8 @@ float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_m
                 ++found;
             }
         }
-    if (!found) return (float)pcf(c, r, &axes, r->fx, r->fy, &rng);
+    if (!found) return (float)pcf(c, g, r, &axes, r->fx, r->fy, &rng);
     double hx, hy;
     penumbra_at(c, r, sum / found, &hx, &hy);
-    return (float)pcf(c, r, &axes, r->fx + hx, r->fy + hy, &rng);
+    return (float)pcf(c, g, r, &axes, r->fx + hx, r->fy + hy, &rng);
 }

@@ -6,6 +6,14 @@
 
 #include "cull.h"
 
+/* A receiver's grid of m x m jittered samples: the call's n x n, or a coarser one for a fragment
+ * of partial coverage (mdi_coverage_samples), with the filter weights resampled to it. */
+typedef struct shade_grid {
+    int64_t n;            /* samples per axis */
+    double inv_n;         /* 1 / n: cell size in [0, 1] */
+    const float *weights; /* n x n, row-major */
+} shade_grid;
+
 typedef struct shade_ctx {
     const mdi_image *mdi;
     const mdi_view *light;
@@ -14,7 +22,7 @@ typedef struct shade_ctx {
     const or_pyramid *pyr;
     double tan_x, tan_y;     /* parallel: lateral MDI pixels per unit of depth toward the light */
     int any_weight;          /* some filter weight > 0 (else every receiver is 0) */
-    double inv_n;            /* 1 / n: cell size of the n x n samples in [0, 1] */
+    const shade_grid *grid;  /* grid[m - 1]: the m x m grid, m = 1 .. n */
     double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
     double inv_bucket_size;  /* 1 / D, as the MDI's bitmasks were built with */
     or_squares *squares;     /* the exact OR's squares, built on demand (cull.h) */
@@ -63,17 +71,18 @@ typedef struct shade_sample {
     double su, sv, sx, sy, bias, w;
 } shade_sample;
 
-/* Draw sample (i, j). Every sample's numbers are drawn, used or not, so that the streams never
- * shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
-static inline int shade_draw(const shade_ctx *c, const mdi_receiver *r, mdi_rng *rng, int64_t i,
-                             int64_t j, double hx, double hy, shade_sample *s) {
+/* Draw sample (i, j) of grid g. Every sample's numbers are drawn, used or not, so that the
+ * streams never shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
+static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
+                             mdi_rng *rng, int64_t i, int64_t j, double hx, double hy,
+                             shade_sample *s) {
     const mdi_shadow_params *p = c->prm;
     double ju, jv, jb;
     mdi_rng_uniform3(rng, &ju, &jv, &jb);
-    s->w = c->weights[j * p->n + i];
+    s->w = g->weights[j * g->n + i];
     if (!(s->w > 0)) return 0;
-    s->su = 2.0 * (((double)i + ju) * c->inv_n) - 1.0;
-    s->sv = 2.0 * (((double)j + jv) * c->inv_n) - 1.0;
+    s->su = 2.0 * (((double)i + ju) * g->inv_n) - 1.0;
+    s->sv = 2.0 * (((double)j + jv) * g->inv_n) - 1.0;
     s->sx = r->x + s->su * hx;
     s->sy = r->y + s->sv * hy;
     s->bias = p->bias_min + jb * (p->bias_max - p->bias_min);
@@ -139,11 +148,17 @@ typedef struct shade_memo {
 
 void shade_memo_init(shade_memo *m);
 
-/* One receiver's occluded fraction, by method; each counts the path it took in memo->counts
- * (the baselines use no culling memo, and count every receiver as sampled). */
-float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
-float shade_nobuckets(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
-float shade_pcf(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
-float shade_pcss(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo);
+/* One receiver's occluded fraction over grid g, by method; each counts the path it took in
+ * memo->counts (the baselines use no culling memo, and count every receiver as sampled). */
+typedef float (*shade_method)(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
+                              uint64_t id, shade_memo *memo);
+float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                shade_memo *memo);
+float shade_nobuckets(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                      shade_memo *memo);
+float shade_pcf(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                shade_memo *memo);
+float shade_pcss(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                 shade_memo *memo);
 
 #endif /* MDI_SHADE_H */

@@ -308,7 +308,8 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
     return live;
 }
 
-float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_memo *memo) {
+float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
+                shade_memo *memo) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     light_axes axes = shade_axes(c, r);
@@ -370,13 +371,13 @@ float shade_mdi(const shade_ctx *c, const mdi_receiver *r, uint64_t id, shade_me
     quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, live_q);
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
-    int64_t n = p->n;
+    int64_t n = g->n;
     double sum_w = 0.0, sum_s = 0.0;
     int hint = memo->hint;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->fx, r->fy, &s)) continue;
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(c, zs);
             uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];
@@ -413,20 +414,63 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
  * 18. */
 #define SQUARES_AFTER_CELLS_PER_PIXEL 2
 
-/* The node's per-call state: the OR/AND pyramid, its squares and the method. */
+/* The node's per-call state: the OR/AND pyramid, its squares, the sample grids and the method. */
 typedef struct node_run {
     shade_ctx c;
     or_pyramid pyr;
     or_squares squares;
-    float (*method)(const shade_ctx *, const mdi_receiver *, uint64_t, shade_memo *);
+    shade_grid grid[64]; /* m x m, m = 1 .. n (only n without coverage_samples) */
+    float *grid_weights;
+    shade_method method;
 } node_run;
+
+/* Slack under the ceiling: a coverage that only float rounding moves off a value where
+ * n sqrt(c) is whole (1/4 of a 4 x 4 sub-sample grid: 0.25 read back as 0.2500001) keeps its
+ * grid, so the same fragment gets the same samples through an EXR round trip. */
+#define COVERAGE_SLACK 1e-3
+
+int64_t mdi_coverage_samples(int64_t n, double c) {
+    if (!(c >= 0.0 && c < 1.0)) return n;
+    double m = ceil((double)n * sqrt(c) - COVERAGE_SLACK);
+    int64_t lo = n < 2 ? n : 2;
+    if (m < (double)lo) return lo;
+    return m > (double)n ? n : (int64_t)m;
+}
+
+/* The grids a call's receivers use: n x n always (the caller's weights), the coarser ones for
+ * fragments of partial coverage. */
+static mdi_status grids_build(node_run *run, const mdi_shadow_params *params,
+                              const float *weights) {
+    int64_t n = params->n, m0 = params->coverage_samples ? 1 : n, total = 0;
+    for (int64_t m = m0; m < n; ++m) total += m * m;
+    run->grid_weights = NULL;
+    if (total > 0 && !(run->grid_weights = malloc((size_t)total * sizeof(float))))
+        return MDI_ERR_MEMORY;
+    float *next = run->grid_weights;
+    for (int64_t m = 1; m <= n; ++m) {
+        shade_grid *g = &run->grid[m - 1];
+        g->n = m;
+        g->inv_n = 1.0 / (double)m;
+        g->weights = m == n ? weights : m >= m0 ? next : NULL;
+        if (m < n && m >= m0) {
+            mdi_filter_weights_resample(weights, (int)n, (int)m, next);
+            next += m * m;
+        }
+    }
+    return MDI_OK;
+}
 
 /* `work`: the run's units of work, which its loop reports done to the squares. */
 static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view *light,
                              const mdi_shadow_params *params, const float *weights, int64_t work,
                              int nthreads) {
-    mdi_status st = or_pyramid_build(&run->pyr, mdi, nthreads);
+    mdi_status st = grids_build(run, params, weights);
     if (st != MDI_OK) return st;
+    st = or_pyramid_build(&run->pyr, mdi, nthreads);
+    if (st != MDI_OK) {
+        free(run->grid_weights);
+        return st;
+    }
     or_squares_init(&run->squares, mdi, SQUARES_AFTER_CELLS_PER_PIXEL * mdi->width * mdi->height,
                     work);
     int any_weight = 0;
@@ -439,7 +483,7 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    params->tan_half_angle / light->pixel_x,
                    params->tan_half_angle / light->pixel_y,
                    any_weight,
-                   1.0 / (double)params->n,
+                   run->grid,
                    {0},
                    1.0 / mdi->bucket_size,
                    &run->squares,
@@ -465,19 +509,21 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
 }
 
 static void node_end(node_run *run) {
+    free(run->grid_weights);
     or_squares_free(&run->squares);
     or_pyramid_free(&run->pyr);
 }
 
-/* One receiver's occluded fraction; behind a planar light (it emits only toward -Z) it is 1. */
-static inline float node_shade(const node_run *run, const mdi_receiver *r, uint64_t id,
+/* One receiver's occluded fraction over m x m samples; behind a planar light (it emits only
+ * toward -Z) it is 1. */
+static inline float node_shade(const node_run *run, int64_t m, const mdi_receiver *r, uint64_t id,
                                shade_memo *memo) {
     ++memo->counts.receivers;
     if (run->c.prm->planar && r->lz >= 0.0) {
         ++memo->counts.facing_away;
         return 1.0f;
     }
-    return run->method(&run->c, r, id, memo);
+    return run->method(&run->c, &run->grid[m - 1], r, id, memo);
 }
 
 /* A thread's counts into the call's (integer sums: the same for any thread count). */
@@ -509,7 +555,7 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
         shade_memo_init(&memo);
 #pragma omp for schedule(dynamic, 64)
         for (int64_t i = 0; i < n; ++i) {
-            shadow[i] = node_shade(&run, &receivers[i], ids[i], &memo);
+            shadow[i] = node_shade(&run, params->n, &receivers[i], ids[i], &memo);
             if ((i & 63) == 63) or_squares_done(&run.squares, 64);
         }
         add_counts(&total, &memo.counts);
@@ -541,7 +587,9 @@ static void shade_pixel(const node_run *run, const mdi_footprint_ctx *fp, int64_
         if (s < used) {
             mdi_receiver r;
             mdi_footprint_one(fp, position + 3 * i, normal + 3 * i, &r);
-            value = node_shade(run, &r, (uint64_t)i, memo);
+            int64_t n = run->c.prm->n;
+            int64_t m = run->c.prm->coverage_samples ? mdi_coverage_samples(n, coverage[i]) : n;
+            value = node_shade(run, m, &r, (uint64_t)i, memo);
         }
         per_fragment[i] = value;
         sum += value * coverage[i];

@@ -40,3 +40,28 @@ mdi_status mdi_filter_weights(mdi_filter filter, int n, float *weights) {
         }
     return MDI_OK;
 }
+
+/* The length of [a0, a1) inside [b0, b1). */
+static double overlap(double a0, double a1, double b0, double b1) {
+    double lo = a0 > b0 ? a0 : b0, hi = a1 < b1 ? a1 : b1;
+    return hi > lo ? hi - lo : 0.0;
+}
+
+mdi_status mdi_filter_weights_resample(const float *weights, int n, int m, float *out) {
+    if (!weights || !out || m < 1 || m > n) return MDI_ERR_ARGUMENT;
+    for (int j = 0; j < m; ++j)
+        for (int i = 0; i < m; ++i) {
+            /* fine cells [a/n, (a+1)/n) against the coarse cell [i/m, (i+1)/m), in units of one
+             * fine cell: [a, a+1) against [i n/m, (i+1) n/m) */
+            double x0 = (double)i * n / m, x1 = (double)(i + 1) * n / m;
+            double y0 = (double)j * n / m, y1 = (double)(j + 1) * n / m;
+            double sum = 0.0;
+            for (int b = (int)floor(y0); b < n && b < y1; ++b) {
+                double oy = overlap(b, b + 1.0, y0, y1);
+                for (int a = (int)floor(x0); a < n && a < x1; ++a)
+                    sum += (double)weights[b * n + a] * overlap(a, a + 1.0, x0, x1) * oy;
+            }
+            out[j * m + i] = m == n ? weights[j * n + i] : (float)(sum / ((x1 - x0) * (y1 - y0)));
+        }
+    return MDI_OK;
+}

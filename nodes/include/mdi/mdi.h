@@ -182,6 +182,13 @@ typedef enum mdi_filter {
  * so weights sum to the shape's area in cell units. Returns MDI_ERR_ARGUMENT for n < 1. */
 mdi_status mdi_filter_weights(mdi_filter filter, int n, float *weights);
 
+/* The same filter on a coarser m x m grid: each of the m x m weights is the area-weighted mean
+ * of the n x n weights its cell overlaps (a weight being its cell's share inside the shape, and
+ * that share taken as even over the cell), so a box stays all ones and the weights' sum over the
+ * grid's area, sum(w) / n^2, is kept to float rounding. m = n copies. Returns MDI_ERR_ARGUMENT
+ * unless 1 <= m <= n. */
+mdi_status mdi_filter_weights_resample(const float *weights, int n, int m, float *out);
+
 /* shadow.c --------------------------------------------------------------------------------- */
 
 typedef struct mdi_shadow_params {
@@ -192,15 +199,25 @@ typedef struct mdi_shadow_params {
     double half_x, half_y;     /* finite: half size of the light along light x and y */
     double bias_min, bias_max; /* depth bias range, scene units, toward the light */
     uint64_t seed;
-    int64_t method;     /* MDI_METHOD_* */
-    double pcf_radius;  /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
-    int64_t slab_sides; /* MDI_METHOD_MDI: 1 tests every voxel (layered depth pixel x bucket)
-                           the ray passes through, the sides of the slabs as well as their
-                           tops and bottoms (the paper's §5 "complete solution"); 0 tests the
-                           two bits at each boundary crossing only (the paper's §3.2) */
-    int64_t planar;     /* finite light that emits only toward its -Z (RectLight, DiskLight):
-                           receivers with lz >= 0 are fully shadowed */
+    int64_t method;           /* MDI_METHOD_* */
+    double pcf_radius;        /* MDI_METHOD_PCF: filter half size added to the footprint, pixels */
+    int64_t slab_sides;       /* MDI_METHOD_MDI: 1 tests every voxel (layered depth pixel x bucket)
+                                 the ray passes through, the sides of the slabs as well as their
+                                 tops and bottoms (the paper's §5 "complete solution"); 0 tests the
+                                 two bits at each boundary crossing only (the paper's §3.2) */
+    int64_t planar;           /* finite light that emits only toward its -Z (RectLight, DiskLight):
+                                 receivers with lz >= 0 are fully shadowed */
+    int64_t coverage_samples; /* mdi_shadow_image: 1 gives a fragment of coverage c an m x m grid,
+                                 m = mdi_coverage_samples(n, c), with the weights resampled to it
+                                 (mdi_filter_weights_resample); 0 gives every fragment n x n */
 } mdi_shadow_params;
+
+/* Samples per axis for a fragment of coverage c out of n: ceil(n sqrt(c) - 0.001), at least 2
+ * (and at most n; the 0.001 keeps a coverage moved by float rounding off a whole n sqrt(c) on
+ * its grid), so that m^2 ~ n^2 c and a pixel's fragments share about the n^2 rays of one surface
+ * (a fragment's noise, weighted by its coverage in the pixel, stays that of n x n rays). A
+ * coverage of 1, NaN or out of [0, 1] gives n. */
+int64_t mdi_coverage_samples(int64_t n, double c);
 
 /* Shadow methods: the paper's, and the baselines it is measured against. */
 enum {
