@@ -51,20 +51,22 @@ from mdi_comp.stage import read_scene  # noqa: E402
 SAMPLES = 36
 
 
-def node_seconds(scene, resolution, threads, repeats, coverage_samples=True):
-    """(min node seconds over ``repeats`` runs, the last result); ``threads`` a count, None, or
-    a tuple of counts: their runs then alternate (a drift of this VM's speed between the two
-    blocks would otherwise show as thread scaling), and the first is a dict by count.
-    ``coverage_samples=False``: every fragment all 36 rays (``--full-fragment-samples``)."""
-    counts = threads if isinstance(threads, tuple) else (threads,)
-    best, res = {t: float("inf") for t in counts}, None
+def node_seconds(scene, resolution, threads, repeats):
+    """(min node seconds over ``repeats`` runs, the first configuration's last result);
+    ``threads`` a count, None, or a tuple of configurations, each a count or (count,
+    coverage_samples) (False: every fragment all 36 rays, ``--full-fragment-samples``): their
+    runs then alternate (a drift of this VM's speed between blocks would otherwise show as
+    thread scaling), and the first is a dict by configuration."""
+    configs = threads if isinstance(threads, tuple) else (threads,)
+    best, res = {c: float("inf") for c in configs}, None
     for _ in range(repeats):
-        for t in counts:
+        for c in configs:
+            t, coverage = c if isinstance(c, tuple) else (c, True)
             out = render_scene(scene, RenderOptions(resolution=resolution, samples=SAMPLES,
                                                     buckets=32, mdi_resolution=1024, threads=t,
-                                                    coverage_samples=coverage_samples))
-            best[t] = min(best[t], out.seconds["shadow"])
-            res = out if t == counts[0] else res
+                                                    coverage_samples=coverage))
+            best[c] = min(best[c], out.seconds["shadow"])
+            res = out if c == configs[0] else res
     return (best if isinstance(threads, tuple) else best[threads]), res
 
 
@@ -101,9 +103,8 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
     scene.lights = [lt for lt in scene.lights if lt.name == light_name]
     light = scene.lights[0]
     all_cores = default_threads()
-    best, res = node_seconds(scene, resolution, (all_cores, 1), repeats)
-    node, node_1 = best[all_cores], best[1]
-    full, _ = node_seconds(scene, resolution, all_cores, repeats, coverage_samples=False)
+    best, res = node_seconds(scene, resolution, (all_cores, 1, (all_cores, False)), repeats)
+    node, node_1, full = best[all_cores], best[1], best[(all_cores, False)]
     view = make_view(scene.camera, *resolution)
     truth = truth_of(peer, scene, view, light, folder)
     mask = interior(res.alpha, res.fragments.nfrag)
@@ -152,12 +153,18 @@ def sweep(quick, resolution, repeats):
     base.lights = [lt for lt in base.lights if lt.name == "sun"]
     rows = []
     node_seconds(base, resolution, None, 1)  # warm-up: the first renders after a peer run lag
-    for level in (0, 1) if quick else (0, 1, 2, 3, 4, 5):  # ~10k .. ~10M triangles
-        sc = bench.sweep_scene(base, level)
-        node, _ = node_seconds(sc, resolution, None, repeats)
+    levels = [bench.sweep_scene(base, level)  # ~10k .. ~10M triangles
+              for level in ((0, 1) if quick else (0, 1, 2, 3, 4, 5))]
+    # The node's runs go round the levels, so that a slow spell of this VM falls on all of them
+    # (the ratio to 10k is the figure) rather than on one level's block.
+    node = [float("inf")] * len(levels)
+    for _ in range(repeats):
+        for i, sc in enumerate(levels):
+            node[i] = min(node[i], node_seconds(sc, resolution, None, 1)[0])
+    for sc, secs in zip(levels, node, strict=True):
         fit, build = raster_seconds(sc, sc.lights[0], repeats)
         n = sc.triangles.shape[0]
-        rows.append({"triangles": int(n), "node_s": node, "fit_s": fit, "raster_s": build,
+        rows.append({"triangles": int(n), "node_s": secs, "fit_s": fit, "raster_s": build,
                      "raster_tris_per_s": n / max(build, 1e-9),
                      "mdi_tris_per_s": n / max(fit + build, 1e-9)})
     for r in rows:
