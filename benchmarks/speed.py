@@ -282,7 +282,7 @@ with pxr's import in it; the process's time adds the interpreter's start and the
 def main(argv=None) -> int:
     args = bench.parse_args(argv, __doc__.splitlines()[0], "speed.json", "speed.md")
     resolution = (96, 54) if args.quick else (960, 540)
-    repeats = 1 if args.quick else 5
+    repeats = 1 if args.quick else 7  # the minimum of 7: this VM has slow spells of seconds
     folder = tempfile.mkdtemp(prefix="mdi_speed_")
     tree = os.path.join(folder, "tree60k.usda")
     stages.tree(tree, leaves=2000 if args.quick else 60_000, angle=3.0)
