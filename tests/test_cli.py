@@ -57,6 +57,26 @@ def test_stage_to_aov_with_stats(tmp_path, stage):
     assert 0 < decided["sampled"] and decided["rays"] <= 16 * decided["sampled"]
 
 
+def test_full_fragment_samples_flag(tmp_path, stage):
+    """--full-fragment-samples gives every fragment all the rays: the stats say so, pixels of one
+    whole fragment (most of the covered ones) keep their bits, edge fragments walk more rays."""
+    runs = {}
+    for flag in ([], ["--full-fragment-samples"]):
+        out, stats = tmp_path / f"out{len(flag)}.exr", tmp_path / f"s{len(flag)}.json"
+        assert main([str(stage), "--output", str(out), "--stats", str(stats), "--samples", "16",
+                     "--mdi-resolution", "256", *flag]) == 0
+        light = json.loads(stats.read_text())["frames"][0]["lights"][0]
+        runs[bool(flag)] = (read_flat(str(out))[0], light)
+    (by_cov, lc), (full, lf) = runs[False], runs[True]
+    assert lc["coverage_samples"] is True and lf["coverage_samples"] is False
+    whole = by_cov["A"] == 1.0  # one whole fragment, or edge fragments that add up to 1
+    same = by_cov["shadow.sun"][whole] == full["shadow.sun"][whole]
+    assert same.mean() > 0.9
+    assert np.abs(by_cov["shadow.sun"] - full["shadow.sun"]).mean() < 0.01
+    assert lc["receivers"]["sampled"] == lf["receivers"]["sampled"]
+    assert lc["receivers"]["rays"] < lf["receivers"]["rays"]
+
+
 def test_header_matrices_project_the_scene(tmp_path, stage):
     """worldToNDC sends a world point to its pixel: NDC (0,0) top-left, (1,1) bottom-right."""
     from mdi_comp.stage import read_scene
