@@ -268,8 +268,9 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
  * position and normal (float[3]) and coverage at slot index i = (y W + x) K + k. Each fragment
  * becomes its receiver as mdi_footprints would make it, on the fly (no receiver array), with
  * receiver id i. Writes, for the rows' pixels only, per_fragment[i] (its occluded fraction, 0 in
- * empty slots; equal to mdi_shadow's) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot
- * order, of coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha).
+ * empty slots; equal to mdi_shadow's with params n = m and the weights resampled to m x m, m = n
+ * unless coverage_samples) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot order, of
+ * coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha).
  * `counts` (may be NULL) as for mdi_shadow, over the rows' fragments. */
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
