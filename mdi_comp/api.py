@@ -37,7 +37,8 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
         No progress lines on stderr.
     **options
         :class:`~mdi_comp.render.RenderOptions` fields: ``camera``, ``lights``, ``resolution``
-        ((w, h)), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``.
+        ((w, h)), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``,
+        ``coverage_samples`` (False: every fragment all the samples).
 
     Returns
     -------
