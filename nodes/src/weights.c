@@ -2,6 +2,7 @@
  * Each weight is the area of its cell inside the shape, measured on a 16 x 16 grid per cell, so
  * a disk's rim gets partial weights instead of a staircase. */
 #include <math.h>
+#include <string.h>
 
 #include "internal.h"
 
@@ -43,12 +44,15 @@ mdi_status mdi_filter_weights(mdi_filter filter, int n, float *weights) {
 
 /* The length of [a0, a1) inside [b0, b1). */
 static double overlap(double a0, double a1, double b0, double b1) {
-    double lo = a0 > b0 ? a0 : b0, hi = a1 < b1 ? a1 : b1;
-    return hi > lo ? hi - lo : 0.0;
+    return mdi_max(mdi_min(a1, b1) - mdi_max(a0, b0), 0.0);
 }
 
 mdi_status mdi_filter_weights_resample(const float *weights, int n, int m, float *out) {
     if (!weights || !out || m < 1 || m > n) return MDI_ERR_ARGUMENT;
+    if (m == n) {
+        memcpy(out, weights, (size_t)n * (size_t)n * sizeof *out);
+        return MDI_OK;
+    }
     for (int j = 0; j < m; ++j)
         for (int i = 0; i < m; ++i) {
             /* fine cells [a/n, (a+1)/n) against the coarse cell [i/m, (i+1)/m), in units of one
@@ -61,7 +65,7 @@ mdi_status mdi_filter_weights_resample(const float *weights, int n, int m, float
                 for (int a = (int)floor(x0); a < n && a < x1; ++a)
                     sum += (double)weights[b * n + a] * overlap(a, a + 1.0, x0, x1) * oy;
             }
-            out[j * m + i] = m == n ? weights[j * n + i] : (float)(sum / ((x1 - x0) * (y1 - y0)));
+            out[j * m + i] = (float)(sum / ((x1 - x0) * (y1 - y0)));
         }
     return MDI_OK;
 }
