@@ -85,7 +85,8 @@ def leaf_arrays(n, center, radius, size, rng, squash=(1.0, 0.8, 1.0)):
     return pts.reshape(-1, 3), np.arange(3 * n).reshape(n, 3)
 
 
-def fence(path):
+def fence(path, light_size=(4.0, 2.0)):
+    """Twelve slats and a rail (158 triangles) under a rect light of ``light_size``."""
     stage = _stage(path)
     _ground(stage, 40)
     for i in range(12):
@@ -96,8 +97,8 @@ def fence(path):
     from pxr import UsdLux
 
     lt = UsdLux.RectLight.Define(stage, "/World/area")
-    lt.CreateWidthAttr(4.0)
-    lt.CreateHeightAttr(2.0)
+    lt.CreateWidthAttr(float(light_size[0]))
+    lt.CreateHeightAttr(float(light_size[1]))
     aim(lt, (3.0, 14.0, 7.0), (0.0, 0.0, -5.0))
     _camera(stage, (6.0, 22.0, -24.0), (0.0, 0.0, -6.0))
     stage.GetRootLayer().Save()
@@ -184,7 +185,7 @@ def forest(path, trees=60, leaves=2500, light_size=8.0, seed=5):
     return str(path)
 
 
-def production(folder, triangles=1_400_000, seed=9):
+def production(folder, triangles=1_400_000, seed=9, light_size=6.0):
     """``folder/shot.usda``: a layout referencing an asset through a payload, instanceable props,
     a MaterialX look that this USD cannot open, a camera and a square light."""
     from pxr import Gf, Sdf, Usd, UsdGeom
@@ -226,7 +227,7 @@ def production(folder, triangles=1_400_000, seed=9):
         p.SetInstanceable(True)
         UsdGeom.Xformable(p).AddTranslateOp().Set(
             Gf.Vec3d(float(rng.uniform(-20, 20)), 0.0, float(rng.uniform(8, 20))))
-    _rect(stage, (0.0, 30.0, 2.0), (6.0, 6.0))
+    _rect(stage, (0.0, 30.0, 2.0), (light_size, light_size))
     _camera(stage, (24.0, 26.0, 40.0), (0.0, 3.0, 0.0))
     stage.GetRootLayer().Save()
     return shot

@@ -10,8 +10,8 @@ import sys
 import pytest
 
 
-def run_quick(script: str, tmp_path):
-    """Run benchmarks/<script> --quick; returns (its JSON document, its stdout)."""
+def run_script(script: str, tmp_path):
+    """Run benchmarks/<script> --quick: (the finished process, the path of its JSON)."""
     import mdi_comp
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -20,6 +20,12 @@ def run_quick(script: str, tmp_path):
     r = subprocess.run([sys.executable, os.path.join(root, "benchmarks", script), "--quick",
                         "--json", str(out), "--docs", ""],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    return r, out
+
+
+def run_quick(script: str, tmp_path):
+    """Run benchmarks/<script> --quick; returns (its JSON document, its stdout)."""
+    r, out = run_script(script, tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(out.read_text()), r.stdout
 
@@ -53,3 +59,24 @@ def test_speed_benchmark_quick_mode_writes_its_table(tmp_path):
     for row in doc["whole_run"]:
         assert 0.0 < row["load_share"] < 1.0 and 0.0 < row["write_share"] < 1.0
     assert "| stage |" in stdout
+
+
+def test_envelope_benchmark_quick_mode_writes_its_table(tmp_path):
+    """benchmarks/envelope.py --quick: every family's rows and its envelope line (it needs the C
+    Embree peer, whose speed-up is the figure)."""
+    r, out = run_script("envelope.py", tmp_path)
+    if r.returncode == 1 and "peer did not build" in r.stderr:
+        pytest.skip("no Embree headers: the envelope's peer cannot be built")
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    families = [row["family"] for row in doc["rows"]]
+    assert families == ["tree"] * 2 + ["production"] * 2 + ["forest"] * 2 + ["fence"] * 2
+    for row in doc["rows"]:
+        assert row["node_s"] > 0 and row["embree_c_36_s"] > 0 and 0.0 <= row["mae"] < 0.2
+        assert row["speedup"] == pytest.approx(row["embree_c_36_s"] / row["node_s"])
+    # Wider lights subtend wider angles within each family.
+    for fam in ("tree", "production", "forest", "fence"):
+        angles = [row["angle_deg"] for row in doc["rows"] if row["family"] == fam]
+        assert angles == sorted(angles) and angles[0] < angles[-1]
+    assert [e["family"] for e in doc["envelope"]] == ["tree", "production", "forest", "fence"]
+    assert "| family |" in r.stdout
