@@ -273,6 +273,9 @@ forest under a 2 x 2 light instead of 8 x 8.
 In the last table the shares are of the frame's time (`--stats` `seconds.total`), USD reading
 with pxr's import in it; the process's time adds the interpreter's start and the other imports.
 
+`docs/envelope.md` (`python benchmarks/envelope.py`) widens the lights and thins the geometry of
+these stages, to show where the node stays 5x Embree and within MAE 0.03.
+
 {tables(doc)}
 """
     with open(path, "w") as f:
