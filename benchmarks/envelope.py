@@ -30,10 +30,8 @@ from __future__ import annotations
 
 import math
 import os
-import platform
 import sys
 import tempfile
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -198,8 +196,7 @@ def main(argv=None) -> int:
     warm = read_scene(todo[0][3])
     speed.node_seconds(warm, resolution, default_threads(), 1)
     rows = [measure(*case, resolution, peer, folder, repeats) for case in todo]
-    doc = {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
-                      f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+    doc = {**bench.machine_and_date(),
            "quick": args.quick, "repeats": repeats, "resolution": list(resolution),
            "target": TARGET, "mae_bound": MAE_BOUND, "rows": rows, "envelope": envelope(rows)}
     print(tables(doc))

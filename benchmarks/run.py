@@ -401,6 +401,12 @@ def parse_args(argv, description: str, json_name: str, docs_help: str) -> argpar
     return ap.parse_args(argv)
 
 
+def machine_and_date() -> dict:
+    """The machine and the day a benchmark document was measured on."""
+    return {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
+                       f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d")}
+
+
 def save(args: argparse.Namespace, doc: dict, write_docs, page: str) -> None:
     """The JSON document at --json, and (full runs only) the docs page under --docs."""
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
@@ -424,8 +430,7 @@ def main(argv=None) -> int:
         rows.append(measure_stage(st, resolution, args.quick, panels, peer, folder))
         print(f"{st['name']}: MAE {rows[-1]['mae']:.4f}, node {rows[-1]['node_s']:.3f} s",
               flush=True)
-    doc = {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
-                      f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+    doc = {**machine_and_date(),
            "resolution": list(resolution), "quick": args.quick, "stages": rows,
            "sweep": sweep(args.quick, resolution)}
     print(table(rows))

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -292,8 +291,7 @@ def main(argv=None) -> int:
     shot = stages.production(os.path.join(folder, "production"),
                              triangles=20_000 if args.quick else 1_400_000)
     peer = bench.build_embree_peer(folder)
-    doc = {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
-                      f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+    doc = {**bench.machine_and_date(),
            "quick": args.quick, "repeats": repeats, "resolution": list(resolution)}
     doc["versus_embree"] = [
         versus_embree("tree_60k_sun3", tree, "sun", resolution, peer, folder, repeats),
