@@ -2,7 +2,8 @@
 
 Tolerances (interior pixels, 160 x 96, MDI 1024^2, 32 buckets, 36 rays):
 mean absolute error <= 0.02, light leaks (truth >= 0.98, ours <= 0.5) <= 0.2 %, acne (truth <=
-0.02, ours >= 0.5) <= 0.2 %. The issue's acceptance bound is 0.03 MAE at 480 x 270.
+0.02, ours >= 0.5) <= 0.2 %, and the same with 64 buckets (64-bit bitmasks, a path of its own
+through the culling and the rays). The issue's acceptance bound is 0.03 MAE at 480 x 270.
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ CASES = ["edge_over_plane", "box_under_rect", "slanted_wall", "grazing_plane", "
          "foliage"]
 
 
+@pytest.mark.parametrize("buckets", [32, 64])
 @pytest.mark.parametrize("name", CASES)
-def test_matches_ground_truth(measure, name):
-    figures, result, _ = measure(name, getattr(scenes, name)())
+def test_matches_ground_truth(measure, name, buckets):
+    figures, result, _ = measure(name, getattr(scenes, name)(), buckets=buckets)
+    assert result.lights[0].stats["buckets"] == buckets
     assert figures["pixels"] > 5000
     assert figures["mae"] <= MAE, figures
     assert figures["leak_rate"] <= LEAKS, figures
