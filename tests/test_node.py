@@ -21,12 +21,13 @@ def run(scene, **kw):
     return render_scene(scene, RenderOptions(resolution=RES, **kw))
 
 
+@pytest.mark.parametrize("buckets", [32, 64])
 @pytest.mark.parametrize("name", ["fence_under_rect", "foliage"])
-def test_identical_for_any_thread_count(name):
+def test_identical_for_any_thread_count(name, buckets):
     scene = getattr(scenes, name)()
-    one = run(scene, threads=1).lights[0].flat
-    two = run(scene, threads=2).lights[0].flat
-    five = run(scene, threads=5).lights[0].flat
+    one = run(scene, threads=1, buckets=buckets).lights[0].flat
+    two = run(scene, threads=2, buckets=buckets).lights[0].flat
+    five = run(scene, threads=5, buckets=buckets).lights[0].flat
     assert one.tobytes() == two.tobytes() == five.tobytes()
 
 
