@@ -19,9 +19,10 @@ Each row: the node's seconds (``--stats`` ``seconds.shadow``), the C Embree peer
 pixel on all cores (BVH build and primary rays counted), both the fastest of ``REPEATS`` runs
 measured in this run, the node's speed-up, both MAEs against the same peer at 256 rays (one-surface
 interior pixels, as in docs/speed.md), and how the node decided its receivers. The light's angle
-is the one it subtends at the ground under the scene's centre (the sun's own angle): penumbra
-width, and with it the node's sampled share, follows it. Needs Embree's headers
-(``libembree-dev``) for the peer; without them the script says so and exits 1.
+is the one it subtends at the ground below it (the fence's light: at the point it is aimed at;
+the sun: its own angle): penumbra width, and with it the node's sampled share, follows it.
+Needs Embree's headers (``libembree-dev``) for the peer; without them the script says so and
+exits 1.
 
 Writes a JSON file and docs/envelope.md; prints the table.
 """
@@ -48,6 +49,14 @@ from mdi_comp.stage import read_scene  # noqa: E402
 REPEATS = 5
 TARGET = 5.0  # the issue's speed-up over the Embree peer
 MAE_BOUND = 0.03  # and its error bound
+
+# From the fence's light (3, 14, 7) to its aim point on the ground (0, 0, -5).
+FENCE_DISTANCE = math.sqrt(3.0**2 + 14.0**2 + 12.0**2)
+
+
+def meets(row: dict) -> bool:
+    """Is the row at the issue's targets: TARGET x the peer within MAE_BOUND?"""
+    return row["speedup"] >= TARGET and row["mae"] <= MAE_BOUND
 
 
 def rect_angle(size: float, distance: float) -> float:
@@ -105,10 +114,6 @@ def cases(folder: str, quick: bool):
     return out
 
 
-# From the fence's light (3, 14, 7) to its aim point on the ground (0, 0, -5).
-FENCE_DISTANCE = math.sqrt(3.0**2 + 14.0**2 + 12.0**2)
-
-
 def write_rect_size(src: str, dst: str, prim: str, size: float) -> None:
     """``src`` saved as ``dst`` (same folder: its references resolve) with rect light ``prim``
     ``size`` x ``size``."""
@@ -127,7 +132,7 @@ def envelope(rows) -> list[dict]:
     out = []
     for fam in dict.fromkeys(r["family"] for r in rows):
         own = [r for r in rows if r["family"] == fam]
-        ok = [r for r in own if r["speedup"] >= TARGET and r["mae"] <= MAE_BOUND]
+        ok = [r for r in own if meets(r)]
         bad = [r for r in own if r not in ok]
         out.append({"family": fam,
                     "widest_met": max(ok, key=lambda r: r["angle_deg"])["light"] if ok else None,
@@ -141,7 +146,7 @@ def tables(doc) -> str:
                         "node speed-up", "node MAE", "Embree C-36 MAE", "sampled receivers",
                         "rays a sampled receiver")
     for r in doc["rows"]:
-        met = "" if r["speedup"] >= TARGET and r["mae"] <= MAE_BOUND else " (under)"
+        met = "" if meets(r) else " (under)"
         lines.append(f"| {r['family']} | {r['light']} | {r['angle_deg']:.1f} | "
                      f"{r['triangles']:,} | {r['node_s']:.3f} | {r['embree_c_36_s']:.3f} | "
                      f"{r['speedup']:.2f}x{met} | {r['mae']:.4f} | {r['embree_c_36_mae']:.4f} | "
@@ -163,7 +168,7 @@ fragment, 32 buckets, MDI 1024², all cores), each time the fastest of {doc['rep
 The speed-up is the C Embree peer's seconds at 36 rays a pixel over the node's; MAE is against
 the same peer at 256 rays, on interior pixels the camera sees one surface through. "(under)"
 marks a row short of {TARGET:g}x or over MAE {MAE_BOUND}. The angle is the light's, seen from
-the ground under the scene's centre (the sun's own angle).
+the ground below it (the fence's light: from the point it is aimed at; the sun: its own angle).
 
 The node's cost follows its sampled share (receivers whose filters hold a blocker but not
 everywhere: penumbra, and the whole ground under a porous canopy) and the rays those take, not
