@@ -18,7 +18,6 @@ typedef struct shade_ctx {
     const mdi_image *mdi;
     const mdi_view *light;
     const mdi_shadow_params *prm;
-    const float *weights;
     const or_pyramid *pyr;
     double tan_x, tan_y;     /* parallel: lateral MDI pixels per unit of depth toward the light */
     int any_weight;          /* some filter weight > 0 (else every receiver is 0) */

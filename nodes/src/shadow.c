@@ -478,7 +478,6 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
     shade_ctx c = {mdi,
                    light,
                    params,
-                   weights,
                    &run->pyr,
                    params->tan_half_angle / light->pixel_x,
                    params->tan_half_angle / light->pixel_y,
