@@ -4,8 +4,10 @@ With ``exr.py`` the only module that imports OpenImageIO. Three kinds of file, a
 ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
 
 - **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
-  ``A`` = 1 (half), the light's camera matrices and ``mdi:*`` attributes that make the file enough
-  to rebuild the MDI and the light model (:func:`read_mdi_exr`).
+  ``A`` = 1 (half), ``mdi.slope`` (float: the depth the sample's surface gains over one MDI pixel,
+  from which the node's steep masks are rebuilt), the light's camera matrices and ``mdi:*``
+  attributes that make the file enough to rebuild the MDI and the light model
+  (:func:`read_mdi_exr`).
 - **Camera deep** (:func:`write_camera_deep`): per pixel the camera fragments, nearest first:
   ``Z``, ``ZBack``, ``A``, premultiplied ``R, G, B``, normals ``N.X, N.Y, N.Z`` and world positions
   ``P.X, P.Y, P.Z`` (premultiplied by ``A`` like every deep channel).
@@ -49,8 +51,8 @@ from .errors import MdiCompError
 from .exr import atomic_path
 from .fragments import Fragments
 from .lights import LightModel
-from .mdi import MDI
-from .native import make_view
+from .mdi import MDI, bucket_masks, steep_masks
+from .native import default_threads, make_view
 from .scene import Light, transform_points
 
 MAX_SAMPLES = 8
@@ -537,34 +539,6 @@ def _light_view(mdi: MDI) -> View:
 # MDI files.
 
 
-def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: float,
-                 size: float) -> np.ndarray:
-    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them.
-
-    Parameters
-    ----------
-    depth : numpy.ndarray
-        (S,) depths, pixel by pixel in row-major order.
-    count : numpy.ndarray
-        (Q, P) depth pixels per layered depth pixel.
-    nbuckets, base, size : int, float, float
-        N, B and D: bucket k holds [B + kD, B + (k+1)D); depths outside go to the end buckets.
-
-    Returns
-    -------
-    numpy.ndarray
-        (Q, P) uint32 (N = 32) or uint64 (N = 64).
-    """
-    from . import _core
-    from .native import default_threads
-
-    mask = np.zeros(count.shape, np.uint64 if nbuckets == 64 else np.uint32)
-    _core.bucket_masks(np.ascontiguousarray(depth, np.float32),
-                       np.ascontiguousarray(count, np.int32), int(nbuckets), float(base),
-                       float(size), mask, default_threads())
-    return mask
-
-
 def _light_attributes(model: LightModel) -> dict:
     lt = model.light
     out = {
@@ -619,19 +593,22 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     Notes
     -----
     Channels ``Z`` = ``ZBack`` (float, the MDI depth: planar for parallel MDIs, Euclidean from
-    the light centre for perspective ones) and ``A`` = 1 (half). Rows are MDI rows, row 0 at the
-    top. The rasteriser's bitmasks are those of the depths as stored; when an MDI's are not (one
-    edited by hand, or read from a file written by an earlier mdi-comp), they are stored per
-    sample in ``mdi.mask`` (and ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr`
-    gives back identical arrays.
+    the light centre for perspective ones), ``A`` = 1 (half) and, when the MDI has slopes,
+    ``mdi.slope`` (float, the larger of the depth's changes over one MDI pixel in x and y on the
+    sample's surface). Rows are MDI rows, row 0 at the top. The rasteriser's bitmasks are
+    those of the depths as stored; when an MDI's are not (one edited by hand, or read from a
+    file written by an earlier mdi-comp), they are stored per sample in ``mdi.mask`` (and
+    ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
     """
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)
     channels = [_Channel("Z", depth), _Channel("ZBack", depth),
                 _Channel("A", np.ones(depth.size, np.float16), "half")]
+    if mdi.slope is not None:
+        channels.append(_Channel("mdi.slope", np.ascontiguousarray(mdi.slope, np.float32)))
     mask = np.asarray(mdi.mask)
     if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,
-                                             mdi.bucket_size)):
+                                             mdi.bucket_size, default_threads())):
         per_sample = np.repeat(mask.reshape(-1).astype(np.uint64), counts)
         channels.append(_Channel("mdi.mask", per_sample & 0xFFFFFFFF, "uint"))
         if mdi.nbuckets == 64:
@@ -674,7 +651,9 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     -------
     mdi : MDI
         Offsets, counts, sorted depths and bitmasks (recomputed from the depths with B and D, or
-        read from ``mdi.mask`` when the file stores them).
+        read from ``mdi.mask`` when the file stores them); slopes and steep masks when the file
+        has ``mdi.slope`` (an MDI deep EXR without it, from another writer, gets none: the node
+        then treats every surface as steep).
     info : dict
         ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name: the last
         component of ``mdi:lightPath``), ``path`` (the light's prim path), ``settings`` (its
@@ -689,9 +668,11 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     s = _read_deep(probe)
     header = s.header
     depth = s.get("Z")
+    slope = s.get("mdi.slope") if s.has("mdi.slope") else None
     order = _sort_order(depth, s.counts)
     if order is not None:
         depth = depth[order]
+        slope = None if slope is None else slope[order]
     shape = (s.height, s.width)
     count = s.counts.astype(np.int32).reshape(shape)
     offset = _starts(s.counts).astype(np.int32).reshape(shape)
@@ -702,9 +683,12 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     view = make_view(header["mdi:worldToLight"], float(xl), float(yt), float(px), float(py),
                      shape[1], shape[0], _perspective(header),
                      _py(header.get("mdi:nearClip", -1e300)))
-    mask = _stored_mask(s, nbuckets, shape) if s.has("mdi.mask") else \
-        bucket_masks(depth, count, nbuckets, base, size)
-    mdi = MDI(view, nbuckets, base, size, offset, count, mask, depth)
+    stored = s.has("mdi.mask")
+    mask = _stored_mask(s, nbuckets, shape) if stored else \
+        bucket_masks(depth, count, nbuckets, base, size, default_threads())
+    steep = None if slope is None else steep_masks(depth, slope, count, nbuckets, base, size,
+                                                   mask if stored else None, default_threads())
+    mdi = MDI(view, nbuckets, base, size, offset, count, mask, depth, slope, steep)
     model, light = _light_of(header, path)
     attrs = {k: _py(v) for k, v in header.items() if k.startswith("mdi:")}
     return mdi, {"model": model, "light": light, "name": light.path.rsplit("/", 1)[-1],

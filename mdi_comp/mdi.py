@@ -3,7 +3,9 @@
 Rasterised in C (``nodes/src/raster.c``) in two passes over the triangles, a count and a fill, so
 that the compact MDI of the paper's §4.1 lands straight in numpy arrays: per layered depth pixel
 an offset into one linear depth array (-1 when empty), a count and a bucket bitmask; the depths
-sorted within each pixel. Its size is exactly ``P*Q*(R + 8) + 4*S`` bytes.
+sorted within each pixel. Its size is exactly ``P*Q*(R + 8) + 4*S`` bytes; the slope of each depth
+pixel's surface and the steep masks made from them (what the node's rays need to tell a leaf from
+a wall, ``nodes/include/mdi/mdi.h``) add ``P*Q*R + 4*S``.
 """
 
 from __future__ import annotations
@@ -41,6 +43,13 @@ class MDI:
         (Q, P) uint32 or uint64 bucket bitmasks.
     depth : numpy.ndarray
         (S,) float32, sorted within each layered depth pixel.
+    slope : numpy.ndarray or None
+        (S,) float32: the depth each depth pixel's surface gains over one MDI pixel (the larger
+        of x and y; +inf where unknown). None: no slopes (an MDI from depths alone).
+    steep : numpy.ndarray or None
+        (Q, P), typed as ``mask``: bit k is set where a depth pixel of bucket k is steeper than a
+        quarter bucket a pixel (its slope over D). None: every surface counts as steep (the node
+        then tests every surface along every run).
     """
 
     view: np.ndarray
@@ -51,6 +60,8 @@ class MDI:
     count: np.ndarray
     mask: np.ndarray
     depth: np.ndarray
+    slope: np.ndarray | None = None
+    steep: np.ndarray | None = None
 
     @property
     def width(self) -> int:
@@ -62,8 +73,13 @@ class MDI:
 
     @property
     def nbytes(self) -> int:
-        """Size of the compact MDI: P*Q*(R + 8) + 4*S."""
+        """Size of the paper's compact MDI: P*Q*(R + 8) + 4*S."""
         return self.offset.nbytes + self.count.nbytes + self.mask.nbytes + self.depth.nbytes
+
+    @property
+    def steep_nbytes(self) -> int:
+        """Size of the slopes and steep masks: P*Q*R + 4*S (0 without them)."""
+        return sum(a.nbytes for a in (self.slope, self.steep) if a is not None)
 
     def stats(self) -> dict:
         """Depth pixels, layers and size, as ``--stats`` reports them."""
@@ -73,12 +89,61 @@ class MDI:
             "max_layers": int(self.count.max(initial=0)),
             "mean_layers": float(nonempty.mean()) if nonempty.size else 0.0,
             "bytes": int(self.nbytes),
+            "steep_bytes": int(self.steep_nbytes),
         }
 
 
 def mdi_bytes(width: int, height: int, nbuckets: int, depth_pixels: int) -> int:
     """The paper's memory formula PQ(R + 8) + 4S."""
     return width * height * (nbuckets // 8 + 8) + 4 * depth_pixels
+
+
+def steep_bytes(width: int, height: int, nbuckets: int, depth_pixels: int) -> int:
+    """What the slopes and steep masks add to the MDI: PQR + 4S."""
+    return width * height * (nbuckets // 8) + 4 * depth_pixels
+
+
+def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: float,
+                 size: float, nthreads: int = 1) -> np.ndarray:
+    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them.
+
+    Parameters
+    ----------
+    depth : numpy.ndarray
+        (S,) depths, pixel by pixel in row-major order.
+    count : numpy.ndarray
+        (Q, P) depth pixels per layered depth pixel.
+    nbuckets, base, size : int, float, float
+        N, B and D: bucket k holds [B + kD, B + (k+1)D); depths outside go to the end buckets.
+    nthreads : int
+
+    Returns
+    -------
+    numpy.ndarray
+        (Q, P) uint32 (N = 32) or uint64 (N = 64).
+    """
+    mask = np.zeros(count.shape, np.uint64 if nbuckets == 64 else np.uint32)
+    _core.bucket_masks(np.ascontiguousarray(depth, np.float32),
+                       np.ascontiguousarray(count, np.int32), int(nbuckets), float(base),
+                       float(size), mask, int(nthreads))
+    return mask
+
+
+def steep_masks(depth: np.ndarray, slope: np.ndarray, count: np.ndarray, nbuckets: int,
+                base: float, size: float, mask: np.ndarray | None = None,
+                nthreads: int = 1) -> np.ndarray:
+    """The steep masks of sorted depths and their slopes (``mdi_steep_masks``): bit k of a layered
+    depth pixel's is set where one of its depth pixels in bucket k is steeper than a quarter
+    bucket a pixel; ANDed with ``mask`` when given (bitmasks not made from the depths, as a file
+    may store).
+    """
+    steep = np.zeros(count.shape, np.uint64 if nbuckets == 64 else np.uint32)
+    _core.steep_masks(np.ascontiguousarray(depth, np.float32),
+                      np.ascontiguousarray(slope, np.float32),
+                      np.ascontiguousarray(count, np.int32), int(nbuckets), float(base),
+                      float(size), None if mask is None else np.ascontiguousarray(mask), steep,
+                      int(nthreads))
+    return steep
 
 
 def fit_view(model: LightModel, triangles: np.ndarray, resolution: int,
@@ -123,8 +188,9 @@ def view_depths(view: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthreads: int = 1,
-              receiver_depths: np.ndarray | None = None) -> MDI:
-    """Rasterise ``triangles`` ((T, 3, 3) float32, world space) into the MDI of ``view``.
+              receiver_depths: np.ndarray | None = None, slopes: bool = True) -> MDI:
+    """Rasterise ``triangles`` ((T, 3, 3) float32, world space) into the MDI of ``view``, with
+    each depth pixel's slope and the steep masks unless ``slopes`` is False.
 
     The buckets span the geometry's depth range, cut short at the farthest receiver when
     ``receiver_depths`` are given: nothing beyond the last receiver can shadow it, and thinner
@@ -155,6 +221,9 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthre
     size = span * (1.0 + 2.0 * _DEPTH_MARGIN) / nbuckets
     mask = np.zeros((h, w), np.uint64 if nbuckets == 64 else np.uint32)
     depth = np.zeros(total, np.float32)
+    slope = np.zeros(total, np.float32) if slopes else None
     _core.raster_fill(tris, view, offset, count, nbuckets, base, size,
-                      mask, depth, nthreads)
-    return MDI(view, nbuckets, base, size, offset, count, mask, depth)
+                      mask, depth, slope, nthreads)
+    steep = steep_masks(depth, slope, count, nbuckets, base, size, nthreads=nthreads) \
+        if slopes else None
+    return MDI(view, nbuckets, base, size, offset, count, mask, depth, slope, steep)

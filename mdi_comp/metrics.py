@@ -28,6 +28,7 @@ def compare(ours: np.ndarray, truth: np.ndarray, interior: np.ndarray | None = N
     return {
         "pixels": int(o.size),
         "mae": float(err.mean()) if o.size else 0.0,
+        "bias": float((o - t).mean()) if o.size else 0.0,
         "rmse": float(np.sqrt((err**2).mean())) if o.size else 0.0,
         "p99": float(np.percentile(err, 99)) if o.size else 0.0,
         "leak_rate": float(np.count_nonzero((t >= LEAK_TRUTH) & (o <= LEAK_OURS)) / n),

@@ -152,8 +152,9 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
     decided is added into ``counts`` when given (keys :data:`COUNTS`)."""
     prm, weights = node_params(mdi, model, settings)
     out = np.zeros(rcv.shape[0], np.float32)
-    add_counts(counts, _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
-                                    mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights,
+    add_counts(counts, _core.shadow(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.steep,
+                                    mdi.nbuckets, mdi.bucket_base, mdi.bucket_size, mdi.view,
+                                    prm, weights,
                                     np.ascontiguousarray(rcv),
                                     np.ascontiguousarray(ids, np.uint64), out, nthreads))
     return out
@@ -185,8 +186,9 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
     per_fragment = alloc((h, w, k), np.float32)
     flat = alloc((h, w), np.float32)
     f32 = np.float32
-    part = _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.nbuckets,
-                              mdi.bucket_base, mdi.bucket_size, mdi.view, prm, weights,
+    part = _core.shadow_image(mdi.offset, mdi.count, mdi.mask, mdi.depth, mdi.steep,
+                              mdi.nbuckets, mdi.bucket_base, mdi.bucket_size, mdi.view, prm,
+                              weights,
                               camera_view_struct(view), w, h, k,
                               np.ascontiguousarray(frags.nfrag, np.int32),
                               np.ascontiguousarray(frags.position, f32),

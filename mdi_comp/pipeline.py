@@ -35,7 +35,9 @@ class RenderOptions:
     """What a run was asked for; None means "not given" (the schema, then the default, decide).
 
     Most attributes mirror the CLI flags of ``mdi-comp STAGE``. Beyond them:
-    ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test and
+    ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test,
+    ``steep_masks=False`` renders the MDI without slopes (every surface then counts as steep: the
+    slab sides widen leaves under wide lights, as they do with an MDI file of another writer) and
     ``coverage_samples=False`` gives every fragment all the samples (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
@@ -52,6 +54,7 @@ class RenderOptions:
     fit_depth: bool = True
     method: str = "mdi"
     slab_sides: bool = True
+    steep_masks: bool = True
     coverage_samples: bool = True
     refine: int = 0
     denoise: bool = False
@@ -173,10 +176,11 @@ def camera_bytes(w: int, h: int, opts: RenderOptions, triangles: int = 0) -> int
 
 
 def mdi_bytes_before_depths(n: int, buckets: int) -> int:
-    """The MDI's fixed part, the fill's cursor, the OR pyramid (8 bytes a pixel at level 0, then
-    an OR and an AND level of a quarter each time: 8 + 2 * 8/3) and the node's squares (five
-    levels in the mask's width, built when the culling searches deep: cull.h)."""
-    return n * n * (4 + 4 + buckets // 8 + 4 + 14 + 5 * (buckets // 8))
+    """The MDI's fixed part (offset, count, bitmask and steep mask: 8 + 2R), the fill's cursor,
+    the OR pyramid (8 bytes a pixel at level 0, then an OR and an AND level of a quarter each
+    time: 8 + 2 * 8/3) and the node's squares (five levels in the mask's width, built when the
+    culling searches deep: cull.h)."""
+    return n * n * (4 + 4 + 2 * (buckets // 8) + 4 + 14 + 5 * (buckets // 8))
 
 
 def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
@@ -211,7 +215,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     if light.shadow_excluded:  # light linking: these prims cast no shadow for this light
         casters = casters[~np.isin(scene.prim_ids, np.asarray(light.shadow_excluded))]
     mdi = build_mdi(casters, mview, buckets, opts.nthreads,
-                    receiver_depths=view_depths(mview, receivers) if opts.fit_depth else None)
+                    receiver_depths=view_depths(mview, receivers) if opts.fit_depth else None,
+                    slopes=opts.steep_masks)
     t1 = _time.perf_counter()
     settings = NodeSettings(samples=samples, filter=light.settings.get("filter"),
                             bias_min=light.settings.get("biasMin"),

@@ -144,6 +144,29 @@ def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
     return make_scene(tris, cam, [sun])
 
 
+def canopy_under_rect(leaves=1500, light_size=5.0, seed=3) -> Scene:
+    """A porous canopy of small leaves, mostly facing up, in a slab 4 to 8 units over the ground,
+    under a square light wide enough that a ray toward its edge moves about two MDI pixels a
+    bucket: testing each leaf along the whole run widens it by the run (steep masks keep it to
+    its bucket's middle)."""
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(-7, 7, leaves), rng.uniform(4, 8, leaves),
+                           rng.uniform(-7, 7, leaves)])
+    nrm = rng.normal(size=(leaves, 3)) * 0.3 + [0.0, 1.0, 0.0]
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    a = np.cross(nrm, rng.normal(size=(leaves, 3)))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(nrm, a)
+    h = 0.18
+    tris = ground(12)
+    for p, x, y in zip(pos, a, b, strict=True):
+        tris += [[p - h * x - h * y, p + h * x - h * y, p + h * x + h * y],
+                 [p - h * x - h * y, p + h * x + h * y, p - h * x + h * y]]
+    lt = rect("area", (0.0, 24.0, 0.0), (0.0, 0.0, 0.0), light_size, light_size)
+    cam = camera((0.0, 20.0, -9.0), (0.0, 0.0, -1.0), focal=30.0)
+    return make_scene(tris, cam, [lt])
+
+
 def thin_wall_under_rect(tilt=3.0, thickness=0.02) -> Scene:
     """Fig. 1 under a wide light: a thin wall almost edge-on to the MDI's rays, tilted ``tilt``
     degrees, so its depth jumps by several buckets between neighbouring layered depth pixels,

@@ -21,6 +21,7 @@ from mdi_comp.fragments import Fragments
 from mdi_comp.lights import light_model
 from mdi_comp.mdi import build_mdi, fit_view, view_depths
 from mdi_comp.metrics import interior_pixels
+from mdi_comp.node import NodeSettings, shadow_aov
 from mdi_comp.pipeline import RenderOptions, render_scene
 from mdi_comp.scene import Camera
 
@@ -72,8 +73,11 @@ def plane_fragments(view, depth: float, coverage: float, color=(0.2, 0.4, 0.6)) 
 
 
 def assert_same_mdi(a, b):
-    for name in ("offset", "count", "mask", "depth"):
+    for name in ("offset", "count", "mask", "depth", "slope", "steep"):
         x, y = getattr(a, name), getattr(b, name)
+        if x is None or y is None:
+            assert x is None and y is None, name
+            continue
         assert x.dtype == y.dtype and x.shape == y.shape, name
         assert np.array_equal(x, y), name
     assert a.view.tobytes() == b.view.tobytes()
@@ -119,6 +123,29 @@ def test_mdi_masks_follow_the_stored_depths_and_edited_ones_survive(fence, tmp_p
     deep.write_mdi_exr(str(tmp_path / "l.exr"), edited, model)
     back, _ = deep.read_mdi_exr(str(tmp_path / "l.exr"))
     assert_same_mdi(edited, back)
+
+
+def test_mdi_without_slopes_counts_every_surface_steep(foliage, tmp_path):
+    """An MDI deep EXR without ``mdi.slope`` (another writer's) reads back without steep masks,
+    and the node then tests every surface along every run: the same shadow as an MDI rendered
+    without slopes, and not the same as with them (the foliage's sun is wide enough for runs of
+    two pixels somewhere)."""
+    lr = foliage.lights[0]
+    assert lr.mdi.slope is not None and lr.mdi.steep is not None
+    assert lr.mdi.slope.shape == lr.mdi.depth.shape and lr.mdi.steep.dtype == lr.mdi.mask.dtype
+    assert not (lr.mdi.steep & ~lr.mdi.mask).any()  # a subset of the bitmasks
+    bare = dataclasses.replace(lr.mdi, slope=None, steep=None)
+    deep.write_mdi_exr(str(tmp_path / "bare.exr"), bare, lr.model)
+    back, _ = deep.read_mdi_exr(str(tmp_path / "bare.exr"))
+    assert_same_mdi(bare, back)
+    view = foliage.view
+    settings = NodeSettings(samples=36)
+    flat_bare, _ = shadow_aov(back, lr.model, foliage.fragments, view, settings, 2)
+    slopeless = dataclasses.replace(foliage.lights[0].mdi, steep=None)
+    flat_none, _ = shadow_aov(slopeless, lr.model, foliage.fragments, view, settings, 2)
+    flat_steep, _ = shadow_aov(lr.mdi, lr.model, foliage.fragments, view, settings, 2)
+    assert flat_bare.tobytes() == flat_none.tobytes()
+    assert flat_bare.tobytes() != flat_steep.tobytes()
 
 
 def test_mdi_settings_travel(fence, tmp_path):

@@ -9,7 +9,7 @@ import scenes
 
 from mdi_comp import _core
 from mdi_comp.errors import MdiCompError
-from mdi_comp.mdi import mdi_bytes
+from mdi_comp.mdi import mdi_bytes, steep_bytes
 from mdi_comp.native import RECEIVER_DTYPE, filter_weights, make_view
 from mdi_comp.node import samples_per_axis
 from mdi_comp.pipeline import RenderOptions, render_scene
@@ -167,6 +167,9 @@ def test_memory_formula(buckets):
     st = res.lights[0].stats
     assert st["bytes"] == mdi_bytes(256, 256, buckets, st["depth_pixels"])
     assert st["bytes"] == 256 * 256 * (buckets // 8 + 8) + 4 * st["depth_pixels"]
+    # The slopes (a float a depth pixel) and the steep masks (a mask a pixel).
+    assert st["steep_bytes"] == steep_bytes(256, 256, buckets, st["depth_pixels"])
+    assert st["steep_bytes"] == 256 * 256 * (buckets // 8) + 4 * st["depth_pixels"]
     assert st["max_layers"] >= 2 and st["mean_layers"] >= 1.0
 
 

@@ -91,3 +91,20 @@ def test_buckets_keep_light_out_of_the_umbra_better_than_raw_depth_pixels(measur
     assert (truth["shadow"] >= 0.98).mean() > 0.5  # mostly umbra
     assert mdi["umbra_light"] < 0.002 < raw["umbra_light"]
     assert mdi["mae"] < raw["mae"]
+
+
+def test_steep_masks_keep_leaves_from_widening(measure):
+    """A porous canopy under a square light whose edge rays move about two MDI pixels a bucket.
+    Testing every surface at every pixel of a run widens each leaf by the run (the shadow too
+    dark); with the MDI's steep masks a flat leaf is tested at the run's middle pixel only.
+    Measured at 160 x 96: bias +0.035 -> +0.009, MAE 0.051 -> 0.044 (the rest is the penumbra
+    noise of 36 rays), no leak either way."""
+    scene = scenes.canopy_under_rect()
+    steep, result, truth = measure("canopy_under_rect", scene)
+    every, _, _ = measure("canopy_under_rect", scene, steep_masks=False)
+    assert result.lights[0].stats["steep_bytes"] > 0
+    assert (truth["shadow"] > 0.5).mean() > 0.2
+    assert every["bias"] > 0.025, every
+    assert abs(steep["bias"]) < 0.5 * every["bias"], (steep, every)
+    assert steep["mae"] < every["mae"] - 0.003, (steep, every)
+    assert steep["leak_rate"] <= LEAKS and every["leak_rate"] <= LEAKS

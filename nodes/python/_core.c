@@ -128,14 +128,14 @@ static PyObject *py_view_bounds(PyObject *self, PyObject *args) {
 
 static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth;
+    PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth, *oslope;
     long long nbuckets;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
-                          &size, &omask, &odepth, &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOLddOOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
+                          &size, &omask, &odepth, &oslope, &nthreads))
         return NULL;
-    Py_buffer tris = {0}, view = {0}, off = {0}, count = {0}, mask = {0}, depth = {0};
+    Py_buffer tris = {0}, view = {0}, off = {0}, count = {0}, mask = {0}, depth = {0}, slope = {0};
     if (!get_buffer(otris, &tris, 0, -1, "tris") ||
         !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
         RELEASE(&tris, &view);
@@ -146,16 +146,17 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
         !get_buffer(ocount, &count, 0, npix * 4, "count") ||
         !get_buffer(omask, &mask, 1, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
-        !get_buffer(odepth, &depth, 1, -1, "depth")) {
-        RELEASE(&tris, &view, &off, &count, &mask, &depth);
+        !get_buffer(odepth, &depth, 1, -1, "depth") ||
+        (oslope != Py_None && !get_buffer(oslope, &slope, 1, depth.len, "slope"))) {
+        RELEASE(&tris, &view, &off, &count, &mask, &depth, &slope);
         return NULL;
     }
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st =
-        mdi_raster_fill((const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
-                        (const int32_t *)count.buf, nbuckets, base, size, mask.buf,
-                        (float *)depth.buf, depth.len / 4, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth);
+    Py_BEGIN_ALLOW_THREADS st = mdi_raster_fill(
+        (const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
+        (const int32_t *)count.buf, nbuckets, base, size, mask.buf, (float *)depth.buf,
+        slope.obj ? (float *)slope.buf : NULL, depth.len / 4, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth, &slope);
     if (st != MDI_OK) return status_error(st);
     Py_RETURN_NONE;
 }
@@ -228,17 +229,18 @@ static PyObject *py_footprints(PyObject *self, PyObject *args) {
 /* What both node entry points take: the MDI's four arrays (sized by the light view), the light
  * view, the parameters and the filter weights; zeroed buffers release as nothing. */
 typedef struct node_inputs {
-    Py_buffer off, count, mask, depth, light, prm, w;
+    Py_buffer off, count, mask, depth, steep, light, prm, w;
     mdi_image img;
 } node_inputs;
 
 static void release_node_inputs(node_inputs *in) {
-    RELEASE(&in->off, &in->count, &in->mask, &in->depth, &in->light, &in->prm, &in->w);
+    RELEASE(&in->off, &in->count, &in->mask, &in->depth, &in->steep, &in->light, &in->prm, &in->w);
 }
 
+/* The MDI's arrays; `osteep` is its steep masks or None. */
 static int get_node_inputs(PyObject *ooff, PyObject *ocount, PyObject *omask, PyObject *odepth,
-                           long long nbuckets, double base, double size, PyObject *olight,
-                           PyObject *oprm, PyObject *ow, node_inputs *in) {
+                           PyObject *osteep, long long nbuckets, double base, double size,
+                           PyObject *olight, PyObject *oprm, PyObject *ow, node_inputs *in) {
     memset(in, 0, sizeof *in);
     if (!get_buffer(olight, &in->light, 0, sizeof(mdi_view), "light") ||
         !get_buffer(oprm, &in->prm, 0, sizeof(mdi_shadow_params), "params")) {
@@ -252,6 +254,8 @@ static int get_node_inputs(PyObject *ooff, PyObject *ocount, PyObject *omask, Py
         !get_buffer(ocount, &in->count, 0, npix * 4, "count") ||
         !get_buffer(omask, &in->mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
         !get_buffer(odepth, &in->depth, 0, -1, "depth") ||
+        (osteep != Py_None &&
+         !get_buffer(osteep, &in->steep, 0, npix * (nbuckets == 64 ? 8 : 4), "steep")) ||
         !get_buffer(ow, &in->w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights")) {
         release_node_inputs(in);
         return 0;
@@ -264,22 +268,25 @@ static int get_node_inputs(PyObject *ooff, PyObject *ocount, PyObject *omask, Py
                      (const int32_t *)in->off.buf,
                      (const int32_t *)in->count.buf,
                      in->mask.buf,
-                     (const float *)in->depth.buf};
+                     (const float *)in->depth.buf,
+                     in->steep.obj ? in->steep.buf : NULL};
     in->img = img;
     return 1;
 }
 
 static PyObject *py_shadow(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *orcv, *oids, *oout;
+    PyObject *ooff, *ocount, *omask, *odepth, *osteep, *olight, *oprm, *ow, *orcv, *oids, *oout;
     long long nbuckets;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &nbuckets, &base,
-                          &size, &olight, &oprm, &ow, &orcv, &oids, &oout, &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOOLddOOOOOOi", &ooff, &ocount, &omask, &odepth, &osteep,
+                          &nbuckets, &base, &size, &olight, &oprm, &ow, &orcv, &oids, &oout,
+                          &nthreads))
         return NULL;
     node_inputs in;
-    if (!get_node_inputs(ooff, ocount, omask, odepth, nbuckets, base, size, olight, oprm, ow, &in))
+    if (!get_node_inputs(ooff, ocount, omask, odepth, osteep, nbuckets, base, size, olight, oprm,
+                         ow, &in))
         return NULL;
     Py_buffer rcv = {0}, ids = {0}, out = {0};
     if (!get_buffer(orcv, &rcv, 0, -1, "receivers")) {
@@ -306,21 +313,23 @@ static PyObject *py_shadow(PyObject *self, PyObject *args) {
 
 static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *ooff, *ocount, *omask, *odepth, *olight, *oprm, *ow, *ocam, *onf, *opos, *onrm, *ocov,
-        *opf, *oflat;
+    PyObject *ooff, *ocount, *omask, *odepth, *osteep, *olight, *oprm, *ow, *ocam, *onf, *opos,
+        *onrm, *ocov, *opf, *oflat;
     long long nbuckets, width, height, k, y0, y1;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOOOLLLOOOOLLOOi", &ooff, &ocount, &omask, &odepth,
-                          &nbuckets, &base, &size, &olight, &oprm, &ow, &ocam, &width, &height, &k,
-                          &onf, &opos, &onrm, &ocov, &y0, &y1, &opf, &oflat, &nthreads))
+    if (!PyArg_ParseTuple(args, "OOOOOLddOOOOLLLOOOOLLOOi", &ooff, &ocount, &omask, &odepth,
+                          &osteep, &nbuckets, &base, &size, &olight, &oprm, &ow, &ocam, &width,
+                          &height, &k, &onf, &opos, &onrm, &ocov, &y0, &y1, &opf, &oflat,
+                          &nthreads))
         return NULL;
     if (width < 0 || height < 0 || k < 1) {
         PyErr_SetString(PyExc_ValueError, "shadow_image: bad image size");
         return NULL;
     }
     node_inputs in;
-    if (!get_node_inputs(ooff, ocount, omask, odepth, nbuckets, base, size, olight, oprm, ow, &in))
+    if (!get_node_inputs(ooff, ocount, omask, odepth, osteep, nbuckets, base, size, olight, oprm,
+                         ow, &in))
         return NULL;
     Py_buffer cam = {0}, nf = {0}, pos = {0}, nrm = {0}, cov = {0}, pf = {0}, flat = {0};
     Py_ssize_t pix = (Py_ssize_t)(width * height), slots = pix * (Py_ssize_t)k;
@@ -441,6 +450,45 @@ static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_steep_masks(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *odepth, *oslope, *ocount, *omask, *osteep;
+    long long nbuckets;
+    double base, size;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOLddOOi", &odepth, &oslope, &ocount, &nbuckets, &base, &size,
+                          &omask, &osteep, &nthreads))
+        return NULL;
+    Py_buffer depth = {0}, slope = {0}, count = {0}, mask = {0}, steep = {0};
+    if (!get_buffer(odepth, &depth, 0, -1, "depth") ||
+        !get_buffer(oslope, &slope, 0, depth.len, "slope") ||
+        !get_buffer(ocount, &count, 0, -1, "count")) {
+        RELEASE(&depth, &slope, &count);
+        return NULL;
+    }
+    Py_ssize_t npix = count.len / 4;
+    if ((omask != Py_None &&
+         !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask")) ||
+        !get_buffer(osteep, &steep, 1, npix * (nbuckets == 64 ? 8 : 4), "steep")) {
+        RELEASE(&depth, &slope, &count, &mask, &steep);
+        return NULL;
+    }
+    int64_t total = 0;
+    for (Py_ssize_t p = 0; p < npix; ++p) total += ((const int32_t *)count.buf)[p];
+    if (total * 4 != (int64_t)depth.len) {
+        RELEASE(&depth, &slope, &count, &mask, &steep);
+        PyErr_SetString(PyExc_ValueError, "steep_masks: counts do not add up to the depths");
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st = mdi_steep_masks(
+        (const float *)depth.buf, (const float *)slope.buf, (const int32_t *)count.buf, npix,
+        nbuckets, base, size, mask.obj ? mask.buf : NULL, steep.buf, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&depth, &slope, &count, &mask, &steep);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_filter_weights(PyObject *self, PyObject *args) {
     (void)self;
     int kind, n;
@@ -557,6 +605,7 @@ static PyMethodDef methods[] = {
     {"coverage_samples", py_coverage_samples, METH_VARARGS,
      "Samples per axis for a fragment of coverage c out of n."},
     {"bucket_masks", py_bucket_masks, METH_VARARGS, "Bucket bitmasks from sorted depths."},
+    {"steep_masks", py_steep_masks, METH_VARARGS, "Steep masks from sorted depths and slopes."},
     {"exr_zip_lines", py_exr_zip_lines, METH_VARARGS,
      "OpenEXR's ZIP pre-pass (reorder + predictor) of many deep scanlines' channels."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},

@@ -33,7 +33,12 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
             int64_t n = w * h;
             if (m->nbuckets == 64)
                 memcpy(dst, m->mask, sizeof(uint64_t) * (size_t)n);
-            else {
+            else if (m->steep) {
+                const uint32_t *src = (const uint32_t *)m->mask,
+                               *steep = (const uint32_t *)m->steep;
+#pragma omp parallel for schedule(static) num_threads(nt)
+                for (int64_t i = 0; i < n; ++i) dst[i] = src[i] | (uint64_t)steep[i] << 32;
+            } else {
                 const uint32_t *src = (const uint32_t *)m->mask;
 #pragma omp parallel for schedule(static) num_threads(nt)
                 for (int64_t i = 0; i < n; ++i) dst[i] = src[i];
@@ -41,6 +46,7 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
         } else {
             const uint64_t *src = p->level[l - 1], *src_all = p->all[l - 1];
             int64_t sw = p->width[l - 1], sh = p->height[l - 1];
+            uint64_t keep = m->nbuckets == 64 ? ~0ULL : 0xffffffffULL; /* not the steep half */
 #pragma omp parallel for schedule(static) num_threads(nt)
             for (int64_t y = 0; y < h; ++y)
                 for (int64_t x = 0; x < w; ++x) {
@@ -49,8 +55,8 @@ mdi_status or_pyramid_build(or_pyramid *p, const mdi_image *m, int nthreads) {
                         for (int64_t dx = 0; dx < 2; ++dx) {
                             int64_t sx = 2 * x + dx, sy = 2 * y + dy;
                             if (sx < sw && sy < sh) {
-                                v |= src[sy * sw + sx];
-                                a &= src_all[sy * sw + sx];
+                                v |= src[sy * sw + sx] & keep;
+                                a &= src_all[sy * sw + sx] & keep;
                             }
                         }
                     dst[y * w + x] = v;

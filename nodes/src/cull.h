@@ -20,9 +20,10 @@ static inline int or_pyramid_level(int levels, int64_t x0, int64_t y0, int64_t x
     return l;
 }
 
-/* Level 0 holds every layered depth pixel's bitmask widened to 64 bits; the cell (i, j) of level
- * l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all` their AND (level 0
- * is shared). */
+/* Level 0 holds every layered depth pixel's bitmask widened to 64 bits (with 32 buckets and steep
+ * masks, its steep mask in the upper half: every query below is asked for bucket bits); the cell
+ * (i, j) of level l is the OR of the 2^l x 2^l block of level-0 masks it covers, and in `all`
+ * their AND (level 0 is shared). */
 typedef struct or_pyramid {
     int levels;
     int64_t width[OR_PYRAMID_MAX_LEVELS], height[OR_PYRAMID_MAX_LEVELS];

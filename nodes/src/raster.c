@@ -52,7 +52,7 @@ mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *vi
 typedef struct fill_ctx {
     const int32_t *offset, *count;
     int32_t *cursor;
-    float *depth;
+    float *depth, *slope; /* slope: NULL when not asked for */
     void *mask;
     int wide; /* 64-bit masks */
     int64_t nbuckets;
@@ -65,16 +65,29 @@ static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, doubl
     int32_t slot = MDI_ATOMIC_ADD(&ctx->cursor[idx], 1);
     if (slot >= ctx->count[idx]) return; /* count from another view: reported after the pass */
     ctx->depth[ctx->offset[idx] + slot] = (float)d;
+    if (ctx->slope) {
+        double dx = depth_at(t, (double)i + 1.5, (double)j + 0.5) - d;
+        double dy = depth_at(t, (double)i + 0.5, (double)j + 1.5) - d;
+        float s = (float)fmax(fabs(dx), fabs(dy));
+        ctx->slope[ctx->offset[idx] + slot] = s >= 0.0f ? s : INFINITY; /* NaN: steep */
+    }
 }
 
-/* Layered depth pixel p's bitmask from its depths as stored (floats), depth[begin .. end): what
- * the fill sets and mdi_bucket_masks rebuilds from a deep EXR's depths alone (no per-sample mask
- * channel). */
-static inline void store_mask(void *mask, int wide, int64_t p, const float *depth, int64_t begin,
-                              int64_t end, double base, double inv_size, int64_t nbuckets) {
+/* The buckets of depth[begin .. end) as stored (floats), only those of slope steeper than
+ * MDI_STEEP_SLOPE buckets a pixel when `slope` is given (NaN: steep): a layered depth pixel's
+ * bitmask, what the fill sets and mdi_bucket_masks rebuilds from a deep EXR's depths alone (no
+ * per-sample mask channel), or its steep mask. */
+static inline uint64_t bucket_bits(const float *depth, const float *slope, int64_t begin,
+                                   int64_t end, double base, double inv_size, int64_t nbuckets) {
     uint64_t bits = 0;
     for (int64_t i = begin; i < end; ++i)
-        bits |= 1ULL << mdi_bucket((double)depth[i], base, inv_size, nbuckets);
+        if (!slope || !((double)slope[i] * inv_size <= MDI_STEEP_SLOPE))
+            bits |= 1ULL << mdi_bucket((double)depth[i], base, inv_size, nbuckets);
+    return bits;
+}
+
+/* Store a mask in its width. */
+static inline void put_bits(void *mask, int wide, int64_t p, uint64_t bits) {
     if (wide)
         ((uint64_t *)mask)[p] = bits;
     else
@@ -84,8 +97,9 @@ static inline void store_mask(void *mask, int wide, int64_t p, const float *dept
 /* A layered depth pixel's bitmask, once all its depths are in: one write a pixel, where an atomic
  * OR a depth pixel during the scan cost as much as the depth's store. */
 static void pixel_mask(const fill_ctx *c, int64_t p) {
-    store_mask(c->mask, c->wide, p, c->depth, c->offset[p], c->offset[p] + c->count[p], c->base,
-               c->inv_size, c->nbuckets);
+    put_bits(c->mask, c->wide, p,
+             bucket_bits(c->depth, NULL, c->offset[p], c->offset[p] + c->count[p], c->base,
+                         c->inv_size, c->nbuckets));
 }
 
 /* A float's bits as an unsigned key in the floats' order (negatives flipped whole, positives
@@ -107,24 +121,34 @@ static inline float key_float(uint32_t k) {
  * radix (measured on the production stage, whose pixels hold up to 646). */
 #define INSERTION_DEPTHS 32
 
-/* Sort a layered depth pixel's depths, ascending. `key` and `tmp` hold n entries each (radix
- * only): an LSD radix sort of the keys, a byte a pass, skipping the bytes all keys share (the
- * exponent's, mostly: one pixel's depths lie close together). */
-static void sort_depths(float *d, int32_t n, uint32_t *key, uint32_t *tmp) {
+/* Does depth pixel (d0, s0) sort before (d1, s1): by depth, then by slope (s NULL: depth only)? */
+static inline int sorts_before(const float *d, const float *s, int32_t a, float dv, float sv) {
+    return d[a] > dv || (s && d[a] == dv && s[a] > sv);
+}
+
+/* Sort a layered depth pixel's depths ascending, equal depths by slope, carrying the slopes
+ * along (s may be NULL). `key` and `tmp` hold n entries each (radix only): an LSD radix sort of
+ * 64-bit keys (depth key high, slope key low), a byte a pass, skipping the bytes all keys share
+ * (the exponent's, mostly: one pixel's depths lie close together; all of the slope's without
+ * slopes). */
+static void sort_depths(float *d, float *s, int32_t n, uint64_t *key, uint64_t *tmp) {
     if (n <= INSERTION_DEPTHS) {
         for (int32_t i = 1; i < n; ++i) {
-            float v = d[i];
+            float v = d[i], sv = s ? s[i] : 0.0f;
             int32_t k = i - 1;
-            while (k >= 0 && d[k] > v) {
+            while (k >= 0 && sorts_before(d, s, k, v, sv)) {
                 d[k + 1] = d[k];
+                if (s) s[k + 1] = s[k];
                 --k;
             }
             d[k + 1] = v;
+            if (s) s[k + 1] = sv;
         }
         return;
     }
-    for (int32_t i = 0; i < n; ++i) key[i] = float_key(d[i]);
-    for (int shift = 0; shift < 32; shift += 8) {
+    for (int32_t i = 0; i < n; ++i)
+        key[i] = (uint64_t)float_key(d[i]) << 32 | (s ? float_key(s[i]) : 0u);
+    for (int shift = s ? 0 : 32; shift < 64; shift += 8) {
         int32_t start[256] = {0};
         for (int32_t i = 0; i < n; ++i) ++start[(key[i] >> shift) & 255u];
         if (start[(key[0] >> shift) & 255u] == n) continue; /* one byte for all */
@@ -135,17 +159,20 @@ static void sort_depths(float *d, int32_t n, uint32_t *key, uint32_t *tmp) {
             sum += c;
         }
         for (int32_t i = 0; i < n; ++i) tmp[start[(key[i] >> shift) & 255u]++] = key[i];
-        uint32_t *t = key;
+        uint64_t *t = key;
         key = tmp;
         tmp = t;
     }
-    for (int32_t i = 0; i < n; ++i) d[i] = key_float(key[i]);
+    for (int32_t i = 0; i < n; ++i) {
+        d[i] = key_float((uint32_t)(key[i] >> 32));
+        if (s) s[i] = key_float((uint32_t)key[i]);
+    }
 }
 
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
                            const int32_t *offset, const int32_t *count, int64_t nbuckets,
                            double bucket_base, double bucket_size, void *mask, float *depth,
-                           int64_t ndepth, int nthreads) {
+                           float *slope, int64_t ndepth, int nthreads) {
     if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !offset || !count || !mask ||
         (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0) || (ndepth > 0 && !depth))
         return MDI_ERR_ARGUMENT;
@@ -154,8 +181,8 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
     int32_t *cursor = (int32_t *)calloc((size_t)npix, sizeof(int32_t));
     if (!cursor) return MDI_ERR_MEMORY;
-    fill_ctx base = {offset,   count,       cursor,           depth, mask, wide,
-                     nbuckets, bucket_base, 1.0 / bucket_size};
+    fill_ctx base = {offset, count, cursor,   depth,       slope,
+                     mask,   wide,  nbuckets, bucket_base, 1.0 / bucket_size};
     int32_t deepest = 0;
     for (int64_t p = 0; p < npix; ++p) deepest = count[p] > deepest ? count[p] : deepest;
     int bad = 0, nomem = 0;
@@ -166,9 +193,9 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
         for (int64_t k = 0; k < ntris; ++k)
             raster_triangle(view, tris + k * 9, 1, k, visit_fill, &ctx);
         /* The radix sort's two key arrays, for the deepest pixel. */
-        uint32_t *keys = NULL;
+        uint64_t *keys = NULL;
         if (deepest > INSERTION_DEPTHS) {
-            keys = (uint32_t *)malloc(sizeof(uint32_t) * 2 * (size_t)deepest);
+            keys = (uint64_t *)malloc(sizeof(uint64_t) * 2 * (size_t)deepest);
             if (!keys) {
 #pragma omp atomic write
                 nomem = 1;
@@ -178,7 +205,8 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
         for (int64_t p = 0; p < npix; ++p) {
             if (cursor[p] != count[p]) bad |= 1;
             if (count[p] > 1 && (keys || count[p] <= INSERTION_DEPTHS))
-                sort_depths(depth + offset[p], count[p], keys, keys ? keys + deepest : NULL);
+                sort_depths(depth + offset[p], slope ? slope + offset[p] : NULL, count[p], keys,
+                            keys ? keys + deepest : NULL);
             if (count[p] > 0 && cursor[p] == count[p]) pixel_mask(&ctx, p);
         }
         free(keys);
@@ -187,11 +215,9 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
     return nomem ? MDI_ERR_MEMORY : bad ? MDI_ERR_ARGUMENT : MDI_OK;
 }
 
-mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
-                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
-                            int nthreads) {
-    if (npix < 0 || !count || !mask || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
-        return MDI_ERR_ARGUMENT;
+/* Where each of npix layered depth pixels' depths start in a packed depth array: start[p] =
+ * count[0] + .. + count[p - 1], npix + 1 entries (malloc'ed; the caller frees). */
+static mdi_status pixel_starts(const int32_t *count, int64_t npix, int64_t **out) {
     int64_t *start = (int64_t *)malloc(sizeof(int64_t) * (size_t)(npix + 1));
     if (!start) return MDI_ERR_MEMORY;
     start[0] = 0;
@@ -202,6 +228,18 @@ mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t np
         }
         start[p + 1] = start[p] + count[p];
     }
+    *out = start;
+    return MDI_OK;
+}
+
+mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
+                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
+                            int nthreads) {
+    if (npix < 0 || !count || !mask || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
+        return MDI_ERR_ARGUMENT;
+    int64_t *start = NULL;
+    mdi_status st = pixel_starts(count, npix, &start);
+    if (st != MDI_OK) return st;
     if (start[npix] > 0 && !depth) {
         free(start);
         return MDI_ERR_ARGUMENT;
@@ -210,7 +248,35 @@ mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t np
     int wide = nbuckets == 64;
 #pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
     for (int64_t p = 0; p < npix; ++p)
-        store_mask(mask, wide, p, depth, start[p], start[p + 1], bucket_base, inv, nbuckets);
+        put_bits(mask, wide, p,
+                 bucket_bits(depth, NULL, start[p], start[p + 1], bucket_base, inv, nbuckets));
+    free(start);
+    return MDI_OK;
+}
+
+mdi_status mdi_steep_masks(const float *depth, const float *slope, const int32_t *count,
+                           int64_t npix, int64_t nbuckets, double bucket_base, double bucket_size,
+                           const void *mask, void *steep, int nthreads) {
+    if (npix < 0 || !count || !steep || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
+        return MDI_ERR_ARGUMENT;
+    int64_t *start = NULL;
+    mdi_status st = pixel_starts(count, npix, &start);
+    if (st != MDI_OK) return st;
+    if (start[npix] > 0 && (!depth || !slope)) {
+        free(start);
+        return MDI_ERR_ARGUMENT;
+    }
+    double inv = 1.0 / bucket_size;
+    int wide = nbuckets == 64;
+#pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
+    for (int64_t p = 0; p < npix; ++p) {
+        uint64_t within = !mask  ? ~0ULL
+                          : wide ? ((const uint64_t *)mask)[p]
+                                 : ((const uint32_t *)mask)[p];
+        put_bits(
+            steep, wide, p,
+            within & bucket_bits(depth, slope, start[p], start[p + 1], bucket_base, inv, nbuckets));
+    }
     free(start);
     return MDI_OK;
 }

@@ -6,7 +6,14 @@
  * bucket k it runs between its crossings of boundaries k + 1 and k, a straight segment on the MDI
  * screen. The paper tests bits k-1 and k at each crossing pixel; with slab sides every layered
  * depth pixel of each run is tested for bit k (short runs over their bounding box, long ones by a
- * 2-D DDA), which is the same test wherever a run stays inside a pixel. */
+ * 2-D DDA), which is the same test wherever a run stays inside a pixel.
+ *
+ * The slab sides are there for surfaces steep in the MDI, whose band in a bucket is narrower than
+ * the ray's run; a surface of slope s buckets a pixel holds the bucket over about 1 / s pixels.
+ * With the MDI's steep masks, a run of 2 to 4 pixel steps tests every surface at its middle pixel
+ * and only the steep ones (a band narrower than 4 pixels) at the others: a leaf under a wide light
+ * is rounded to its bucket's middle depth, where testing it along the whole run would widen it by
+ * the run's length, and a wall still stops every ray that crosses it. */
 #include <math.h>
 #include <stdlib.h>
 
@@ -52,11 +59,17 @@ static int clip_segment(double w, double h, double *ax, double *ay, double *bx, 
     return 1;
 }
 
-/* Is `bit` set in a layered depth pixel the segment a -> b passes through (a 2-D DDA)? */
-static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
-                     uint64_t bit) {
-    const uint64_t *mask = pyr->level[0];
-    int64_t w = pyr->width[0], h = pyr->height[0];
+/* Does a run of `span` pixel steps test every surface at its middle pixel and only the steep
+ * ones (mdi.h) at the others? Runs of 2 to 4 steps, where the MDI has steep masks: a surface
+ * flatter than a quarter bucket a pixel holds the run's bucket over a band wider than the run. */
+static inline int run_by_steepness(const shade_ctx *c, int64_t span) {
+    return c->steep && span >= 2 && span <= 4;
+}
+
+/* Is `test` set in the word of a layered depth pixel the segment a -> b passes through (a 2-D
+ * DDA)? `words` is the OR pyramid's level 0 (test: a bucket's bit) or the steep masks. */
+static int walk_hits(const uint64_t *words, int64_t w, int64_t h, double ax, double ay, double bx,
+                     double by, uint64_t test) {
     int64_t ix = mdi_ifloor(ax), iy = mdi_ifloor(ay);
     int64_t ex = mdi_ifloor(bx), ey = mdi_ifloor(by);
     double dx = bx - ax, dy = by - ay;
@@ -70,7 +83,7 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
                          : INFINITY;
     int64_t steps = llabs(ex - ix) + llabs(ey - iy);
     for (int64_t s = 0;; ++s) {
-        if (ix >= 0 && iy >= 0 && ix < w && iy < h && (mask[iy * w + ix] & bit)) return 1;
+        if (ix >= 0 && iy >= 0 && ix < w && iy < h && (words[iy * w + ix] & test)) return 1;
         if (s == steps) return 0;
         if (tx < ty) {
             tx += tdx;
@@ -86,20 +99,18 @@ static int walk_hits(const or_pyramid *pyr, double ax, double ay, double bx, dou
  * without asking the OR pyramid first. */
 #define SHORT_RUN 4
 
-/* Is `bit` set in a layered depth pixel that the run a -> b (inside the image) passes through?
+/* Is `test` set in a layered depth pixel that the run a -> b (inside the image) passes through?
  * A segment is its line inside its bounding box, so the run passes a pixel of that box exactly
  * when the line meets the pixel's part of the box (the corners' sides of the line differ). Only
  * pixels holding the bit are looked at closer; most hold none. */
-static inline int short_run_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
-                                 uint64_t bit) {
-    const uint64_t *mask = pyr->level[0];
-    int64_t w = pyr->width[0];
+static inline int short_run_hits(const uint64_t *words, int64_t w, double ax, double ay, double bx,
+                                 double by, uint64_t test) {
     double lx = mdi_min(ax, bx), hx = mdi_max(ax, bx), ly = mdi_min(ay, by), hy = mdi_max(ay, by);
     int64_t x0 = mdi_ifloor(lx), x1 = mdi_ifloor(hx), y0 = mdi_ifloor(ly), y1 = mdi_ifloor(hy);
     double dx = bx - ax, dy = by - ay;
     for (int64_t y = y0; y <= y1; ++y)
         for (int64_t x = x0; x <= x1; ++x) {
-            if (!(mask[y * w + x] & bit)) continue;
+            if (!(words[y * w + x] & test)) continue;
             double rx0 = mdi_max(lx, (double)x) - ax, rx1 = mdi_min(hx, (double)x + 1.0) - ax;
             double ry0 = mdi_max(ly, (double)y) - ay, ry1 = mdi_min(hy, (double)y + 1.0) - ay;
             double f00 = rx0 * dy - ry0 * dx, f10 = rx1 * dy - ry0 * dx;
@@ -111,16 +122,19 @@ static inline int short_run_hits(const or_pyramid *pyr, double ax, double ay, do
     return 0;
 }
 
-/* The same, culled by the OR pyramid: a segment whose bounding box holds no `bit` is skipped,
- * a long one is halved until its pieces are short enough to walk. */
-static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, double by,
-                        uint64_t bit) {
+/* The same, culled by the OR pyramid (`bit`: the bucket's bit, of which `test` in `words` is
+ * the same bit or its steep one): a segment whose bounding box holds no `bit` is skipped, a
+ * long one is halved until its pieces are short enough to walk. */
+static int segment_hits(const or_pyramid *pyr, uint64_t bit, const uint64_t *words, uint64_t test,
+                        double ax, double ay, double bx, double by) {
     int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
     int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
     if (!(or_pyramid_query(pyr, x0, y0, x1, y1) & bit)) return 0;
-    if ((x1 - x0) + (y1 - y0) <= 8) return walk_hits(pyr, ax, ay, bx, by, bit);
+    if ((x1 - x0) + (y1 - y0) <= 8)
+        return walk_hits(words, pyr->width[0], pyr->height[0], ax, ay, bx, by, test);
     double mx = 0.5 * (ax + bx), my = 0.5 * (ay + by);
-    return segment_hits(pyr, ax, ay, mx, my, bit) || segment_hits(pyr, mx, my, bx, by, bit);
+    return segment_hits(pyr, bit, words, test, ax, ay, mx, my) ||
+           segment_hits(pyr, bit, words, test, mx, my, bx, by);
 }
 
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
@@ -128,7 +142,8 @@ static int segment_hits(const or_pyramid *pyr, double ax, double ay, double bx, 
  * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
  * With slab sides, bit k is tested at every layered depth pixel of that run; without, only the
  * paper's two bits at each crossing pixel. The two agree wherever a run stays within one pixel.
- * This walks the buckets of `todo` one by one; it returns 1 + a bucket that blocks, 0 for none. */
+ * This walks the buckets of `todo` one by one; it returns 1 + a bucket that blocks, 0 for none.
+ */
 static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
                            double zs, uint64_t todo, const double *gx, const double *gy) {
     const mdi_image *m = c->mdi;
@@ -174,10 +189,18 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             OWE(ix1, iy1, bit);
             continue;
         }
+        const uint64_t *words = mask;
+        uint64_t test = bit;
+        if (run_by_steepness(c, span)) { /* every surface at the middle, steep ones on the run */
+            int64_t mx = mdi_ifloor(0.5 * (ax + nx)), my = mdi_ifloor(0.5 * (ay + ny));
+            OWE(mx, my, bit);
+            words = c->steep;
+            test = bit << c->steep_shift;
+        }
         int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
                      ix1 < w && iy1 < h;
         if (inside && span <= SHORT_RUN) {
-            if (short_run_hits(c->pyr, ax, ay, nx, ny, bit)) return 1 + k;
+            if (short_run_hits(words, w, ax, ay, nx, ny, test)) return 1 + k;
             continue;
         }
         if (!inside) {
@@ -188,7 +211,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             ay = mdi_min(ay, fh - 0.5);
             ny = mdi_min(ny, fh - 0.5);
         }
-        if (segment_hits(c->pyr, ax, ay, nx, ny, bit)) return 1 + k;
+        if (segment_hits(c->pyr, bit, words, test, ax, ay, nx, ny)) return 1 + k;
     }
 #undef OWE
     return cur >= 0 && (mask[cur] & owed) ? 1 + __builtin_ctzll(mask[cur] & owed) : 0;
@@ -206,8 +229,8 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
 
 /* The buckets `todo` (a contiguous-ish set) of one ray, culled by the OR pyramid over the
  * bounding box of the ray's path through them, halved until short. The same answer as
- * ray_buckets_hit over `todo` (1 + a blocking bucket, or 0): a cull only skips buckets whose bit
- * is nowhere on the path. */
+ * ray_buckets_hit over `todo` (1 + a blocking bucket, or 0): a cull only skips buckets whose
+ * bit is nowhere on the path. */
 static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
                          uint64_t todo, const double *gx, const double *gy) {
     if (!todo) return 0;
@@ -230,13 +253,22 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
     return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
 }
 
-/* Does the ray's run in bucket k start on its bit (the pixel of its crossing of boundary k + 1,
- * which every form of the test looks at)? */
-static inline int run_starts_blocked(const shade_ctx *c, double sx, double sy, double su, double sv,
-                                     double zs, int64_t k, const double *gx, const double *gy) {
+/* Does the ray's run in bucket k block at the pixel whose every surface every form of the test
+ * looks at: the pixel of its crossing of boundary k + 1, or, for a run tested by steepness, its
+ * middle pixel? */
+static inline int run_first_blocks(const shade_ctx *c, double sx, double sy, double su, double sv,
+                                   double zs, int64_t k, const double *gx, const double *gy) {
     double x, y;
     crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &x, &y);
     int64_t ix = mdi_ifloor(x), iy = mdi_ifloor(y), w = c->mdi->width;
+    if (c->steep) {
+        double nx, ny;
+        crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+        if (run_by_steepness(c, llabs(mdi_ifloor(nx) - ix) + llabs(mdi_ifloor(ny) - iy))) {
+            ix = mdi_ifloor(0.5 * (x + nx));
+            iy = mdi_ifloor(0.5 * (y + ny));
+        }
+    }
     return ix >= 0 && iy >= 0 && ix < w && iy < c->mdi->height &&
            (c->pyr->level[0][iy * w + ix] >> k & 1);
 }
@@ -246,7 +278,8 @@ static inline int run_starts_blocked(const shade_ctx *c, double sx, double sy, d
  * buckets whose own filter holds their bit (the culling). A ray is blocked when any of its
  * buckets blocks it, so the order they are tested in changes the cost, never the answer: the
  * bucket that blocked the last blocked ray (`*hint`, kept across the samples and receivers of a
- * thread) is tested first, because under a canopy its neighbours are blocked in the same slab. */
+ * thread) is tested first, because under a canopy its neighbours are blocked in the same slab.
+ */
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
                       int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint) {
     if (bs < 2) return 0;
@@ -254,7 +287,7 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
     if (*hint >= 0 && (todo >> *hint & 1)) {
         int k = *hint;
         uint64_t one = 1ULL << k;
-        if (run_starts_blocked(c, sx, sy, su, sv, zs, k, gx, gy) ||
+        if (run_first_blocks(c, sx, sy, su, sv, zs, k, gx, gy) ||
             ray_buckets_hit(c, sx, sy, su, sv, zs, one, gx, gy))
             return 1;
         todo &= ~one;

@@ -25,6 +25,8 @@ typedef struct shade_ctx {
     double inv_boundary[65]; /* 1 / depth of boundary k where it is > 0, else 0 */
     double inv_bucket_size;  /* 1 / D, as the MDI's bitmasks were built with */
     or_squares *squares;     /* the exact OR's squares, built on demand (cull.h) */
+    const uint64_t *steep;   /* the steep masks (mdi.h), NULL without them or slab sides: */
+    int steep_shift;         /* bucket k's steep bit is bit k + steep_shift of steep[p] */
     int fixed_axes;          /* the light's half axes are the same for every receiver: */
     double ex[3], ey[3];     /* these (all but a spherical light's) */
 } shade_ctx;

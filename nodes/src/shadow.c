@@ -214,16 +214,29 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
 /* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
  * its bit in every layered depth pixel where the rays enter it (their crossings of boundary
  * k + 1: the filter of k + 1, the AND pyramid), each ray's run in bucket k starts on a set bit:
- * the receiver is in umbra, exactly as the samples would say. */
+ * the receiver is in umbra, exactly as the samples would say. With steep masks a run of 2 to 8
+ * pixels tests its middle pixel for every surface instead: the middle of its crossings of k + 1
+ * and k, which (the crossings being linear in the growth) lies in the box of the two filters'
+ * mean half size, around the filter of k + 1. */
 static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
                          const double *gx, const double *gy) {
     uint64_t todo = live & (b_lo >= 2 ? (1ULL << (b_lo - 1)) - 1 : 0);
+    int middle = c->steep != NULL;
     while (todo) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
-        int64_t box[4];
-        filter_box(c, r, k + 1, gx, gy, box);
-        if (and_pyramid_query(c->pyr, box[0], box[1], box[2], box[3]) & (1ULL << k)) return 1;
+        double hx, hy;
+        filter_half(c, r, k + 1, gx, gy, &hx, &hy);
+        if (middle) {
+            double kx, ky;
+            filter_half(c, r, k, gx, gy, &kx, &ky);
+            hx = 0.5 * (hx + kx);
+            hy = 0.5 * (hy + ky);
+        }
+        if (and_pyramid_query(c->pyr, mdi_ifloor(r->x - hx), mdi_ifloor(r->y - hy),
+                              mdi_ifloor(r->x + hx), mdi_ifloor(r->y + hy)) &
+            (1ULL << k))
+            return 1;
     }
     return 0;
 }
@@ -486,6 +499,8 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    {0},
                    1.0 / mdi->bucket_size,
                    &run->squares,
+                   NULL,
+                   0,
                    !params->perspective || !params->spherical,
                    {0},
                    {0}};
@@ -494,6 +509,12 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
         double ax = params->perspective ? params->half_x : params->tan_half_angle;
         double ay = params->perspective ? params->half_y : params->tan_half_angle;
         mdi_light_half_axes(z, ax, ay, 0, c.ex, c.ey);
+    }
+    if (mdi->steep && params->slab_sides && params->method == MDI_METHOD_MDI) {
+        /* 32 buckets: the pyramid's level 0 holds the steep masks in its words' upper halves,
+         * so a run reads one word a pixel either way. */
+        c.steep = mdi->nbuckets == 64 ? (const uint64_t *)mdi->steep : run->pyr.level[0];
+        c.steep_shift = mdi->nbuckets == 64 ? 0 : 32;
     }
     for (int64_t k = 0; k <= mdi->nbuckets; ++k) {
         double dk = boundary(mdi, k);

@@ -67,16 +67,53 @@ static void test_raster(void) {
     }
     float depth[32];
     uint32_t mask[16];
-    CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, mask, depth, total, 2) ==
-          MDI_OK);
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, mask, depth, NULL, total,
+                          2) == MDI_OK);
     for (int i = 0; i < 16; ++i) {
         CHECK(depth[offset[i]] == 1.0f && depth[offset[i] + 1] == 3.0f);
         CHECK(mask[i] == ((1u << 8) | (1u << 24)));
     }
     int32_t wrong[16];
     for (int i = 0; i < 16; ++i) wrong[i] = 1;
-    CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, mask, depth, total, 1) ==
-          MDI_ERR_ARGUMENT);
+    CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, mask, depth, NULL, total,
+                          1) == MDI_ERR_ARGUMENT);
+}
+
+/* Slopes and steep masks: a flat triangle at depth 2 and one whose depth climbs half a unit a
+ * pixel (0.75 + 0.5 x), which meets it at column 2's centre; equal depths sort by slope, for any
+ * thread count; only the sloped surface (4 buckets a pixel) is steep. */
+static void test_slopes(void) {
+    mdi_view v = test_view(0, 0.0, 4.0, 1.0, 1.0, 4, 4);
+    v.near_clip = -1e300;
+    float tris[18] = {-10, -10, -2,    30, -10, -2,      -10, 30, -2,
+                      -10, -10, 4.25f, 30, -10, -15.75f, -10, 30, 4.25f};
+    int32_t count[16], offset[16];
+    CHECK(mdi_raster_count(tris, 2, &v, count, NULL, NULL, 1) == MDI_OK);
+    for (int i = 0; i < 16; ++i) offset[i] = 2 * i;
+    for (int nt = 1; nt <= 2; ++nt) {
+        float depth[32], slope[32];
+        uint32_t mask[16], steep[16];
+        CHECK(mdi_raster_fill(tris, 2, &v, offset, count, 32, 0.0, 0.125, mask, depth, slope, 32,
+                              nt) == MDI_OK);
+        for (int y = 0; y < 4; ++y)
+            for (int x = 0; x < 4; ++x) {
+                int p = y * 4 + x, o = offset[p];
+                float climb = 1.0f + 0.5f * (float)x, flat_first = climb >= 2.0f;
+                CHECK(depth[o] == (flat_first ? 2.0f : climb));
+                CHECK(depth[o + 1] == (flat_first ? climb : 2.0f));
+                CHECK(slope[o] == (flat_first ? 0.0f : 0.5f));
+                CHECK(slope[o + 1] == (flat_first ? 0.5f : 0.0f));
+            }
+        CHECK(mdi_steep_masks(depth, slope, count, 16, 32, 0.0, 0.125, mask, steep, nt) == MDI_OK);
+        for (int p = 0; p < 16; ++p) CHECK(steep[p] == 1u << (int)(8.0 * (1.0 + 0.5 * (p % 4))));
+    }
+    /* Around the threshold (a quarter bucket a pixel), NaN steep; ANDed with a given mask. */
+    float depth[4] = {0.5f, 1.5f, 2.5f, 3.5f}, slope[4] = {0.03125f, 0.0313f, NAN, 0.1f};
+    int32_t one[4] = {1, 1, 1, 1};
+    uint64_t steep[4], mask[4] = {~0ULL, ~0ULL, ~0ULL, 0};
+    CHECK(mdi_steep_masks(depth, slope, one, 4, 64, 0.0, 0.125, mask, steep, 1) == MDI_OK);
+    CHECK(steep[0] == 0 && steep[1] == 1ULL << 12 && steep[2] == 1ULL << 20 && steep[3] == 0);
+    CHECK(mdi_steep_masks(depth, NULL, one, 4, 32, 0.0, 0.125, NULL, steep, 1) == MDI_ERR_ARGUMENT);
 }
 
 static void test_growth(void) {
@@ -373,6 +410,7 @@ int main(void) {
     test_squares(64);
     test_camera_hiz();
     test_raster();
+    test_slopes();
     test_growth();
     test_exr_zip_lines();
     test_place_triangles();

@@ -50,7 +50,15 @@ typedef struct mdi_view {
 } mdi_view;
 
 /* The compact MDI of §4.1, views over caller-owned arrays. Memory PQ(R + 8) + 4S bytes, with
- * R = 4 (32 buckets) or 8 (64 buckets) mask bytes per layered depth pixel. */
+ * R = 4 (32 buckets) or 8 (64 buckets) mask bytes per layered depth pixel; the steep masks add
+ * PQR (and the slopes they come from, 4S, where the caller keeps them).
+ *
+ * Steep masks. A surface's slope at a depth pixel is the depth it gains over one MDI pixel
+ * (mdi_raster_fill); divided by D it is in buckets a pixel, and a surface of slope s holds a
+ * bucket over a band about 1 / s pixels wide. Bit k of a layered depth pixel's steep mask is set
+ * when one of its depth pixels in bucket k is steeper than MDI_STEEP_SLOPE buckets a pixel (its
+ * band is narrower than 4 pixels); the steep bits are a subset of the bitmask's. */
+#define MDI_STEEP_SLOPE 0.25
 typedef struct mdi_image {
     int64_t width, height; /* P x Q */
     int64_t nbuckets;      /* N: 32 or 64 */
@@ -60,6 +68,8 @@ typedef struct mdi_image {
     const int32_t *count;  /* [P*Q] depth pixels per layered depth pixel */
     const void *mask;      /* [P*Q] uint32 (N = 32) or uint64 (N = 64) bucket bitmasks */
     const float *depth;    /* [S] depths, sorted ascending within each layered depth pixel */
+    const void *steep;     /* [P*Q] steep masks, typed as `mask`; NULL: slopes unknown, every
+                              surface counts as steep */
 } mdi_image;
 
 /* raster.c --------------------------------------------------------------------------------- */
@@ -69,6 +79,14 @@ typedef struct mdi_image {
 mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
                             int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
                             int nthreads);
+
+/* The steep masks (see mdi_image) of npix layered depth pixels from their depths and slopes, laid
+ * out as mdi_bucket_masks takes them (`steep` typed as `mask`); a slope that is NaN or negative
+ * counts as steep. When `mask` is not NULL (the MDI's bitmasks), the steep masks are ANDed with
+ * it. */
+mdi_status mdi_steep_masks(const float *depth, const float *slope, const int32_t *count,
+                           int64_t npix, int64_t nbuckets, double bucket_base, double bucket_size,
+                           const void *mask, void *steep, int nthreads);
 
 /* A mesh's triangles placed by each of ninst instance transforms (mats: ninst x 16, row-vector
  * affine): out[(k ntri + t) * 9 ..] holds triangle t of instance k, its three corners
@@ -94,12 +112,15 @@ mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *vi
 
 /* Fill the depth array and the bucket bitmasks. offset/count come from mdi_raster_count (offset
  * the exclusive prefix sum of count, -1 where count is 0); depth has S entries; mask is zeroed
- * here. Depths are sorted within each layered depth pixel, so the result is independent of
+ * here. When slope is not NULL (S entries) it receives each depth pixel's slope: the larger of
+ * |depth(px + 1, py) - depth(px, py)| and |depth(px, py + 1) - depth(px, py)| on its triangle's
+ * depth surface (exact for a parallel view, whose depth is a plane over the pixels). Depths are
+ * sorted within each layered depth pixel, equal depths by slope, so the result is independent of
  * nthreads. */
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
                            const int32_t *offset, const int32_t *count, int64_t nbuckets,
                            double bucket_base, double bucket_size, void *mask, float *depth,
-                           int64_t ndepth, int nthreads);
+                           float *slope, int64_t ndepth, int nthreads);
 
 /* camera.c --------------------------------------------------------------------------------- */
 
@@ -250,7 +271,9 @@ typedef struct mdi_shadow_counts {
  * boundary to boundary and testing the two bits of each crossing (slab_sides = 0), or, by default,
  * testing bit k at every layered depth pixel the ray passes while inside bucket k: the same test
  * wherever a ray moves less than a pixel per bucket, and no light through a wall steep in the MDI
- * that a ray moving many pixels per bucket would otherwise step over. A ray that leaves below the
+ * that a ray moving many pixels per bucket would otherwise step over. With steep masks, a run of
+ * 2 to 4 pixel steps tests every surface at its middle pixel and only steep ones (mdi_image) at
+ * the others, so that a flat leaf is not widened by the run. A ray that leaves below the
  * receiver's tangent plane (its normal faces the camera) is shadowed by the receiver itself, as a
  * ray traced against the real surface would be. Culling ORs the bitmasks the
  * rays can reach (an OR pyramid, and where its exact searches go deep, squares of ORed masks:
