@@ -27,7 +27,7 @@ SHADOW_PARAMS_DTYPE = np.dtype([
     ("tan_half_angle", "<f8"), ("half_x", "<f8"), ("half_y", "<f8"),
     ("bias_min", "<f8"), ("bias_max", "<f8"), ("seed", "<u8"), ("method", "<i8"),
     ("pcf_radius", "<f8"), ("slab_sides", "<i8"), ("planar", "<i8"),
-    ("coverage_samples", "<i8"),
+    ("coverage_samples", "<i8"), ("certificates", "<i8"),
 ])
 METHODS = {"mdi": 0, "nobuckets": 1, "pcf": 2, "pcss": 3}
 for _dtype, _size in ((VIEW_DTYPE, _core.SIZEOF_VIEW), (RECEIVER_DTYPE, _core.SIZEOF_RECEIVER),

@@ -60,6 +60,10 @@ class NodeSettings:
         about the n x n rays of one surface; its noise weighted by its coverage stays that of
         n x n rays. Fully covered fragments are unchanged. False gives every fragment n x n (a
         deep AOV's partial fragments then as clean as whole ones, at up to K times the rays).
+    certificates : bool
+        ``mdi``: decide the certain receivers (facing away, lit, umbra) without their samples.
+        They are exact, so False gives bit-identical shadows, every receiver sampled (a check of
+        the certificates, and of the ray test's independence of the order it tries buckets in).
     """
 
     samples: int = 36
@@ -72,6 +76,7 @@ class NodeSettings:
     pcf_radius: float = 1.5
     slab_sides: bool = True
     coverage_samples: bool = True
+    certificates: bool = True
 
 
 def samples_per_axis(samples: int) -> int:
@@ -128,6 +133,7 @@ def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np
     prm["pcf_radius"] = float(settings.pcf_radius)
     prm["slab_sides"] = int(bool(settings.slab_sides))
     prm["coverage_samples"] = int(bool(settings.coverage_samples))
+    prm["certificates"] = int(bool(settings.certificates))
     return prm, weights
 
 

@@ -150,6 +150,38 @@ def test_counts_tell_how_receivers_were_decided():
     assert halves == c
 
 
+# Scenes whose receivers the certificates decide in every way (umbra: the box's shadow, the
+# slanted wall's at a 1024^2 MDI; the edge's with 32 buckets), and ones with wide lights (nothing
+# certain in the closed room, whose light is wider than it).
+CERTIFIED = [("edge_over_plane", 512, "lit"), ("box_under_rect", 512, "umbra"),
+             ("slanted_wall", 1024, "umbra"), ("fence_under_rect", 512, "lit"),
+             ("foliage", 512, "facing_away"), ("canopy_under_rect", 512, "lit"),
+             ("closed_room_under_rect", 512, None)]
+
+
+@pytest.mark.parametrize("buckets", [32, 64])
+@pytest.mark.parametrize("name,mdi_res,decided", CERTIFIED)
+def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets):
+    """Facing away, lit and umbra are decided without samples; sampling every receiver instead
+    must give the same bits (the umbra certificate with steep masks looks at the middle of each
+    run, and the ray test's bucket order depends on the receivers sampled before)."""
+    from mdi_comp import node
+
+    result = run(getattr(scenes, name)(), threads=2, buckets=buckets, mdi_resolution=mdi_res)
+    lr, frags = result.lights[0], result.fragments
+    assert lr.mdi.steep is not None
+    certain = {k: 0 for k in node.COUNTS}
+    flat, per = node.shadow_aov(lr.mdi, lr.model, frags, result.view, node.NodeSettings(), 2,
+                                counts=certain)
+    every = {k: 0 for k in node.COUNTS}
+    flat_all, per_all = node.shadow_aov(lr.mdi, lr.model, frags, result.view,
+                                        node.NodeSettings(certificates=False), 2, counts=every)
+    assert every["sampled"] == every["receivers"] == certain["receivers"]
+    if decided:
+        assert certain[decided] > 0, certain
+    assert per.tobytes() == per_all.tobytes() and flat.tobytes() == flat_all.tobytes()
+
+
 def test_seed_changes_noise_not_picture():
     scene = scenes.fence_under_rect()
     a = run(scene, seed=1).lights[0].flat

@@ -331,8 +331,8 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     int above = 0;
     for (int k = 0; k < 4; ++k)
         above += shade_above_horizon(&axes, (k & 1) ? 1.0 : -1.0, (k & 2) ? 1.0 : -1.0);
-    int all_above = above == 4;
-    if (above == 0) { /* it faces away from the whole light */
+    int all_above = above == 4, certify = p->certificates != 0;
+    if (above == 0 && certify) { /* it faces away from the whole light */
         ++memo->counts.facing_away;
         return c->any_weight ? 1.0f : 0.0f;
     }
@@ -345,7 +345,7 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     /* Where the thread's last receiver was lit, its neighbour is tried with a bound on the
      * growth first: lit under those wider filters is lit under the exact ones, and the exact
      * growth (four shell crossings) is not needed. */
-    if (memo->last_lit && growth_bound(c, r, &bx, &by) &&
+    if (certify && memo->last_lit && growth_bound(c, r, &bx, &by) &&
         !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
         ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
         if (!ztest && all_above) {
@@ -369,12 +369,12 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     uint64_t live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
     if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
-    memo->last_lit = !live && !ztest && all_above;
+    memo->last_lit = certify && !live && !ztest && all_above;
     if (memo->last_lit) { /* nothing between it and the light */
         ++memo->counts.lit;
         return 0.0f;
     }
-    if (umbra_certain(c, r, live, b_lo, gx, gy)) {
+    if (certify && umbra_certain(c, r, live, b_lo, gx, gy)) {
         ++memo->counts.umbra;
         return c->any_weight ? 1.0f : 0.0f;
     }

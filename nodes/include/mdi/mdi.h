@@ -231,6 +231,9 @@ typedef struct mdi_shadow_params {
     int64_t coverage_samples; /* mdi_shadow_image: 1 gives a fragment of coverage c an m x m grid,
                                  m = mdi_coverage_samples(n, c), with the weights resampled to it
                                  (mdi_filter_weights_resample); 0 gives every fragment n x n */
+    int64_t certificates;     /* MDI_METHOD_MDI: 1 decides the certain receivers without samples
+                                 (facing away, lit, umbra: exact, so the same answers as their
+                                 samples would give); 0 samples every receiver, for tests */
 } mdi_shadow_params;
 
 /* Samples per axis for a fragment of coverage c out of n: ceil(n sqrt(c) - 0.001), at least 2
