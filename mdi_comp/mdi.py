@@ -17,6 +17,7 @@ import numpy as np
 from . import _core
 from .errors import MdiCompError
 from .lights import MAX_HALF_FOV_DEG, LightModel
+from .memory import check_memory
 from .native import make_view
 from .scene import transform_points
 
@@ -206,6 +207,9 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthre
     if total >= 2**31:
         raise MdiCompError(f"MDI of {total} depth pixels exceeds 32-bit offsets: lower "
                            "--mdi-resolution")
+    # The depths (and slopes), and the fill's radix keys for the deepest pixel.
+    check_memory("--mdi-resolution", f"{w} ({total} depth pixels)",
+                 (8 if slopes else 4) * total + 16 * int(count.max(initial=0)) * nthreads)
     offset = np.zeros((h, w), np.int32)
     flat = count.reshape(-1)
     np.cumsum(flat[:-1], out=offset.reshape(-1)[1:])

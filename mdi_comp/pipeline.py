@@ -6,7 +6,6 @@ other processes or machines, and outputs identical across thread counts.
 
 from __future__ import annotations
 
-import os
 import time as _time
 from dataclasses import dataclass, field
 
@@ -17,6 +16,7 @@ from .errors import MdiCompError
 from .fragments import camera_fragments
 from .lights import light_model
 from .mdi import build_mdi, fit_view, view_depths
+from .memory import check_memory
 from .native import default_threads
 from .node import NodeSettings, samples_per_axis, shadow_aov
 from .scene import Light, Scene
@@ -142,29 +142,6 @@ def validate_scene(scene: Scene) -> None:
         raise MdiCompError(f"{where}: no light (add a UsdLux Distant/Rect/Sphere/DiskLight)")
     if scene.triangles.shape[0] == 0:
         raise MdiCompError(f"{where}: no geometry to cast or receive shadows")
-
-
-def available_memory() -> int:
-    """Bytes this process may still allocate (MemAvailable, else physical memory)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover
-        return 1 << 62
-
-
-def check_memory(flag: str, value: str, nbytes: int) -> None:
-    """Refuse, before allocating, a buffer that would not fit in memory."""
-    avail = available_memory()
-    if nbytes > avail:
-        raise MdiCompError(f"{flag} {value}: needs about {nbytes / 2**30:.1f} GiB, "
-                           f"{avail / 2**30:.1f} GiB available")
 
 
 def camera_bytes(w: int, h: int, opts: RenderOptions, triangles: int = 0) -> int:

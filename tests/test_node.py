@@ -205,6 +205,21 @@ def test_memory_formula(buckets):
     assert st["max_layers"] >= 2 and st["mean_layers"] >= 1.0
 
 
+def test_depths_that_would_not_fit_are_refused_before_allocating(monkeypatch):
+    """Once counted, the depths (and slopes) are checked against the memory left: one line
+    naming the flag, before the arrays exist."""
+    from mdi_comp import memory
+    from mdi_comp.lights import light_model
+    from mdi_comp.mdi import build_mdi, fit_view
+
+    sc = scenes.foliage(leaves=300)
+    view = fit_view(light_model(sc.lights[0], np.zeros(3)), sc.triangles, 256)
+    assert build_mdi(sc.triangles, view).depth.size > 1000
+    monkeypatch.setattr(memory, "available_memory", lambda: 4000)
+    with pytest.raises(MdiCompError, match=r"--mdi-resolution 256 \(\d+ depth pixels\): needs"):
+        build_mdi(sc.triangles, view)
+
+
 def test_foliage_makes_deep_layered_depth_pixels():
     res = run(scenes.foliage(leaves=600), mdi_resolution=256)
     assert res.lights[0].stats["max_layers"] >= 6
