@@ -4,10 +4,9 @@ With ``exr.py`` the only module that imports OpenImageIO. Three kinds of file, a
 ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
 
 - **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
-  ``A`` = 1 (half), ``mdi.slope`` (float: the depth the sample's surface gains over one MDI pixel,
-  from which the node's steep masks are rebuilt), the light's camera matrices and ``mdi:*``
-  attributes that make the file enough to rebuild the MDI and the light model
-  (:func:`read_mdi_exr`).
+  ``A`` = 1 (half), ``mdi.steep`` (half: 1 where the sample's surface is steep in the MDI, from
+  which the node's steep masks are rebuilt), the light's camera matrices and ``mdi:*`` attributes
+  that make the file enough to rebuild the MDI and the light model (:func:`read_mdi_exr`).
 - **Camera deep** (:func:`write_camera_deep`): per pixel the camera fragments, nearest first:
   ``Z``, ``ZBack``, ``A``, premultiplied ``R, G, B``, normals ``N.X, N.Y, N.Z`` and world positions
   ``P.X, P.Y, P.Z`` (premultiplied by ``A`` like every deep channel).
@@ -51,7 +50,7 @@ from .errors import MdiCompError
 from .exr import atomic_path
 from .fragments import Fragments
 from .lights import LightModel
-from .mdi import MDI, bucket_masks, steep_masks
+from .mdi import MDI, bucket_masks, steep_flags, steep_masks
 from .native import default_threads, make_view
 from .scene import Light, transform_points
 
@@ -594,8 +593,10 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     -----
     Channels ``Z`` = ``ZBack`` (float, the MDI depth: planar for parallel MDIs, Euclidean from
     the light centre for perspective ones), ``A`` = 1 (half) and, when the MDI has slopes,
-    ``mdi.slope`` (float, the larger of the depth's changes over one MDI pixel in x and y on the
-    sample's surface). Rows are MDI rows, row 0 at the top. The rasteriser's bitmasks are
+    ``mdi.steep`` (half, 1 or 0: whether the sample's surface gains more than a quarter of
+    ``mdi:bucketSize`` of depth over one MDI pixel, the steep masks' test; a flag where the slope
+    itself, a float of noise-like bits, would add 40 % to the file and its writing time). Rows are
+    MDI rows, row 0 at the top. The rasteriser's bitmasks are
     those of the depths as stored; when an MDI's are not (one edited by hand, or read from a
     file written by an earlier mdi-comp), they are stored per sample in ``mdi.mask`` (and
     ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
@@ -605,7 +606,8 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     channels = [_Channel("Z", depth), _Channel("ZBack", depth),
                 _Channel("A", np.ones(depth.size, np.float16), "half")]
     if mdi.slope is not None:
-        channels.append(_Channel("mdi.slope", np.ascontiguousarray(mdi.slope, np.float32)))
+        flags = steep_flags(mdi.slope, mdi.bucket_size).astype(np.float16)
+        channels.append(_Channel("mdi.steep", flags, "half"))
     mask = np.asarray(mdi.mask)
     if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,
                                              mdi.bucket_size, default_threads())):
@@ -651,9 +653,9 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     -------
     mdi : MDI
         Offsets, counts, sorted depths and bitmasks (recomputed from the depths with B and D, or
-        read from ``mdi.mask`` when the file stores them); slopes and steep masks when the file
-        has ``mdi.slope`` (an MDI deep EXR without it, from another writer, gets none: the node
-        then treats every surface as steep).
+        read from ``mdi.mask`` when the file stores them); steep masks, and slopes of +inf or 0,
+        when the file has ``mdi.steep`` (an MDI deep EXR without it, from another writer, gets
+        none: the node then treats every surface as steep).
     info : dict
         ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name: the last
         component of ``mdi:lightPath``), ``path`` (the light's prim path), ``settings`` (its
@@ -668,7 +670,9 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     s = _read_deep(probe)
     header = s.header
     depth = s.get("Z")
-    slope = s.get("mdi.slope") if s.has("mdi.slope") else None
+    slope = None
+    if s.has("mdi.steep"):
+        slope = np.where(s.get("mdi.steep") > 0.5, np.float32(np.inf), np.float32(0.0))
     order = _sort_order(depth, s.counts)
     if order is not None:
         depth = depth[order]

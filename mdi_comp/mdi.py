@@ -21,6 +21,9 @@ from .memory import check_memory
 from .native import make_view
 from .scene import transform_points
 
+# Steeper than this many buckets a pixel is steep (MDI_STEEP_SLOPE in nodes/include/mdi/mdi.h).
+STEEP_SLOPE = 0.25
+
 # Margin of the window around the geometry, in MDI pixels, and of the depth range, relative.
 _WINDOW_MARGIN_PX = 1.0
 _DEPTH_MARGIN = 1e-4
@@ -46,7 +49,8 @@ class MDI:
         (S,) float32, sorted within each layered depth pixel.
     slope : numpy.ndarray or None
         (S,) float32: the depth each depth pixel's surface gains over one MDI pixel (the larger
-        of x and y; +inf where unknown). None: no slopes (an MDI from depths alone).
+        of x and y). An MDI read from a file holds +inf or 0 (steep or not: the file keeps only
+        that). None: no slopes (an MDI from depths alone).
     steep : numpy.ndarray or None
         (Q, P), typed as ``mask``: bit k is set where a depth pixel of bucket k is steeper than a
         quarter bucket a pixel (its slope over D). None: every surface counts as steep (the node
@@ -128,6 +132,13 @@ def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: floa
                        np.ascontiguousarray(count, np.int32), int(nbuckets), float(base),
                        float(size), mask, int(nthreads))
     return mask
+
+
+def steep_flags(slope: np.ndarray, size: float) -> np.ndarray:
+    """Per depth pixel, whether its surface is steep for bucket size D = ``size``: the steep
+    masks' own test (slope / D above ``STEEP_SLOPE``, NaN steep), in the same double arithmetic."""
+    s = np.asarray(slope, np.float32).astype(np.float64) * (1.0 / float(size))
+    return ~(s <= STEEP_SLOPE)
 
 
 def steep_masks(depth: np.ndarray, slope: np.ndarray, count: np.ndarray, nbuckets: int,

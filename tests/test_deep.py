@@ -19,7 +19,7 @@ from mdi_comp.camera import make_view
 from mdi_comp.errors import MdiCompError
 from mdi_comp.fragments import Fragments
 from mdi_comp.lights import light_model
-from mdi_comp.mdi import build_mdi, fit_view, view_depths
+from mdi_comp.mdi import build_mdi, fit_view, steep_flags, view_depths
 from mdi_comp.metrics import interior_pixels
 from mdi_comp.node import NodeSettings, shadow_aov
 from mdi_comp.pipeline import RenderOptions, render_scene
@@ -73,12 +73,16 @@ def plane_fragments(view, depth: float, coverage: float, color=(0.2, 0.4, 0.6)) 
 
 
 def assert_same_mdi(a, b):
+    """Equal arrays; slopes equal as the file keeps them (steep or not: +inf or 0)."""
     for name in ("offset", "count", "mask", "depth", "slope", "steep"):
         x, y = getattr(a, name), getattr(b, name)
         if x is None or y is None:
             assert x is None and y is None, name
             continue
         assert x.dtype == y.dtype and x.shape == y.shape, name
+        if name == "slope":
+            x, y = steep_flags(x, a.bucket_size), steep_flags(y, b.bucket_size)
+            assert set(np.unique(getattr(b, name))) <= {0.0, np.inf}
         assert np.array_equal(x, y), name
     assert a.view.tobytes() == b.view.tobytes()
     assert (a.nbuckets, a.bucket_base, a.bucket_size) == (b.nbuckets, b.bucket_base,
@@ -126,7 +130,7 @@ def test_mdi_masks_follow_the_stored_depths_and_edited_ones_survive(fence, tmp_p
 
 
 def test_mdi_without_slopes_counts_every_surface_steep(foliage, tmp_path):
-    """An MDI deep EXR without ``mdi.slope`` (another writer's) reads back without steep masks,
+    """An MDI deep EXR without ``mdi.steep`` (another writer's) reads back without steep masks,
     and the node then tests every surface along every run: the same shadow as an MDI rendered
     without slopes, and not the same as with them (the foliage's sun is wide enough for runs of
     two pixels somewhere)."""
