@@ -596,10 +596,10 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     ``mdi.steep`` (half, 1 or 0: whether the sample's surface gains more than a quarter of
     ``mdi:bucketSize`` of depth over one MDI pixel, the steep masks' test; a flag where the slope
     itself, a float of noise-like bits, would add 40 % to the file and its writing time). Rows are
-    MDI rows, row 0 at the top. The rasteriser's bitmasks are
-    those of the depths as stored; when an MDI's are not (one edited by hand, or read from a
-    file written by an earlier mdi-comp), they are stored per sample in ``mdi.mask`` (and
-    ``mdi.maskHi`` for 64 buckets), so that :func:`read_mdi_exr` gives back identical arrays.
+    MDI rows, row 0 at the top. The rasteriser's bitmasks are those of the depths as stored; when
+    an MDI's are not (one edited by hand, or read from a file written by an earlier mdi-comp),
+    they are stored per sample in ``mdi.mask`` (and ``mdi.maskHi`` for 64 buckets), so that
+    :func:`read_mdi_exr` gives back identical arrays.
     """
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)

@@ -414,6 +414,15 @@ static PyObject *py_exr_zip_lines(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* Do the int32 counts add up to the float depths' `depth_bytes`? Sets the error when not. */
+static int counts_cover(const Py_buffer *count, Py_ssize_t depth_bytes, const char *who) {
+    int64_t total = 0;
+    for (Py_ssize_t p = 0; p < count->len / 4; ++p) total += ((const int32_t *)count->buf)[p];
+    if (total * 4 == (int64_t)depth_bytes) return 1;
+    PyErr_Format(PyExc_ValueError, "%s: counts do not add up to the depths", who);
+    return 0;
+}
+
 static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *odepth, *ocount, *omask;
@@ -434,11 +443,8 @@ static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
         RELEASE(&depth, &count, &mask);
         return NULL;
     }
-    int64_t total = 0;
-    for (Py_ssize_t p = 0; p < npix; ++p) total += ((const int32_t *)count.buf)[p];
-    if (total * 4 != (int64_t)depth.len) {
+    if (!counts_cover(&count, depth.len, "bucket_masks")) {
         RELEASE(&depth, &count, &mask);
-        PyErr_SetString(PyExc_ValueError, "bucket_masks: counts do not add up to the depths");
         return NULL;
     }
     mdi_status st;
@@ -473,11 +479,8 @@ static PyObject *py_steep_masks(PyObject *self, PyObject *args) {
         RELEASE(&depth, &slope, &count, &mask, &steep);
         return NULL;
     }
-    int64_t total = 0;
-    for (Py_ssize_t p = 0; p < npix; ++p) total += ((const int32_t *)count.buf)[p];
-    if (total * 4 != (int64_t)depth.len) {
+    if (!counts_cover(&count, depth.len, "steep_masks")) {
         RELEASE(&depth, &slope, &count, &mask, &steep);
-        PyErr_SetString(PyExc_ValueError, "steep_masks: counts do not add up to the depths");
         return NULL;
     }
     mdi_status st;

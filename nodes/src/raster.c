@@ -121,8 +121,8 @@ static inline float key_float(uint32_t k) {
  * radix (measured on the production stage, whose pixels hold up to 646). */
 #define INSERTION_DEPTHS 32
 
-/* Does depth pixel (d0, s0) sort before (d1, s1): by depth, then by slope (s NULL: depth only)? */
-static inline int sorts_before(const float *d, const float *s, int32_t a, float dv, float sv) {
+/* Does depth pixel a sort after (dv, sv): by depth, then by slope (s NULL: depth only)? */
+static inline int sorts_after(const float *d, const float *s, int32_t a, float dv, float sv) {
     return d[a] > dv || (s && d[a] == dv && s[a] > sv);
 }
 
@@ -136,7 +136,7 @@ static void sort_depths(float *d, float *s, int32_t n, uint64_t *key, uint64_t *
         for (int32_t i = 1; i < n; ++i) {
             float v = d[i], sv = s ? s[i] : 0.0f;
             int32_t k = i - 1;
-            while (k >= 0 && sorts_before(d, s, k, v, sv)) {
+            while (k >= 0 && sorts_after(d, s, k, v, sv)) {
                 d[k + 1] = d[k];
                 if (s) s[k + 1] = s[k];
                 --k;
@@ -232,37 +232,19 @@ static mdi_status pixel_starts(const int32_t *count, int64_t npix, int64_t **out
     return MDI_OK;
 }
 
-mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
-                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
-                            int nthreads) {
-    if (npix < 0 || !count || !mask || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
+/* The masks of npix layered depth pixels from their packed depths: every bucket's bit, or when
+ * `steep` only those of steep slopes (`slope` then required), ANDed with `within` (the MDI's own
+ * masks) when not NULL. */
+static mdi_status masks_from_depths(const float *depth, int steep, const float *slope,
+                                    const int32_t *count, int64_t npix, int64_t nbuckets,
+                                    double bucket_base, double bucket_size, const void *within,
+                                    void *out, int nthreads) {
+    if (npix < 0 || !count || !out || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
         return MDI_ERR_ARGUMENT;
     int64_t *start = NULL;
     mdi_status st = pixel_starts(count, npix, &start);
     if (st != MDI_OK) return st;
-    if (start[npix] > 0 && !depth) {
-        free(start);
-        return MDI_ERR_ARGUMENT;
-    }
-    double inv = 1.0 / bucket_size;
-    int wide = nbuckets == 64;
-#pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
-    for (int64_t p = 0; p < npix; ++p)
-        put_bits(mask, wide, p,
-                 bucket_bits(depth, NULL, start[p], start[p + 1], bucket_base, inv, nbuckets));
-    free(start);
-    return MDI_OK;
-}
-
-mdi_status mdi_steep_masks(const float *depth, const float *slope, const int32_t *count,
-                           int64_t npix, int64_t nbuckets, double bucket_base, double bucket_size,
-                           const void *mask, void *steep, int nthreads) {
-    if (npix < 0 || !count || !steep || (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0))
-        return MDI_ERR_ARGUMENT;
-    int64_t *start = NULL;
-    mdi_status st = pixel_starts(count, npix, &start);
-    if (st != MDI_OK) return st;
-    if (start[npix] > 0 && (!depth || !slope)) {
+    if (start[npix] > 0 && (!depth || (steep && !slope))) {
         free(start);
         return MDI_ERR_ARGUMENT;
     }
@@ -270,15 +252,29 @@ mdi_status mdi_steep_masks(const float *depth, const float *slope, const int32_t
     int wide = nbuckets == 64;
 #pragma omp parallel for schedule(static, 4096) num_threads(mdi_threads(nthreads))
     for (int64_t p = 0; p < npix; ++p) {
-        uint64_t within = !mask  ? ~0ULL
-                          : wide ? ((const uint64_t *)mask)[p]
-                                 : ((const uint32_t *)mask)[p];
+        uint64_t keep = !within ? ~0ULL
+                        : wide  ? ((const uint64_t *)within)[p]
+                                : ((const uint32_t *)within)[p];
         put_bits(
-            steep, wide, p,
-            within & bucket_bits(depth, slope, start[p], start[p + 1], bucket_base, inv, nbuckets));
+            out, wide, p,
+            keep & bucket_bits(depth, slope, start[p], start[p + 1], bucket_base, inv, nbuckets));
     }
     free(start);
     return MDI_OK;
+}
+
+mdi_status mdi_bucket_masks(const float *depth, const int32_t *count, int64_t npix,
+                            int64_t nbuckets, double bucket_base, double bucket_size, void *mask,
+                            int nthreads) {
+    return masks_from_depths(depth, 0, NULL, count, npix, nbuckets, bucket_base, bucket_size, NULL,
+                             mask, nthreads);
+}
+
+mdi_status mdi_steep_masks(const float *depth, const float *slope, const int32_t *count,
+                           int64_t npix, int64_t nbuckets, double bucket_base, double bucket_size,
+                           const void *mask, void *steep, int nthreads) {
+    return masks_from_depths(depth, 1, slope, count, npix, nbuckets, bucket_base, bucket_size, mask,
+                             steep, nthreads);
 }
 
 mdi_status mdi_view_bounds(const float *tris, int64_t ntris, const mdi_view *view,

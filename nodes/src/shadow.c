@@ -41,15 +41,21 @@ static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_
     *hy += r->fy + FILTER_SLACK;
 }
 
-/* The layered depth pixels of bucket k's filter, {x0, y0, x1, y1} inclusive (not clipped). */
-static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t k,
-                              const double *gx, const double *gy, int64_t box[4]) {
-    double hx, hy;
-    filter_half(c, r, k, gx, gy, &hx, &hy);
+/* The layered depth pixels within half sizes (hx, hy) of the receiver, {x0, y0, x1, y1}
+ * inclusive (not clipped). */
+static inline void half_box(const mdi_receiver *r, double hx, double hy, int64_t box[4]) {
     box[0] = mdi_ifloor(r->x - hx);
     box[1] = mdi_ifloor(r->y - hy);
     box[2] = mdi_ifloor(r->x + hx);
     box[3] = mdi_ifloor(r->y + hy);
+}
+
+/* The layered depth pixels of bucket k's filter. */
+static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t k,
+                              const double *gx, const double *gy, int64_t box[4]) {
+    double hx, hy;
+    filter_half(c, r, k, gx, gy, &hx, &hy);
+    half_box(r, hx, hy, box);
 }
 
 void shade_memo_init(shade_memo *m) {
@@ -214,9 +220,9 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
 /* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
  * its bit in every layered depth pixel where the rays enter it (their crossings of boundary
  * k + 1: the filter of k + 1, the AND pyramid), each ray's run in bucket k starts on a set bit:
- * the receiver is in umbra, exactly as the samples would say. With steep masks a run of 2 to 8
- * pixels tests its middle pixel for every surface instead: the middle of its crossings of k + 1
- * and k, which (the crossings being linear in the growth) lies in the box of the two filters'
+ * the receiver is in umbra, exactly as the samples would say. With steep masks a run of 2 to 4
+ * pixel steps tests its middle pixel for every surface instead: the middle of its crossings of k +
+ * 1 and k, which (the crossings being linear in the growth) lies in the box of the two filters'
  * mean half size, around the filter of k + 1. */
 static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
                          const double *gx, const double *gy) {
@@ -233,10 +239,9 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
             hx = 0.5 * (hx + kx);
             hy = 0.5 * (hy + ky);
         }
-        if (and_pyramid_query(c->pyr, mdi_ifloor(r->x - hx), mdi_ifloor(r->y - hy),
-                              mdi_ifloor(r->x + hx), mdi_ifloor(r->y + hy)) &
-            (1ULL << k))
-            return 1;
+        int64_t box[4];
+        half_box(r, hx, hy, box);
+        if (and_pyramid_query(c->pyr, box[0], box[1], box[2], box[3]) & (1ULL << k)) return 1;
     }
     return 0;
 }
