@@ -27,9 +27,10 @@ SHADOW_PARAMS_DTYPE = np.dtype([
     ("tan_half_angle", "<f8"), ("half_x", "<f8"), ("half_y", "<f8"),
     ("bias_min", "<f8"), ("bias_max", "<f8"), ("seed", "<u8"), ("method", "<i8"),
     ("pcf_radius", "<f8"), ("slab_sides", "<i8"), ("planar", "<i8"),
-    ("coverage_samples", "<i8"), ("certificates", "<i8"),
+    ("coverage_samples", "<i8"), ("certificates", "<i8"), ("squares", "<i8"),
 ])
 METHODS = {"mdi": 0, "nobuckets": 1, "pcf": 2, "pcss": 3}
+SQUARES = {"auto": 0, "never": 1, "first": 2}  # mdi.h MDI_SQUARES_*
 for _dtype, _size in ((VIEW_DTYPE, _core.SIZEOF_VIEW), (RECEIVER_DTYPE, _core.SIZEOF_RECEIVER),
                       (SHADOW_PARAMS_DTYPE, _core.SIZEOF_SHADOW_PARAMS)):
     if _dtype.itemsize != _size:  # a build out of step with this file

@@ -23,6 +23,7 @@ from .native import (
     METHODS,
     RECEIVER_DTYPE,
     SHADOW_PARAMS_DTYPE,
+    SQUARES,
     camera_view_struct,
     filter_weights,
 )
@@ -64,6 +65,11 @@ class NodeSettings:
         ``mdi``: decide the certain receivers (facing away, lit, umbra) without their samples.
         They are exact, so False gives bit-identical shadows, every receiver sampled (a check of
         the certificates, and of the ray test's independence of the order it tries buckets in).
+    squares : str
+        ``mdi``: when the culling's tables of ORed squares are built: ``"auto"`` once the
+        searches promise enough to come, ``"never"`` (the OR pyramid answers every question) or
+        ``"first"`` (before the first receiver). Answers are exact either way: the same bits,
+        only the time differs (a check of the culling's two paths).
     """
 
     samples: int = 36
@@ -77,6 +83,7 @@ class NodeSettings:
     slab_sides: bool = True
     coverage_samples: bool = True
     certificates: bool = True
+    squares: str = "auto"
 
 
 def samples_per_axis(samples: int) -> int:
@@ -134,6 +141,9 @@ def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np
     prm["slab_sides"] = int(bool(settings.slab_sides))
     prm["coverage_samples"] = int(bool(settings.coverage_samples))
     prm["certificates"] = int(bool(settings.certificates))
+    if settings.squares not in SQUARES:
+        raise MdiCompError(f"squares {settings.squares!r}: expected one of {', '.join(SQUARES)}")
+    prm["squares"] = SQUARES[settings.squares]
     return prm, weights
 
 

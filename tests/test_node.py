@@ -182,6 +182,26 @@ def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets
     assert per.tobytes() == per_all.tobytes() and flat.tobytes() == flat_all.tobytes()
 
 
+@pytest.mark.parametrize("name,mdi_res", [(n, r) for n, r, _ in CERTIFIED])
+def test_squares_answer_what_the_pyramid_answers(name, mdi_res):
+    """The culling asks each bucket's filter of the OR pyramid, or of the squares once built
+    (whose answer, the OR of every bucket over the filter, also settles the receiver's narrower
+    filters): squares never built and built before the first receiver give the same bits."""
+    from mdi_comp import node
+
+    result = run(getattr(scenes, name)(), threads=2, mdi_resolution=mdi_res)
+    lr, frags = result.lights[0], result.fragments
+    outs = {}
+    for squares in ("never", "first", "auto"):
+        counts = {k: 0 for k in node.COUNTS}
+        flat, per = node.shadow_aov(lr.mdi, lr.model, frags, result.view,
+                                    node.NodeSettings(squares=squares), 2, counts=counts)
+        outs[squares] = (flat.tobytes(), per.tobytes(), counts)
+    assert outs["never"] == outs["first"] == outs["auto"]
+    with pytest.raises(MdiCompError, match="squares"):
+        node.shadow_aov(lr.mdi, lr.model, frags, result.view, node.NodeSettings(squares="x"))
+
+
 def test_seed_changes_noise_not_picture():
     scene = scenes.fence_under_rect()
     a = run(scene, seed=1).lights[0].flat

@@ -174,6 +174,10 @@ void or_squares_note(or_squares *q, int64_t cells) {
     } else if (total < q->build_after) {
         return;
     }
+    or_squares_build_now(q);
+}
+
+void or_squares_build_now(or_squares *q) {
     int expected = OR_SQUARES_NONE;
     if (!atomic_compare_exchange_strong(&q->state, &expected, OR_SQUARES_BUILDING)) return;
     int ok = squares_build(q) == MDI_OK;

@@ -78,25 +78,54 @@ void shade_memo_init(shade_memo *m) {
 /* Pyramid cells a thread searches before it tells the squares (one atomic add per batch). */
 #define CELLS_BATCH 4096
 
-/* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? The squares answer
- * once they are built; before, the memo's `slot` answers when its pixel lies in the rectangle or
- * its empty rectangle holds it, and otherwise the pyramid does, on a widened rectangle first. */
+/* A rectangle whose exact OR is known (a squares answer): a rectangle inside it holds no bit
+ * that it lacks. The filters of one receiver are nested (the growth widens toward the light),
+ * so asking them widest first lets one answer settle the narrower filters' buckets. */
+typedef struct known_or {
+    int64_t box[4]; /* clipped; x0 > x1 while none is known */
+    uint64_t bits;
+} known_or;
+
+static inline void known_or_init(known_or *k) {
+    k->box[0] = 1;
+    k->box[1] = k->box[2] = k->box[3] = 0;
+    k->bits = 0;
+}
+
+/* Does `known` say that the (clipped) rectangle `own` holds no `bit`? */
+static inline int known_absent(const known_or *k, const int64_t own[4], uint64_t bit) {
+    return !(k->bits & bit) && own[0] >= k->box[0] && own[2] <= k->box[2] && own[1] >= k->box[1] &&
+           own[3] <= k->box[3];
+}
+
+/* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? `known` (or NULL)
+ * answers a rectangle inside its own that lacks the bit; then the memo's `slot`, when its pixel
+ * lies in the rectangle or its empty rectangle holds it; then the squares once they are built
+ * (their answer becomes `known`); before, the pyramid, on a widened rectangle first. */
 static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
-                       const int64_t box[4]) {
+                       const int64_t box[4], known_or *known) {
     const or_pyramid *p = c->pyr;
     int64_t own[4], big[4], px, py;
     or_pyramid_clip(p, box[0], box[1], box[2], box[3], own);
     int64_t x0 = own[0], y0 = own[1], x1 = own[2], y1 = own[3];
     if (x0 > x1 || y0 > y1) return 0;
+    if (known && known_absent(known, own, bit)) return 0;
+    const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
+    if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
+    if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
     uint64_t v;
-    if (or_squares_query(c->squares, x0, y0, x1, y1, &v)) return (v & bit) != 0;
+    if (or_squares_query(c->squares, x0, y0, x1, y1, &v)) {
+        if (!(v & bit)) memcpy(memo->empty[slot], own, sizeof own);
+        if (known) {
+            memcpy(known->box, own, sizeof own);
+            known->bits = v;
+        }
+        return (v & bit) != 0;
+    }
     if (memo->cells >= CELLS_BATCH) {
         or_squares_note(c->squares, memo->cells);
         memo->cells = 0;
     }
-    const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
-    if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
-    if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
     int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
     or_pyramid_clip(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
@@ -260,15 +289,18 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
                           uint64_t live, const int64_t (*boxes)[4], uint64_t live_q[4]) {
     for (int q = 0; q < 4; ++q) live_q[q] = live;
     int64_t cx = mdi_ifloor(r->x), cy = mdi_ifloor(r->y);
-    while (live) {
-        int k = 63 - __builtin_clzll(live);
-        live &= ~(1ULL << k);
+    known_or known[4];
+    for (int q = 0; q < 4; ++q) known_or_init(&known[q]);
+    while (live) { /* widest filter first (nearest the light) */
+        int k = __builtin_ctzll(live);
+        live &= live - 1;
         const int64_t *box = boxes[k];
         if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
         for (int q = 0; q < 4; ++q) {
             int64_t part[4] = {(q & 1) ? cx : box[0], (q & 2) ? cy : box[1], (q & 1) ? box[2] : cx,
                                (q & 2) ? box[3] : cy};
-            if (!bucket_live(c, memo, 64 + 4 * k + q, 1ULL << k, part)) live_q[q] &= ~(1ULL << k);
+            if (!bucket_live(c, memo, 64 + 4 * k + q, 1ULL << k, part, &known[q]))
+                live_q[q] &= ~(1ULL << k);
         }
     }
 }
@@ -317,11 +349,13 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
             gy[k] = cy * f;
         }
     }
-    while (cand) {
-        int k = 63 - __builtin_clzll(cand);
-        cand &= ~(1ULL << k);
+    known_or known;
+    known_or_init(&known);
+    while (cand) { /* widest filter first (nearest the light) */
+        int k = __builtin_ctzll(cand);
+        cand &= cand - 1;
         filter_box(c, r, k, gx, gy, boxes[k]);
-        if (bucket_live(c, memo, k, 1ULL << k, boxes[k])) live |= 1ULL << k;
+        if (bucket_live(c, memo, k, 1ULL << k, boxes[k], &known)) live |= 1ULL << k;
     }
     return live;
 }
@@ -421,16 +455,18 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
                      const float *weights) {
     return image_ok(mdi) && light && p && weights && p->n >= 1 && p->n <= 64 &&
            p->bias_max >= p->bias_min && p->bias_min >= 0 && p->method >= MDI_METHOD_MDI &&
-           p->method <= MDI_METHOD_PCSS && p->pcf_radius >= 0 && light->width == mdi->width &&
+           p->method <= MDI_METHOD_PCSS && p->pcf_radius >= 0 && p->squares >= MDI_SQUARES_AUTO &&
+           p->squares <= MDI_SQUARES_FIRST && light->width == mdi->width &&
            light->height == mdi->height;
 }
 
 /* Pyramid cells still to be searched, per layered depth pixel of the MDI, for which the squares
- * are built: a level of squares costs about what searching one cell a pixel does. Through the
- * image path (whose memo answers most questions) the fence, forest and production stages search
- * 2.1 to 2.4 cells a pixel in all, the tree under a small sun 0.8; through receiver arrays, 4 to
- * 18. */
-#define SQUARES_AFTER_CELLS_PER_PIXEL 2
+ * are built. A squares answer is exact over the whole rectangle, so it also settles the buckets of
+ * the receiver's narrower filters (known_or): with that, building them as soon as the searches
+ * promise a sixteenth of a cell a pixel took 7-10 % off the forest, production, fence and 20°
+ * tree stages, and cost the small-sun tree and the boxes nothing measurable (they were built at
+ * 2 cells a pixel before, which only the fence reached). */
+#define SQUARES_AFTER_CELLS_PER_PIXEL 0.0625
 
 /* The node's per-call state: the OR/AND pyramid, its squares, the sample grids and the method. */
 typedef struct node_run {
@@ -489,8 +525,12 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
         free(run->grid_weights);
         return st;
     }
-    or_squares_init(&run->squares, mdi, SQUARES_AFTER_CELLS_PER_PIXEL * mdi->width * mdi->height,
-                    work);
+    int64_t build_after =
+        params->squares == MDI_SQUARES_NEVER
+            ? INT64_MAX
+            : (int64_t)(SQUARES_AFTER_CELLS_PER_PIXEL * (double)(mdi->width * mdi->height));
+    or_squares_init(&run->squares, mdi, build_after, work);
+    if (params->squares == MDI_SQUARES_FIRST) or_squares_build_now(&run->squares);
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi,

@@ -234,7 +234,17 @@ typedef struct mdi_shadow_params {
     int64_t certificates;     /* MDI_METHOD_MDI: 1 decides the certain receivers without samples
                                  (facing away, lit, umbra: exact, so the same answers as their
                                  samples would give); 0 samples every receiver, for tests */
+    int64_t squares;          /* MDI_METHOD_MDI: when the culling's tables of ORed squares are
+                                 built (MDI_SQUARES_*); answers are exact either way, so the
+                                 output is the same bits, only the time differs */
 } mdi_shadow_params;
+
+/* When mdi_shadow builds the squares that answer its culling questions in a few reads. */
+enum {
+    MDI_SQUARES_AUTO = 0,  /* once the searches so far promise enough to come (the default) */
+    MDI_SQUARES_NEVER = 1, /* never: the OR pyramid answers every question */
+    MDI_SQUARES_FIRST = 2  /* before the first receiver */
+};
 
 /* Samples per axis for a fragment of coverage c out of n: ceil(n sqrt(c) - 0.001), at least 2
  * (and at most n; the 0.001 keeps a coverage moved by float rounding off a whole n sqrt(c) on
