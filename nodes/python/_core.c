@@ -7,6 +7,11 @@
 
 #include "mdi/mdi.h"
 
+/* Bytes of npix bitmasks (or steep masks) of an MDI of nbuckets buckets: 32 or 64 bits each. */
+static Py_ssize_t mask_bytes(Py_ssize_t npix, int64_t nbuckets) {
+    return npix * (nbuckets == 64 ? 8 : 4);
+}
+
 /* A contiguous buffer of exactly `nbytes` bytes (any size when nbytes < 0). */
 static int get_buffer(PyObject *obj, Py_buffer *b, int writable, Py_ssize_t nbytes,
                       const char *name) {
@@ -145,7 +150,7 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
     if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
         !get_buffer(ocount, &count, 0, npix * 4, "count") ||
-        !get_buffer(omask, &mask, 1, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
+        !get_buffer(omask, &mask, 1, mask_bytes(npix, nbuckets), "mask") ||
         !get_buffer(odepth, &depth, 1, -1, "depth") ||
         (oslope != Py_None && !get_buffer(oslope, &slope, 1, depth.len, "slope"))) {
         RELEASE(&tris, &view, &off, &count, &mask, &depth, &slope);
@@ -252,10 +257,10 @@ static int get_node_inputs(PyObject *ooff, PyObject *ocount, PyObject *omask, Py
     Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
     if (!get_buffer(ooff, &in->off, 0, npix * 4, "offset") ||
         !get_buffer(ocount, &in->count, 0, npix * 4, "count") ||
-        !get_buffer(omask, &in->mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask") ||
+        !get_buffer(omask, &in->mask, 0, mask_bytes(npix, nbuckets), "mask") ||
         !get_buffer(odepth, &in->depth, 0, -1, "depth") ||
         (osteep != Py_None &&
-         !get_buffer(osteep, &in->steep, 0, npix * (nbuckets == 64 ? 8 : 4), "steep")) ||
+         !get_buffer(osteep, &in->steep, 0, mask_bytes(npix, nbuckets), "steep")) ||
         !get_buffer(ow, &in->w, 0, (Py_ssize_t)(p->n * p->n * 4), "weights")) {
         release_node_inputs(in);
         return 0;
@@ -439,7 +444,7 @@ static PyObject *py_bucket_masks(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_ssize_t npix = count.len / 4;
-    if (!get_buffer(omask, &mask, 1, npix * (nbuckets == 64 ? 8 : 4), "mask")) {
+    if (!get_buffer(omask, &mask, 1, mask_bytes(npix, nbuckets), "mask")) {
         RELEASE(&depth, &count, &mask);
         return NULL;
     }
@@ -473,9 +478,8 @@ static PyObject *py_steep_masks(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_ssize_t npix = count.len / 4;
-    if ((omask != Py_None &&
-         !get_buffer(omask, &mask, 0, npix * (nbuckets == 64 ? 8 : 4), "mask")) ||
-        !get_buffer(osteep, &steep, 1, npix * (nbuckets == 64 ? 8 : 4), "steep")) {
+    if ((omask != Py_None && !get_buffer(omask, &mask, 0, mask_bytes(npix, nbuckets), "mask")) ||
+        !get_buffer(osteep, &steep, 1, mask_bytes(npix, nbuckets), "steep")) {
         RELEASE(&depth, &slope, &count, &mask, &steep);
         return NULL;
     }
