@@ -134,8 +134,8 @@ void or_squares_free(or_squares *q) {
             d_[x_] = a_[x_] | a_[x_ + (s)] | b_[x_] | b_[x_ + (s)];       \
     } while (0)
 
-/* The squares of side 2^j for j = 1 .. while they fit, on the calling thread. */
-static mdi_status squares_build(or_squares *q) {
+/* The squares of side 2^j for j = 1 .. while they fit, on nthreads threads. */
+static mdi_status squares_build(or_squares *q, int nthreads) {
     const mdi_image *m = q->mdi;
     int64_t w = m->width, h = m->height;
     size_t cell = m->nbuckets == 32 ? sizeof(uint32_t) : sizeof(uint64_t);
@@ -149,6 +149,7 @@ static mdi_status squares_build(or_squares *q) {
         q->table[j] = dst;
         q->levels = j + 1;
         const void *src = q->table[j - 1];
+#pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
         for (int64_t y = 0; y <= h - s; ++y) {
             if (m->nbuckets == 32)
                 SQUARE_ROW(uint32_t, dst, src, w, y, half);
@@ -174,13 +175,13 @@ void or_squares_note(or_squares *q, int64_t cells) {
     } else if (total < q->build_after) {
         return;
     }
-    or_squares_build_now(q);
+    or_squares_build_now(q, 1);
 }
 
-void or_squares_build_now(or_squares *q) {
+void or_squares_build_now(or_squares *q, int nthreads) {
     int expected = OR_SQUARES_NONE;
     if (!atomic_compare_exchange_strong(&q->state, &expected, OR_SQUARES_BUILDING)) return;
-    int ok = squares_build(q) == MDI_OK;
+    int ok = squares_build(q, nthreads) == MDI_OK;
     atomic_store_explicit(&q->state, ok ? OR_SQUARES_READY : OR_SQUARES_FAILED,
                           memory_order_release);
 }

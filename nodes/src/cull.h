@@ -130,8 +130,8 @@ static inline void or_squares_done(or_squares *q, int64_t units) {
  * unbuilt, which costs time, not answers. */
 void or_squares_note(or_squares *q, int64_t cells);
 
-/* Build the squares now, on this thread, unless another thread has begun them. */
-void or_squares_build_now(or_squares *q);
+/* Build the squares now, on nthreads threads, unless another thread has begun them. */
+void or_squares_build_now(or_squares *q, int nthreads);
 
 /* The OR of the squares of side s from (x0, y0) in steps of s, the last of each row and column
  * moved back to end on x1, y1, in a table of type T. */

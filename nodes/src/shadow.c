@@ -530,7 +530,7 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
             ? INT64_MAX
             : (int64_t)(SQUARES_AFTER_CELLS_PER_PIXEL * (double)(mdi->width * mdi->height));
     or_squares_init(&run->squares, mdi, build_after, work);
-    if (params->squares == MDI_SQUARES_FIRST) or_squares_build_now(&run->squares);
+    if (params->squares == MDI_SQUARES_FIRST) or_squares_build_now(&run->squares, nthreads);
     int any_weight = 0;
     for (int64_t i = 0; i < params->n * params->n; ++i) any_weight |= weights[i] > 0;
     shade_ctx c = {mdi,
