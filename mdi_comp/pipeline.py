@@ -76,6 +76,7 @@ class LightResult:
     stats: dict
     mdi: object = None
     model: object = None
+    settings: object = None  # the NodeSettings the node ran with
 
 
 @dataclass
@@ -219,7 +220,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
              "samples": samples, "coverage_samples": opts.coverage_samples, **st,
              "bucket_base": mdi.bucket_base,
              "bucket_size": mdi.bucket_size, "receivers": counts}
-    return LightResult(light, flat, per_fragment, stats, mdi, model)
+    return LightResult(light, flat, per_fragment, stats, mdi, model, settings)
 
 
 def render_scene(scene: Scene, opts: RenderOptions, rows=None, node: bool = True) -> FrameResult:
