@@ -102,6 +102,44 @@ def slanted_wall(tilt=5.0, angle=0.53, thickness=0.05) -> Scene:
     return make_scene(ground(30) + tris, cam, [sun])
 
 
+def plate_edge_under_sun(angle=28.0, height=1.0, mdi_resolution=1024, cell=16) -> Scene:
+    """A flat plate (one depth: the sun is straight above it) a few buckets over the ground, its
+    edge just short of a ``cell``-pixel boundary of the ``mdi_resolution`` MDI, and the camera
+    close over the edge of its umbra. There the AND pyramid's cells over a receiver's filter of
+    the plate's next bucket can lie inside the plate while the box of that filter's and the plate
+    bucket's mean half size reaches past it: a ray of 2 to 4 pixel steps through the plate's
+    bucket whose middle pixel lies past the edge is not stopped by the flat plate (only steep
+    surfaces are tested elsewhere on its run), so the umbra certificate must ask the mean box.
+    A pole far off the camera sets the buckets' depth range, the sun's width the rays' runs
+    (about 1.75 pixels a bucket at 32 buckets)."""
+    from mdi_comp.lights import light_model
+    from mdi_comp.mdi import fit_view
+
+    sun = Light("/sun", "sun", "distant", look_at((0.0, 100.0, 0.0), (0, 0, 0), up=(0, 0, -1)),
+                angle=angle)
+    pole = box((-8.0, 2.2, -8.0), (0.2, 4.4, 0.2))
+
+    def make(edge):
+        plate = quad([-2, height, -2], [edge, height, -2], [edge, height, 2], [-2, height, 2])
+        umbra = edge - height * np.tan(np.radians(angle / 2))
+        cam = camera((umbra, 1.0, 0.01), (umbra, 0.0, 0.0), focal=35.0, hap=3.0, vap=2.0)
+        return make_scene(ground(10) + plate + pole, cam, [sun])
+
+    # The window is fitted to the ground, which the plate's edge does not move.
+    first = make(2.0)
+    model = light_model(sun, 0.5 * (first.bounds[0] + first.bounds[1]))
+    view = fit_view(model, first.triangles, mdi_resolution)
+    m = model.world_to_light()
+
+    def pixel_x(x):
+        return (float((np.array([x, height, 0.0, 1.0]) @ m)[0]) - float(view["x_left"])) / float(
+            view["pixel_x"])
+
+    a, b = pixel_x(0.0), pixel_x(1.0)
+    target = np.floor(pixel_x(2.0) / cell) * cell - 0.25
+    return make((target - a) / (b - a))
+
+
 def grazing_plane(elevation=6.0, angle=0.53) -> Scene:
     """A lit ground plane and a few boxes under a sun ``elevation`` degrees above the horizon."""
     el = np.radians(elevation)

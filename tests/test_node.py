@@ -152,11 +152,13 @@ def test_counts_tell_how_receivers_were_decided():
 
 # Scenes whose receivers the certificates decide in every way (umbra: the box's shadow, the
 # slanted wall's at a 1024^2 MDI; the edge's with 32 buckets), and ones with wide lights (nothing
-# certain in the closed room, whose light is wider than it).
+# certain in the closed room, whose light is wider than it). The plate's edge is where the umbra
+# certificate's box must be the mean of two filters' (with the next bucket's alone, 313 of its
+# pixels differ).
 CERTIFIED = [("edge_over_plane", 512, "lit"), ("box_under_rect", 512, "umbra"),
              ("slanted_wall", 1024, "umbra"), ("fence_under_rect", 512, "lit"),
              ("foliage", 512, "facing_away"), ("canopy_under_rect", 512, "lit"),
-             ("closed_room_under_rect", 512, None)]
+             ("closed_room_under_rect", 512, None), ("plate_edge_under_sun", 1024, "umbra")]
 
 
 @pytest.mark.parametrize("buckets", [32, 64])
