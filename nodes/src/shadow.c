@@ -463,7 +463,7 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
 /* Pyramid cells still to be searched, per layered depth pixel of the MDI, for which the squares
  * are built. A squares answer is exact over the whole rectangle, so it also settles the buckets of
  * the receiver's narrower filters (known_or): with that, building them as soon as the searches
- * promise a sixteenth of a cell a pixel took 7-10 % off the forest, production, fence and 20°
+ * promise a sixteenth of a cell a pixel took 6-10 % off the forest, production, fence and 20°
  * tree stages, and cost the small-sun tree and the boxes nothing measurable (they were built at
  * 2 cells a pixel before, which only the fence reached). */
 #define SQUARES_AFTER_CELLS_PER_PIXEL 0.0625
