@@ -92,7 +92,7 @@ static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_
 
 /* The squares of ORed bitmasks: table[j][y * width + x] is the OR of the 2^j x 2^j layered depth
  * pixels from (x, y), for every square inside the image (x, y <= side - 2^j; the rest is never
- * read); table[0] is the MDI's own masks. In the MDI's own width (32 or 64 bits), so 16 MB for
+ * read); table[0] is the MDI's own masks. In the MDI's own width (32 or 64 bits), so 20 MB for
  * a 1024 x 1024 MDI of 32 buckets.
  *
  * They cost a pass over the MDI per level, which pays only where the exact culling searches
