@@ -76,6 +76,11 @@ def node_seconds(scene, resolution, threads, repeats):
 NODE_ALONE_REPEATS = 15
 
 
+def node_alone_repeats(repeats: int) -> int:
+    """The node-alone runs for a benchmark of ``repeats`` runs (1 in --quick mode)."""
+    return NODE_ALONE_REPEATS if repeats > 1 else 1
+
+
 def node_alone_seconds(res, configs, repeats):
     """Min seconds of the node alone (``shadow_aov`` on frame ``res``'s fragments and MDI, with
     the settings it ran with) at each thread count of ``configs``, the counts alternating."""
@@ -123,7 +128,7 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
     light = scene.lights[0]
     all_cores = default_threads()
     best, res = node_seconds(scene, resolution, (all_cores, 1, (all_cores, False)), repeats)
-    alone = node_alone_seconds(res, (all_cores, 1), NODE_ALONE_REPEATS if repeats > 1 else 1)
+    alone = node_alone_seconds(res, (all_cores, 1), node_alone_repeats(repeats))
     node, node_1 = min(best[all_cores], alone[all_cores]), min(best[1], alone[1])
     full = best[(all_cores, False)]
     view = make_view(scene.camera, *resolution)
@@ -317,7 +322,7 @@ def main(argv=None) -> int:
     peer = bench.build_embree_peer(folder)
     doc = {**bench.machine_and_date(),
            "quick": args.quick, "repeats": repeats,
-           "node_alone_repeats": NODE_ALONE_REPEATS if repeats > 1 else 1,
+           "node_alone_repeats": node_alone_repeats(repeats),
            "resolution": list(resolution)}
     doc["versus_embree"] = [
         versus_embree("tree_60k_sun3", tree, "sun", resolution, peer, folder, repeats),

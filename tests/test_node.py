@@ -161,6 +161,18 @@ CERTIFIED = [("edge_over_plane", 512, "lit"), ("box_under_rect", 512, "umbra"),
              ("closed_room_under_rect", 512, None), ("plate_edge_under_sun", 1024, "umbra")]
 
 
+def aov_and_counts(result, settings):
+    """The frame's first light shaded again with ``settings`` on 2 threads: (flat, per-fragment
+    bytes, how its receivers were decided)."""
+    from mdi_comp import node
+
+    lr = result.lights[0]
+    counts = {k: 0 for k in node.COUNTS}
+    flat, per = node.shadow_aov(lr.mdi, lr.model, result.fragments, result.view, settings, 2,
+                                counts=counts)
+    return flat.tobytes(), per.tobytes(), counts
+
+
 @pytest.mark.parametrize("buckets", [32, 64])
 @pytest.mark.parametrize("name,mdi_res,decided", CERTIFIED)
 def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets):
@@ -170,18 +182,13 @@ def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets
     from mdi_comp import node
 
     result = run(getattr(scenes, name)(), threads=2, buckets=buckets, mdi_resolution=mdi_res)
-    lr, frags = result.lights[0], result.fragments
-    assert lr.mdi.steep is not None
-    certain = {k: 0 for k in node.COUNTS}
-    flat, per = node.shadow_aov(lr.mdi, lr.model, frags, result.view, node.NodeSettings(), 2,
-                                counts=certain)
-    every = {k: 0 for k in node.COUNTS}
-    flat_all, per_all = node.shadow_aov(lr.mdi, lr.model, frags, result.view,
-                                        node.NodeSettings(certificates=False), 2, counts=every)
+    assert result.lights[0].mdi.steep is not None
+    flat, per, certain = aov_and_counts(result, node.NodeSettings())
+    flat_all, per_all, every = aov_and_counts(result, node.NodeSettings(certificates=False))
     assert every["sampled"] == every["receivers"] == certain["receivers"]
     if decided:
         assert certain[decided] > 0, certain
-    assert per.tobytes() == per_all.tobytes() and flat.tobytes() == flat_all.tobytes()
+    assert per == per_all and flat == flat_all
 
 
 @pytest.mark.parametrize("name,mdi_res", [(n, r) for n, r, _ in CERTIFIED])
@@ -192,16 +199,11 @@ def test_squares_answer_what_the_pyramid_answers(name, mdi_res):
     from mdi_comp import node
 
     result = run(getattr(scenes, name)(), threads=2, mdi_resolution=mdi_res)
-    lr, frags = result.lights[0], result.fragments
-    outs = {}
-    for squares in ("never", "first", "auto"):
-        counts = {k: 0 for k in node.COUNTS}
-        flat, per = node.shadow_aov(lr.mdi, lr.model, frags, result.view,
-                                    node.NodeSettings(squares=squares), 2, counts=counts)
-        outs[squares] = (flat.tobytes(), per.tobytes(), counts)
+    outs = {sq: aov_and_counts(result, node.NodeSettings(squares=sq))
+            for sq in ("never", "first", "auto")}
     assert outs["never"] == outs["first"] == outs["auto"]
     with pytest.raises(MdiCompError, match="squares"):
-        node.shadow_aov(lr.mdi, lr.model, frags, result.view, node.NodeSettings(squares="x"))
+        aov_and_counts(result, node.NodeSettings(squares="x"))
 
 
 def test_seed_changes_noise_not_picture():
