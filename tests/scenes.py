@@ -205,6 +205,15 @@ def canopy_under_rect(leaves=1500, light_size=5.0, seed=3) -> Scene:
     return make_scene(tris, cam, [lt])
 
 
+def canopy_under_sphere(radius=2.5) -> Scene:
+    """The canopy under a SphereLight as wide as its square light: the light's apparent disk
+    turns with each receiver, and its lit receivers are decided by the spherical growth bound."""
+    s = canopy_under_rect()
+    s.lights = [Light("/ball", "ball", "sphere", look_at((0.0, 24.0, 0.0), (0.0, 0.0, 0.0),
+                                                          up=(0, 0, -1)), radius=radius)]
+    return s
+
+
 def thin_wall_under_rect(tilt=3.0, thickness=0.02) -> Scene:
     """Fig. 1 under a wide light: a thin wall almost edge-on to the MDI's rays, tilted ``tilt``
     degrees, so its depth jumps by several buckets between neighbouring layered depth pixels,
