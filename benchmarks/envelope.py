@@ -3,13 +3,14 @@
     python benchmarks/envelope.py [--quick] [--json PATH] [--docs DIR]
 
 The issue's targets name two stages (a foliage tree under a 3 degree sun, a production asset
-under a square light); this sweeps the light's size on four families of stage, and the geometry's
-density on one, at the speed table's settings (960x540, 36 rays per fully covered fragment, 32
-buckets, MDI 1024², all cores):
+under a square light); this sweeps the light's size on four families of stage, the light's kind
+on one and the geometry's density on another, at the speed table's settings (960x540, 36 rays
+per fully covered fragment, 32 buckets, MDI 1024², all cores):
 
 - ``tree``: the 60k-triangle foliage tree under a sun of 1 .. 20 degrees;
 - ``production``: the 1.4M-triangle production shot under its square light, 3 .. 24 wide (30
-  above the ground);
+  above the ground); then under a sphere and a disk light in its place, 6 and 12 across (the
+  sphere's apparent disk turns with each receiver);
 - ``forest``: the PointInstancer forest (60 trees, 2500 leaves each: 155k triangles) under a
   square light 1 .. 16 wide (40 above); then with 500 and with 10000 leaves a tree (35k, 605k
   triangles) under the 2 and 8 wide lights;
@@ -99,6 +100,12 @@ def cases(folder: str, quick: bool):
         p = os.path.join(os.path.dirname(shot), f"shot_{size:g}.usda")
         write_rect_size(shot, p, "/World/square", size)
         out.append(("production", f"{size:g} x {size:g}", rect_angle(size, 30.0), p, "square"))
+    for kind in ("sphere", "disk"):
+        for size in (6.0,) if quick else (6.0, 12.0):
+            p = os.path.join(os.path.dirname(shot), f"shot_{kind}_{size:g}.usda")
+            write_round_light(shot, p, "/World/square", kind, size)
+            out.append((f"production, {kind} light", f"{size:g} across", rect_angle(size, 30.0),
+                        p, "square"))
     trees, leaves = (6, 300) if quick else (60, 2500)
     forest = [("forest", 2.0, leaves), ("forest", 16.0, leaves)] if quick else (
         [("forest", s, leaves) for s in (1.0, 2.0, 4.0, 8.0, 16.0)]
@@ -123,6 +130,21 @@ def write_rect_size(src: str, dst: str, prim: str, size: float) -> None:
     lt = UsdLux.RectLight(st.GetPrimAtPath(prim))
     lt.GetWidthAttr().Set(size)
     lt.GetHeightAttr().Set(size)
+    st.GetRootLayer().Export(dst)
+
+
+def write_round_light(src: str, dst: str, prim: str, kind: str, diameter: float) -> None:
+    """``src`` saved as ``dst`` with light ``prim`` replaced by a ``kind`` ("sphere" or "disk")
+    light ``diameter`` across, where it was (its transform kept)."""
+    from pxr import Usd, UsdGeom, UsdLux
+
+    st = Usd.Stage.Open(src)
+    xf = UsdGeom.Xformable(st.GetPrimAtPath(prim)).ComputeLocalToWorldTransform(0)
+    st.RemovePrim(prim)
+    cls = UsdLux.SphereLight if kind == "sphere" else UsdLux.DiskLight
+    lt = cls.Define(st, prim)
+    lt.CreateRadiusAttr(0.5 * diameter)
+    UsdGeom.Xformable(lt).AddTransformOp().Set(xf)
     st.GetRootLayer().Export(dst)
 
 
