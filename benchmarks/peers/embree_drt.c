@@ -1,7 +1,12 @@
 /* embree_drt.c: the speed peer of the node, distributed ray tracing in C with Embree 3 on all
  * cores: BVH build, one primary ray per pixel centre, n x n stratified jittered shadow rays over
- * the light's true shape. Built and run by benchmarks/run.py when Embree's headers are installed
- * (Debian: libembree-dev):  cc -O3 -fopenmp embree_drt.c -lembree3 -lm -o embree_drt
+ * the light's true shape, each pixel's shadow rays given to Embree in one rtcOccluded1M stream
+ * (incoherent: 1.2-1.8x faster than one rtcOccluded1 call a ray on the forest, tree, production
+ * and fence stages, the same answers; 8-wide packets and whole-row streams were no faster).
+ * Built and run by benchmarks/run.py when Embree's headers are installed (Debian:
+ * libembree-dev):
+ *
+ *   cc -O3 -fopenmp embree_drt.c -lembree3 -lm -o embree_drt
  *
  *   embree_drt IN.bin OUT.bin     prints the seconds from BVH build to the last ray
  *
@@ -156,8 +161,12 @@ int main(int argc, char **argv) {
     double eps = 1e-4;
 #pragma omp parallel for schedule(dynamic, 4)
     for (int y = 0; y < P.h; ++y) {
-        struct RTCIntersectContext ctx;
+        struct RTCIntersectContext ctx, shadow_ctx;
         rtcInitIntersectContext(&ctx);
+        rtcInitIntersectContext(&shadow_ctx);
+        shadow_ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
+        struct RTCRay *rays = malloc(sizeof(struct RTCRay) * (size_t)P.n * (size_t)P.n);
+        if (!rays) abort();
         for (int x = 0; x < P.w; ++x) {
             double sx = P.window[0] + (x + 0.5) / P.w * (P.window[1] - P.window[0]);
             double sy = P.window[3] - (y + 0.5) / P.h * (P.window[3] - P.window[2]);
@@ -184,7 +193,7 @@ int main(int argc, char **argv) {
             double p[3];
             for (int k = 0; k < 3; ++k) p[k] = o[k] + rh.ray.tfar * d[k] + eps * n[k];
             uint64_t seed = mix((uint64_t)y * P.w + x);
-            int blocked = 0, total = P.n * P.n;
+            int blocked = 0, total = P.n * P.n, nr = 0;
             for (int j = 0; j < P.n; ++j)
                 for (int i = 0; i < P.n; ++i) {
                     double u = (i + uni(&seed)) / P.n, v = (j + uni(&seed)) / P.n, ld[3], tf;
@@ -192,15 +201,17 @@ int main(int argc, char **argv) {
                         ++blocked;
                         continue;
                     }
-                    struct RTCRay r = {0};
-                    r.org_x = p[0], r.org_y = p[1], r.org_z = p[2];
-                    r.dir_x = ld[0], r.dir_y = ld[1], r.dir_z = ld[2];
-                    r.tnear = 0, r.tfar = tf, r.mask = ~0u;
-                    rtcOccluded1(scene, &ctx, &r);
-                    if (r.tfar < 0) ++blocked; /* Embree marks an occluded ray with -inf */
+                    struct RTCRay *r = &rays[nr++];
+                    *r = (struct RTCRay){0};
+                    r->org_x = p[0], r->org_y = p[1], r->org_z = p[2];
+                    r->dir_x = ld[0], r->dir_y = ld[1], r->dir_z = ld[2];
+                    r->tnear = 0, r->tfar = tf, r->mask = ~0u;
                 }
+            rtcOccluded1M(scene, &shadow_ctx, rays, (unsigned)nr, sizeof(struct RTCRay));
+            for (int q = 0; q < nr; ++q) blocked += rays[q].tfar < 0; /* occluded: -inf */
             out[(size_t)y * P.w + x] = (float)blocked / total;
         }
+        free(rays);
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     printf("%.6f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
