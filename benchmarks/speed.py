@@ -282,7 +282,8 @@ fragment of coverage c gets m x m rays, m = ceil(6 sqrt(c)), at least 2 x 2 (sam
 coverage, so a pixel's fragments share about one surface's 36 rays); the next-to-last column
 gives its time with all 36 rays for every fragment (`--full-fragment-samples`) and that
 speed-up. "Embree C-36" is distributed ray tracing in C with Embree 3 on all cores at 36 rays a
-pixel (`benchmarks/peers/embree_drt.c`, its BVH build and primary rays counted); the speed-up is
+pixel (`benchmarks/peers/embree_drt.c`, its BVH build and primary rays counted, each pixel's
+shadow rays one `rtcOccluded1M` stream: 1.2-1.8x faster than a call a ray); the speed-up is
 its time over the node's (`--stats` `seconds.shadow`). Errors are MAE against the ground truth
 named in the last column, on fully covered interior pixels that the camera sees one surface
 through: the peers shoot one primary ray a pixel, while the node shades every fragment of the
