@@ -70,7 +70,9 @@ def test_envelope_benchmark_quick_mode_writes_its_table(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(out.read_text())
     families = [row["family"] for row in doc["rows"]]
-    assert families == ["tree"] * 2 + ["production"] * 2 + ["forest"] * 2 + ["fence"] * 2
+    rounds = ["production, sphere light", "production, disk light"]
+    assert families == (["tree"] * 2 + ["production"] * 2 + rounds + ["forest"] * 2
+                        + ["fence"] * 2)
     for row in doc["rows"]:
         assert row["node_s"] > 0 and row["embree_c_36_s"] > 0 and 0.0 <= row["mae"] < 0.2
         assert row["speedup"] == pytest.approx(row["embree_c_36_s"] / row["node_s"])
@@ -78,5 +80,6 @@ def test_envelope_benchmark_quick_mode_writes_its_table(tmp_path):
     for fam in ("tree", "production", "forest", "fence"):
         angles = [row["angle_deg"] for row in doc["rows"] if row["family"] == fam]
         assert angles == sorted(angles) and angles[0] < angles[-1]
-    assert [e["family"] for e in doc["envelope"]] == ["tree", "production", "forest", "fence"]
+    assert [e["family"] for e in doc["envelope"]] == ["tree", "production", *rounds, "forest",
+                                                      "fence"]
     assert "| family |" in r.stdout
