@@ -243,31 +243,17 @@ void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double a
     *gy = half_span(light, x0, y0, x1, y1);
 }
 
-/* The ray from the receiver p toward a light point l (|l| <= a) meets the shell |q| = d at q =
- * (1 - t) p + t l, which the light projects where it projects p + s l, s = t / (1 - t). As |q| <=
- * (1 - t) D + t a (D = |p|), the first crossing has s <= S = (D - d) / (d - a). The screen moves by
- * s (l_xy + x_p l_z) / (w - s l_z) (w = -p_z, x_p = p_xy / w: p's screen point), at most
- * s a sqrt(1 + |x_p|^2) / (w - s a), rising with s. A planar light's points (+-a, 0, 0) have l_z =
- * 0 and move x alone: s a / w. So C = half span / (D / d - 1) <= a d / ((d - a) w) (planar) or a d
- * sqrt(1 + |x_p|^2) / ((d - a) (w - S a)) (spherical, in the smaller pixel size); a margin covers
- * the rounding. */
-int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
-                     int spherical, double dm, double *bx, double *by) {
+/* The light's points l = (+-a, 0, 0) lie in the light-space plane z = 0, so the ray from the
+ * receiver p toward l meets the shell |q| = d at q = (1 - t) p + t l, whose screen x is
+ * p_x / w + t / (1 - t) a / w (w = -p_z; y does not move). As |q| <= (1 - t) D + t a (D = |p|),
+ * the first crossing has t <= (D - d) / (D - a), so t / (1 - t) <= (D - d) / (d - a), and
+ * C = half span / (D / d - 1) <= a d / ((d - a) w); a margin covers the rounding. */
+int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, double ay, double dm,
+                     double *bx, double *by) {
     double w = -r->lz;
     if (!(w > 0) || !(dm > 1.000001 * mdi_max(ax, ay))) return 0;
-    const double margin = 1.0 + 1e-9;
-    if (!spherical) {
-        *bx = ax / (w * light->pixel_x) * dm / (dm - ax) * margin + 1e-12;
-        *by = ay / (w * light->pixel_y) * dm / (dm - ay) * margin + 1e-12;
-        return 1;
-    }
-    double a = mdi_max(ax, ay), s = (r->dist - dm) / (dm - a), den = w - s * a;
-    if (!(den > 1e-9 * w)) return 0; /* a light point may reach behind the receiver's plane */
-    double xp = r->lx / w, yp = r->ly / w;
-    double k = dm * sqrt(1.0 + xp * xp + yp * yp) /
-               (den * mdi_min(light->pixel_x, light->pixel_y)) * margin;
-    *bx = ax / (dm - ax) * k + 1e-12;
-    *by = ay / (dm - ay) * k + 1e-12;
+    *bx = ax / (w * light->pixel_x) * dm / (dm - ax) * (1.0 + 1e-9) + 1e-12;
+    *by = ay / (w * light->pixel_y) * dm / (dm - ay) * (1.0 + 1e-9) + 1e-12;
     return 1;
 }
 

@@ -305,12 +305,12 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
     }
 }
 
-/* A bound on a finite light's growth C (mdi_growth_bound), at the depth shade_mdi measures C. */
+/* A bound on a planar light's growth C (mdi_growth_bound), at the depth shade_mdi measures C. */
 static int growth_bound(const shade_ctx *c, const mdi_receiver *r, double *bx, double *by) {
     const mdi_shadow_params *p = c->prm;
-    if (!p->perspective) return 0;
+    if (!p->perspective || p->spherical) return 0;
     double dm = 0.5 * (c->mdi->bucket_base + r->dist);
-    return mdi_growth_bound(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, bx, by);
+    return mdi_growth_bound(r, c->light, p->half_x, p->half_y, dm, bx, by);
 }
 
 /* The candidate buckets (in the reach of all rays, and tested by some sample's ray) whose bit

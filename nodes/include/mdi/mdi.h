@@ -178,13 +178,12 @@ void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, doubl
 void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
                           int spherical, double dk, double *gx, double *gy);
 
-/* An upper bound (bx, by) on a finite light's growth constant C at depth dm:
- * mdi_growth_finite_at(spherical, dm) / (r->dist / dm - 1) <= b for both axes, from the half
- * sizes alone (no shell crossing). Returns 0, b untouched, where there is none: the receiver not
- * in front of the light (r->lz >= 0), dm not beyond the light's half sizes, or (spherical) a
- * light point that could reach the receiver's depth. */
-int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
-                     int spherical, double dm, double *bx, double *by);
+/* An upper bound (bx, by) on a planar light's (spherical = 0) growth constant C at depth dm:
+ * mdi_growth_finite_at(dm) / (r->dist / dm - 1) <= b for both axes, from the half sizes alone
+ * (one division each, no shell crossing). Returns 0, b untouched, where there is none: the
+ * receiver not in front of the light (r->lz >= 0) or dm not beyond the light's half sizes. */
+int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, double ay, double dm,
+                     double *bx, double *by);
 
 /* The paper's closed form (§3.5), screensize/2 in MDI pixels at depth d_k for a planar light:
  * a cos(theta) b (d_x - d_k) / (d_x d_k) / 2 / pixel, b = 1. Kept to be checked against the
