@@ -334,8 +334,16 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
         reach_y = t * c->tan_y;
     }
     double ex = r->fx + reach_x + 1.0, ey = r->fy + reach_y + 1.0;
-    uint64_t reach = or_pyramid_query(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey),
-                                      mdi_ifloor(r->x + ex), mdi_ifloor(r->y + ey));
+    /* The buckets any ray can reach: the squares' exact OR of the reach once they are built (the
+     * pyramid's 2 x 2-cell superset let through candidates that each cost a filter's question:
+     * 2-6 % of the node on the tree, forest, production and fence stages). */
+    int64_t rb[4];
+    uint64_t reach = 0;
+    or_pyramid_clip(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey), mdi_ifloor(r->x + ex),
+                    mdi_ifloor(r->y + ey), rb);
+    if (rb[0] <= rb[2] && rb[1] <= rb[3] &&
+        !or_squares_query(c->squares, rb[0], rb[1], rb[2], rb[3], &reach))
+        reach = or_pyramid_query(c->pyr, rb[0], rb[1], rb[2], rb[3]);
     uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
     uint64_t cand = reach & ray_buckets, live = 0;
     if (p->perspective) {
