@@ -82,17 +82,19 @@ static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_
     return v;
 }
 
-/* Squares tabled for the exact OR: sides 1, 2, 4, 8, 16 and 32 layered depth pixels (measured
- * with the largest at 16, 32 and 64, and with sides 1, 4 and 16 only). */
-#define OR_SQUARE_LEVELS 6
+/* Squares tabled for the exact OR: sides 1, 2, 4, ... 64 layered depth pixels. Up to 64 since
+ * the receivers' reach is asked of them too (its box is the widest): 5-6 % off the production
+ * shot under a 12 x 12 light, the tree and forest unchanged, the small boxes stage 1-7 % slower
+ * (one more level to build); the largest at 16 and 32 measured before that. */
+#define OR_SQUARE_LEVELS 7
 
 /* Squares an exact OR reads at most: rectangles whose short side is under 4 times the largest
- * square's (128 pixels); larger ones are left to or_pyramid_find. */
+ * square's (256 pixels); larger ones are left to or_pyramid_find (36 measured no better). */
 #define OR_SQUARE_MAX_READS 16
 
 /* The squares of ORed bitmasks: table[j][y * width + x] is the OR of the 2^j x 2^j layered depth
  * pixels from (x, y), for every square inside the image (x, y <= side - 2^j; the rest is never
- * read); table[0] is the MDI's own masks. In the MDI's own width (32 or 64 bits), so 20 MB for
+ * read); table[0] is the MDI's own masks. In the MDI's own width (32 or 64 bits), so 24 MB for
  * a 1024 x 1024 MDI of 32 buckets.
  *
  * They cost a pass over the MDI per level, which pays only where the exact culling searches

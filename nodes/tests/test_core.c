@@ -202,11 +202,11 @@ static void test_pyramid(void) {
 }
 
 /* The squares' exact OR against brute force, in both mask widths, on an image whose sides are
- * not powers of two (wider than the largest square in x, narrower than two in y), from thin
+ * not powers of two (wider than two of the largest square in x, narrower than two in y), from thin
  * rectangles to ones past OR_SQUARE_MAX_READS (refused, never wrong); and nothing answered
  * before they are built. */
 static void test_squares(int nbuckets) {
-    enum { W = 157, H = 45 };
+    enum { W = 157, H = 100 };
     static uint64_t wide[W * H];
     static uint32_t narrow[W * H];
     uint64_t seed = 777;
