@@ -122,28 +122,19 @@ static inline int short_run_hits(const uint64_t *words, int64_t w, double ax, do
     return 0;
 }
 
-/* The same, culled by the squares (cull.h) once built, else the OR pyramid (`bit`: the
- * bucket's bit, of which `test` in `words` is the same bit or its steep one): a segment whose
- * bounding box holds no `bit` is skipped, a long one is halved until its pieces are short enough
- * to walk. The squares' exact OR skips more of the long runs of wide lights (2-3 % off the
- * production shot under a 12 x 12 light, 1 thread). */
-static int segment_hits(const shade_ctx *c, uint64_t bit, const uint64_t *words, uint64_t test,
+/* The same, culled by the OR pyramid (`bit`: the bucket's bit, of which `test` in `words` is
+ * the same bit or its steep one): a segment whose bounding box holds no `bit` is skipped, a
+ * long one is halved until its pieces are short enough to walk. */
+static int segment_hits(const or_pyramid *pyr, uint64_t bit, const uint64_t *words, uint64_t test,
                         double ax, double ay, double bx, double by) {
-    const or_pyramid *pyr = c->pyr;
     int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
     int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
-    int64_t own[4];
-    uint64_t v;
-    or_pyramid_clip(pyr, x0, y0, x1, y1, own);
-    if (own[0] > own[2] || own[1] > own[3]) return 0;
-    if (!or_squares_query(c->squares, own[0], own[1], own[2], own[3], &v))
-        v = or_pyramid_query(pyr, x0, y0, x1, y1);
-    if (!(v & bit)) return 0;
+    if (!(or_pyramid_query(pyr, x0, y0, x1, y1) & bit)) return 0;
     if ((x1 - x0) + (y1 - y0) <= 8)
         return walk_hits(words, pyr->width[0], pyr->height[0], ax, ay, bx, by, test);
     double mx = 0.5 * (ax + bx), my = 0.5 * (ay + by);
-    return segment_hits(c, bit, words, test, ax, ay, mx, my) ||
-           segment_hits(c, bit, words, test, mx, my, bx, by);
+    return segment_hits(pyr, bit, words, test, ax, ay, mx, my) ||
+           segment_hits(pyr, bit, words, test, mx, my, bx, by);
 }
 
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
@@ -220,7 +211,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             ay = mdi_min(ay, fh - 0.5);
             ny = mdi_min(ny, fh - 0.5);
         }
-        if (segment_hits(c, bit, words, test, ax, ay, nx, ny)) return 1 + k;
+        if (segment_hits(c->pyr, bit, words, test, ax, ay, nx, ny)) return 1 + k;
     }
 #undef OWE
     return cur >= 0 && (mask[cur] & owed) ? 1 + __builtin_ctzll(mask[cur] & owed) : 0;
