@@ -207,7 +207,8 @@ def canopy_under_rect(leaves=1500, light_size=5.0, seed=3) -> Scene:
 
 def canopy_under_sphere(radius=2.5) -> Scene:
     """The canopy under a SphereLight as wide as its square light: the light's apparent disk
-    turns with each receiver, and its lit receivers are decided by the spherical growth bound."""
+    turns with each receiver, whose lit receivers are decided on its exact growth (planar lights
+    try a bound on it first)."""
     s = canopy_under_rect()
     s.lights = [Light("/ball", "ball", "sphere", look_at((0.0, 24.0, 0.0), (0.0, 0.0, 0.0),
                                                           up=(0, 0, -1)), radius=radius)]

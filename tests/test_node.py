@@ -194,9 +194,10 @@ def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets
 
 @pytest.mark.parametrize("name,mdi_res", [(n, r) for n, r, _ in CERTIFIED])
 def test_squares_answer_what_the_pyramid_answers(name, mdi_res):
-    """The culling asks each bucket's filter of the OR pyramid, or of the squares once built
-    (whose answer, the OR of every bucket over the filter, also settles the receiver's narrower
-    filters): squares never built and built before the first receiver give the same bits."""
+    """The culling asks the receiver's reach and each bucket's filter of the OR pyramid, or of
+    the squares once built (whose answer, the OR of every bucket over the filter, also settles
+    the receiver's narrower filters): squares never built and built before the first receiver
+    give the same bits."""
     from mdi_comp import node
 
     result = run(getattr(scenes, name)(), threads=2, mdi_resolution=mdi_res)
