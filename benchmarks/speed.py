@@ -155,7 +155,7 @@ def versus_embree(name, path, light_name, resolution, peer, folder, repeats):
 
 
 def raster_seconds(scene, light, repeats):
-    """(fit_view seconds, build_mdi seconds): the MDI's window, then its two raster passes."""
+    """(fit_view seconds, build_mdi seconds): the MDI's window, then its scan and placing."""
     from mdi_comp.lights import light_model
     from mdi_comp.mdi import build_mdi, fit_view
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _core
+from . import _core, memory
 from .errors import MdiCompError
 from .lights import MAX_HALF_FOV_DEG, LightModel
 from .memory import check_memory
@@ -213,12 +213,20 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthre
     tris = np.ascontiguousarray(triangles, dtype=np.float32)
     w, h = int(view["width"]), int(view["height"])
     count = np.zeros((h, w), np.int32)
-    rmin, rmax = _core.raster_count(tris, view, count, nthreads)
+    # One scan: the counts, the depth range, and the depth pixels kept until their places are
+    # known, 12 bytes each, refused past 12 in 20 of the memory left (the MDI's own 8 follow).
+    budget = memory.available_memory() * 12 // 20
+    try:
+        rmin, rmax, scan = _core.raster_scan(tris, view, count, slopes, budget, nthreads)
+    except MemoryError:
+        raise MdiCompError(f"--mdi-resolution {w}: the depth pixels need more than "
+                           f"{budget / 2**30:.1f} GiB to scan, "
+                           f"{memory.available_memory() / 2**30:.1f} GiB available") from None
     total = int(count.sum(dtype=np.int64))
     if total >= 2**31:
         raise MdiCompError(f"MDI of {total} depth pixels exceeds 32-bit offsets: lower "
                            "--mdi-resolution")
-    # The depths (and slopes), and the fill's radix keys for the deepest pixel.
+    # The depths (and slopes), and the placing's radix keys for the deepest pixel.
     check_memory("--mdi-resolution", f"{w} ({total} depth pixels)",
                  (8 if slopes else 4) * total + 16 * int(count.max(initial=0)) * nthreads)
     offset = np.zeros((h, w), np.int32)
@@ -237,8 +245,8 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthre
     mask = np.zeros((h, w), np.uint64 if nbuckets == 64 else np.uint32)
     depth = np.zeros(total, np.float32)
     slope = np.zeros(total, np.float32) if slopes else None
-    _core.raster_fill(tris, view, offset, count, nbuckets, base, size,
-                      mask, depth, slope, nthreads)
+    _core.raster_store(scan, offset, count, nbuckets, base, size, mask, depth, slope, nthreads)
+    del scan
     steep = steep_masks(depth, slope, count, nbuckets, base, size, nthreads=nthreads) \
         if slopes else None
     return MDI(view, nbuckets, base, size, offset, count, mask, depth, slope, steep)

@@ -232,7 +232,8 @@ def test_memory_formula(buckets):
 
 
 def test_depths_that_would_not_fit_are_refused_before_allocating(monkeypatch):
-    """Once counted, the depths (and slopes) are checked against the memory left: one line
+    """The scan keeps the depth pixels it finds within 12 in 20 bytes of the memory left, and
+    once counted the MDI's arrays are checked against what is left then: either way one line
     naming the flag, before the arrays exist."""
     from mdi_comp import memory
     from mdi_comp.lights import light_model
@@ -242,8 +243,29 @@ def test_depths_that_would_not_fit_are_refused_before_allocating(monkeypatch):
     view = fit_view(light_model(sc.lights[0], np.zeros(3)), sc.triangles, 256)
     assert build_mdi(sc.triangles, view).depth.size > 1000
     monkeypatch.setattr(memory, "available_memory", lambda: 4000)
+    with pytest.raises(MdiCompError, match=r"--mdi-resolution 256: the depth pixels need more "
+                                           r"than 0\.0 GiB to scan"):
+        build_mdi(sc.triangles, view)
+    left = iter([1 << 40, 4000, 4000])  # plenty for the scan, then nothing for the arrays
+    monkeypatch.setattr(memory, "available_memory", lambda: next(left))
     with pytest.raises(MdiCompError, match=r"--mdi-resolution 256 \(\d+ depth pixels\): needs"):
         build_mdi(sc.triangles, view)
+
+
+def test_the_mdi_is_the_same_for_any_thread_count():
+    """The scan's threads keep the depth pixels they find in any order; the placing sorts each
+    layered depth pixel, so depths, slopes and masks come out bit for bit the same."""
+    from mdi_comp.lights import light_model
+    from mdi_comp.mdi import build_mdi, fit_view
+
+    sc = scenes.foliage(leaves=600)
+    view = fit_view(light_model(sc.lights[0], np.zeros(3)), sc.triangles, 256)
+    one = build_mdi(sc.triangles, view, 32, 1)
+    for threads in (2, 5):
+        other = build_mdi(sc.triangles, view, 32, threads)
+        for field in ("offset", "count", "mask", "depth", "slope", "steep"):
+            assert np.array_equal(getattr(one, field), getattr(other, field)), (threads, field)
+    assert (one.count > 1).sum() > 100  # deep pixels, whose order the sort restores
 
 
 def test_foliage_makes_deep_layered_depth_pixels():

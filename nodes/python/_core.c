@@ -166,6 +166,76 @@ static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+#define SCAN_CAPSULE "mdi_comp._core.raster_scan"
+
+static void scan_capsule_free(PyObject *cap) {
+    mdi_raster_scan_free((mdi_raster_scan *)PyCapsule_GetPointer(cap, SCAN_CAPSULE));
+}
+
+static PyObject *py_raster_scan(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *otris, *oview, *ocount;
+    int slopes, nthreads;
+    long long max_bytes;
+    if (!PyArg_ParseTuple(args, "OOOpLi", &otris, &oview, &ocount, &slopes, &max_bytes, &nthreads))
+        return NULL;
+    Py_buffer tris = {0}, view = {0}, count = {0};
+    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
+        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    const mdi_view *v = (const mdi_view *)view.buf;
+    if (!get_buffer(ocount, &count, 1, (Py_ssize_t)(v->width * v->height * 4), "count")) {
+        RELEASE(&tris, &view);
+        return NULL;
+    }
+    double dmin = 0, dmax = 0;
+    mdi_raster_scan *scan = NULL;
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_raster_scan_begin((const float *)tris.buf, tris.len / 36, v, slopes,
+                              (int32_t *)count.buf, &dmin, &dmax, max_bytes, &scan, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &count);
+    if (st != MDI_OK) return status_error(st);
+    PyObject *cap = PyCapsule_New(scan, SCAN_CAPSULE, scan_capsule_free);
+    if (!cap) {
+        mdi_raster_scan_free(scan);
+        return NULL;
+    }
+    return Py_BuildValue("ddN", dmin, dmax, cap);
+}
+
+static PyObject *py_raster_store(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *ocap, *ooff, *ocount, *omask, *odepth, *oslope;
+    long long nbuckets;
+    double base, size;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOLddOOOi", &ocap, &ooff, &ocount, &nbuckets, &base, &size,
+                          &omask, &odepth, &oslope, &nthreads))
+        return NULL;
+    mdi_raster_scan *scan = (mdi_raster_scan *)PyCapsule_GetPointer(ocap, SCAN_CAPSULE);
+    if (!scan) return NULL;
+    Py_buffer off = {0}, count = {0}, mask = {0}, depth = {0}, slope = {0};
+    if (!get_buffer(ooff, &off, 0, -1, "offset") ||
+        !get_buffer(ocount, &count, 0, off.len, "count") ||
+        !get_buffer(omask, &mask, 1, mask_bytes(off.len / 4, nbuckets), "mask") ||
+        !get_buffer(odepth, &depth, 1, -1, "depth") ||
+        (oslope != Py_None && !get_buffer(oslope, &slope, 1, depth.len, "slope"))) {
+        RELEASE(&off, &count, &mask, &depth, &slope);
+        return NULL;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_raster_store(scan, off.len / 4, (const int32_t *)off.buf, (const int32_t *)count.buf,
+                         nbuckets, base, size, mask.buf, (float *)depth.buf,
+                         slope.obj ? (float *)slope.buf : NULL, depth.len / 4, nthreads);
+    Py_END_ALLOW_THREADS RELEASE(&off, &count, &mask, &depth, &slope);
+    if (st != MDI_OK) return status_error(st);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otris, *ocol, *oview, *o[7];
@@ -600,6 +670,8 @@ static PyMethodDef methods[] = {
     {"view_bounds", py_view_bounds, METH_VARARGS, "Vertex bounds as a view sees them."},
     {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
     {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},
+    {"raster_scan", py_raster_scan, METH_VARARGS, "Count and keep the depth pixels in one scan."},
+    {"raster_store", py_raster_store, METH_VARARGS, "Place a scan's depths, sorted, and masks."},
     {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},
     {"footprints", py_footprints, METH_VARARGS, "Fragments -> MDI receivers with footprints."},
     {"shadow", py_shadow, METH_VARARGS,

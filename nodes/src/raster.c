@@ -1,5 +1,7 @@
-/* raster.c: triangles -> fragments per layered depth pixel (the light's MDI): the count and fill
- * passes over raster.h's scan converter, which the camera pass shares. */
+/* raster.c: triangles -> fragments per layered depth pixel (the light's MDI): one scan over
+ * raster.h's scan converter (which the camera pass shares) keeps each depth pixel in its band of
+ * rows and counts them; once the caller has laid the depth array out, the placing puts them in,
+ * sorts each layered depth pixel and sets its bitmask, a band at a time. */
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
@@ -9,68 +11,192 @@
 
 /* ---- the MDI passes ------------------------------------------------------------------------ */
 
-typedef struct count_ctx {
-    int32_t *count;
-    double dmin, dmax;
-} count_ctx;
-
-static void visit_count(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
-    count_ctx *ctx = (count_ctx *)c;
-    MDI_ATOMIC_ADD(&ctx->count[j * t->width + i], 1);
-    if (d < ctx->dmin) ctx->dmin = d;
-    if (d > ctx->dmax) ctx->dmax = d;
-}
-
 static int view_ok(const mdi_view *v) {
     return v && v->width > 0 && v->height > 0 && v->pixel_x > 0 && v->pixel_y > 0 &&
            v->width <= (1 << 20) && v->height <= (1 << 20);
 }
 
-mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view, int32_t *count,
-                            double *depth_min, double *depth_max, int nthreads) {
-    if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !count) return MDI_ERR_ARGUMENT;
-    int64_t npix = view->width * view->height;
-    memset(count, 0, sizeof(int32_t) * (size_t)npix);
+/* Pixel rows a band holds. The scan sorts the depth pixels it finds into bands, and the placing
+ * takes a band at a time: its layered depth pixels are one thread's, so they are counted and
+ * placed without atomics, and sorted while they are in cache. */
+#define BAND_ROWS 16
+
+/* One depth pixel as the scan found it, before it is placed: its pixel within the band, its
+ * depth and slope. */
+typedef struct band_rec {
+    uint32_t p;
+    float d, s;
+} band_rec;
+
+/* Depth pixels of one band in chunks, never copied as they grow. The scan's threads each keep
+ * their own chunks; a band's depth pixels arrive in any order, and the placing sorts each layered
+ * depth pixel, so the MDI does not depend on it. */
+#define CHUNK_RECS 2048
+typedef struct band_chunk {
+    struct band_chunk *next;
+    int64_t n;
+    band_rec rec[CHUNK_RECS];
+} band_chunk;
+
+typedef struct band_buf {
+    band_chunk *first, *last;
+} band_buf;
+
+static void band_buf_free(band_buf *b) {
+    for (band_chunk *c = b->first, *next; c; c = next) {
+        next = c->next;
+        free(c);
+    }
+    b->first = b->last = NULL;
+}
+
+/* b's chunks appended to `to`'s. */
+static void band_buf_join(band_buf *to, band_buf *b) {
+    if (!b->first) return;
+    if (to->last)
+        to->last->next = b->first;
+    else
+        to->first = b->first;
+    to->last = b->last;
+    b->first = b->last = NULL;
+}
+
+struct mdi_raster_scan {
+    int64_t nbands, width, height;
+    int slopes;
+    band_buf *buf; /* per band */
+};
+
+typedef struct scan_ctx {
+    double dmin, dmax;
+    band_buf *buf; /* this thread's, per band */
+    int slopes;
+    int64_t *bytes; /* the depth pixels kept so far, in bytes, by all threads */
+    int64_t max_bytes;
+    int nomem;
+} scan_ctx;
+
+/* A new chunk at the end of band buffer b, within the call's budget. */
+static int buf_grow(scan_ctx *c, band_buf *b) {
+    int64_t more = (int64_t)sizeof(band_chunk);
+    if (MDI_ATOMIC_ADD(c->bytes, more) + more > c->max_bytes) return 0;
+    band_chunk *k = (band_chunk *)malloc(sizeof(band_chunk));
+    if (!k) return 0;
+    k->next = NULL;
+    k->n = 0;
+    band_buf_join(b, &(band_buf){k, k});
+    return 1;
+}
+
+static void visit_scan(void *ctx, const raster_tri *t, int64_t i, int64_t j, double d) {
+    scan_ctx *c = (scan_ctx *)ctx;
+    if (d < c->dmin) c->dmin = d;
+    if (d > c->dmax) c->dmax = d;
+    band_buf *b = &c->buf[j / BAND_ROWS];
+    if (c->nomem || ((!b->last || b->last->n == CHUNK_RECS) && !buf_grow(c, b))) {
+        c->nomem = 1;
+        return;
+    }
+    band_rec *r = &b->last->rec[b->last->n++];
+    r->p = (uint32_t)((j % BAND_ROWS) * t->width + i);
+    r->d = (float)d;
+    r->s = 0.0f;
+    if (c->slopes) {
+        double dx = depth_at(t, (double)i + 1.5, (double)j + 0.5) - d;
+        double dy = depth_at(t, (double)i + 0.5, (double)j + 1.5) - d;
+        float sl = (float)fmax(fabs(dx), fabs(dy));
+        r->s = sl >= 0.0f ? sl : INFINITY; /* NaN: steep */
+    }
+}
+
+/* Band b's pixel range [*p0, *p1). */
+static inline void band_pixels(int64_t width, int64_t npix, int64_t b, int64_t *p0, int64_t *p1) {
+    *p0 = b * BAND_ROWS * width;
+    *p1 = *p0 + BAND_ROWS * width < npix ? *p0 + BAND_ROWS * width : npix;
+}
+
+/* Scan every triangle once: each depth pixel kept in its band, the depth range; then count[]
+ * from the bands. */
+static mdi_status raster_scan(const float *tris, int64_t ntris, const mdi_view *view, int slopes,
+                              int32_t *count, double *depth_min, double *depth_max,
+                              int64_t max_bytes, mdi_raster_scan **out, int nthreads) {
+    if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !count || !out)
+        return MDI_ERR_ARGUMENT;
+    if (view->width * BAND_ROWS > UINT32_MAX) return MDI_ERR_ARGUMENT;
+    int64_t npix = view->width * view->height, nb = (view->height + BAND_ROWS - 1) / BAND_ROWS;
+    mdi_raster_scan *scan = (mdi_raster_scan *)calloc(1, sizeof *scan);
+    if (scan) scan->buf = (band_buf *)calloc((size_t)nb, sizeof(band_buf));
+    if (!scan || !scan->buf) {
+        mdi_raster_scan_free(scan);
+        return MDI_ERR_MEMORY;
+    }
+    scan->nbands = nb;
+    scan->width = view->width;
+    scan->height = view->height;
+    scan->slopes = slopes;
     double dmin = INFINITY, dmax = -INFINITY;
+    int64_t bytes = 0;
+    int nomem = 0;
 #pragma omp parallel num_threads(mdi_threads(nthreads))
     {
-        count_ctx ctx = {count, INFINITY, -INFINITY};
+        scan_ctx ctx = {INFINITY, -INFINITY, NULL, slopes, &bytes, max_bytes, 0};
+        ctx.buf = (band_buf *)calloc((size_t)nb, sizeof(band_buf));
+        ctx.nomem = !ctx.buf;
 #pragma omp for schedule(dynamic, 256)
         for (int64_t k = 0; k < ntris; ++k)
-            raster_triangle(view, tris + k * 9, 1, k, visit_count, &ctx);
+            if (!ctx.nomem) raster_triangle(view, tris + k * 9, 1, k, visit_scan, &ctx);
 #pragma omp critical
         {
             if (ctx.dmin < dmin) dmin = ctx.dmin;
             if (ctx.dmax > dmax) dmax = ctx.dmax;
+            nomem |= ctx.nomem;
+            if (ctx.buf)
+                for (int64_t b = 0; b < nb; ++b) band_buf_join(&scan->buf[b], &ctx.buf[b]);
         }
+        free(ctx.buf);
+    }
+    if (nomem) {
+        mdi_raster_scan_free(scan);
+        return MDI_ERR_MEMORY;
+    }
+    memset(count, 0, sizeof(int32_t) * (size_t)npix);
+#pragma omp parallel for schedule(dynamic, 1) num_threads(mdi_threads(nthreads))
+    for (int64_t b = 0; b < nb; ++b) {
+        int64_t p0, p1;
+        band_pixels(view->width, npix, b, &p0, &p1);
+        for (const band_chunk *k = scan->buf[b].first; k; k = k->next)
+            for (int64_t e = 0; e < k->n; ++e) ++count[p0 + k->rec[e].p];
     }
     if (depth_min) *depth_min = dmin;
     if (depth_max) *depth_max = dmax;
+    *out = scan;
     return MDI_OK;
 }
 
-typedef struct fill_ctx {
-    const int32_t *offset, *count;
-    int32_t *cursor;
-    float *depth, *slope; /* slope: NULL when not asked for */
-    void *mask;
-    int wide; /* 64-bit masks */
-    int64_t nbuckets;
-    double base, inv_size;
-} fill_ctx;
+mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view, int32_t *count,
+                            double *depth_min, double *depth_max, int nthreads) {
+    mdi_raster_scan *scan = NULL;
+    mdi_status st =
+        raster_scan(tris, ntris, view, 0, count, depth_min, depth_max, INT64_MAX, &scan, nthreads);
+    mdi_raster_scan_free(scan);
+    return st;
+}
 
-static void visit_fill(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
-    fill_ctx *ctx = (fill_ctx *)c;
-    int64_t idx = j * t->width + i;
-    int32_t slot = MDI_ATOMIC_ADD(&ctx->cursor[idx], 1);
-    if (slot >= ctx->count[idx]) return; /* count from another view: reported after the pass */
-    ctx->depth[ctx->offset[idx] + slot] = (float)d;
-    if (ctx->slope) {
-        double dx = depth_at(t, (double)i + 1.5, (double)j + 0.5) - d;
-        double dy = depth_at(t, (double)i + 0.5, (double)j + 1.5) - d;
-        float s = (float)fmax(fabs(dx), fabs(dy));
-        ctx->slope[ctx->offset[idx] + slot] = s >= 0.0f ? s : INFINITY; /* NaN: steep */
-    }
+mdi_status mdi_raster_scan_begin(const float *tris, int64_t ntris, const mdi_view *view, int slopes,
+                                 int32_t *count, double *depth_min, double *depth_max,
+                                 int64_t max_bytes, mdi_raster_scan **out, int nthreads) {
+    if (!out) return MDI_ERR_ARGUMENT;
+    *out = NULL;
+    return raster_scan(tris, ntris, view, slopes != 0, count, depth_min, depth_max, max_bytes, out,
+                       nthreads);
+}
+
+void mdi_raster_scan_free(mdi_raster_scan *scan) {
+    if (!scan) return;
+    if (scan->buf)
+        for (int64_t b = 0; b < scan->nbands; ++b) band_buf_free(&scan->buf[b]);
+    free(scan->buf);
+    free(scan);
 }
 
 /* The buckets of depth[begin .. end) as stored (floats), only those of slope steeper than
@@ -92,14 +218,6 @@ static inline void put_bits(void *mask, int wide, int64_t p, uint64_t bits) {
         ((uint64_t *)mask)[p] = bits;
     else
         ((uint32_t *)mask)[p] = (uint32_t)bits;
-}
-
-/* A layered depth pixel's bitmask, once all its depths are in: one write a pixel, where an atomic
- * OR a depth pixel during the scan cost as much as the depth's store. */
-static void pixel_mask(const fill_ctx *c, int64_t p) {
-    put_bits(c->mask, c->wide, p,
-             bucket_bits(c->depth, NULL, c->offset[p], c->offset[p] + c->count[p], c->base,
-                         c->inv_size, c->nbuckets));
 }
 
 /* A float's bits as an unsigned key in the floats' order (negatives flipped whole, positives
@@ -169,50 +287,115 @@ static void sort_depths(float *d, float *s, int32_t n, uint64_t *key, uint64_t *
     }
 }
 
+typedef struct place_ctx {
+    const int32_t *offset, *count;
+    float *depth, *slope; /* slope: NULL when not asked for */
+    void *mask;
+    int wide; /* 64-bit masks */
+    int64_t nbuckets;
+    double base, inv_size;
+} place_ctx;
+
+/* A layered depth pixel's bitmask, once all its depths are in. */
+static void pixel_mask(const place_ctx *c, int64_t p) {
+    put_bits(c->mask, c->wide, p,
+             bucket_bits(c->depth, NULL, c->offset[p], c->offset[p] + c->count[p], c->base,
+                         c->inv_size, c->nbuckets));
+}
+
+/* Band b's depth pixels into their places (cursor: the band's pixels, zeroed here), then each
+ * of its layered depth pixels sorted and masked; returns 0 where the counts disagree. */
+static int place_band(const place_ctx *c, band_buf *buf, int64_t p0, int64_t p1, int32_t *cursor,
+                      uint64_t *keys, int32_t deepest) {
+    int ok = 1;
+    memset(cursor, 0, sizeof(int32_t) * (size_t)(p1 - p0));
+    for (const band_chunk *k = buf->first; k; k = k->next)
+        for (int64_t e = 0; e < k->n; ++e) {
+            const band_rec *r = &k->rec[e];
+            int64_t idx = p0 + r->p;
+            int32_t slot = cursor[r->p]++;
+            if (slot >= c->count[idx]) continue; /* counts of another scan: reported below */
+            c->depth[c->offset[idx] + slot] = r->d;
+            if (c->slope) c->slope[c->offset[idx] + slot] = r->s;
+        }
+    band_buf_free(buf); /* placed: the scan's memory goes back as the MDI's fills */
+    for (int64_t p = p0; p < p1; ++p) {
+        if (cursor[p - p0] != c->count[p]) ok = 0;
+        if (c->count[p] > 1 && (keys || c->count[p] <= INSERTION_DEPTHS))
+            sort_depths(c->depth + c->offset[p], c->slope ? c->slope + c->offset[p] : NULL,
+                        c->count[p], keys, keys ? keys + deepest : NULL);
+        if (c->count[p] > 0 && cursor[p - p0] == c->count[p]) pixel_mask(c, p);
+    }
+    return ok;
+}
+
+mdi_status mdi_raster_store(mdi_raster_scan *scan, int64_t npix, const int32_t *offset,
+                            const int32_t *count, int64_t nbuckets, double bucket_base,
+                            double bucket_size, void *mask, float *depth, float *slope,
+                            int64_t ndepth, int nthreads) {
+    if (!scan || npix != scan->width * scan->height || !offset || !count || !mask ||
+        (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0) || (ndepth > 0 && !depth) ||
+        (slope && !scan->slopes))
+        return MDI_ERR_ARGUMENT;
+    int wide = nbuckets == 64;
+    memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
+    place_ctx c = {.offset = offset,
+                   .count = count,
+                   .depth = depth,
+                   .slope = slope,
+                   .mask = mask,
+                   .wide = wide,
+                   .nbuckets = nbuckets,
+                   .base = bucket_base,
+                   .inv_size = 1.0 / bucket_size};
+    int32_t deepest = 0;
+    for (int64_t p = 0; p < npix; ++p) {
+        if (count[p] < 0 ||
+            (count[p] > 0 && (offset[p] < 0 || (int64_t)offset[p] + count[p] > ndepth)))
+            return MDI_ERR_ARGUMENT;
+        deepest = count[p] > deepest ? count[p] : deepest;
+    }
+    int bad = 0, nomem = 0;
+#pragma omp parallel num_threads(mdi_threads(nthreads))
+    {
+        /* The band's cursors, and the radix sort's two key arrays for the deepest pixel. */
+        int32_t *cursor = (int32_t *)malloc(sizeof(int32_t) * (size_t)(BAND_ROWS * scan->width));
+        uint64_t *keys = NULL;
+        if (deepest > INSERTION_DEPTHS)
+            keys = (uint64_t *)malloc(sizeof(uint64_t) * 2 * (size_t)deepest);
+        if (!cursor || (deepest > INSERTION_DEPTHS && !keys)) {
+#pragma omp atomic write
+            nomem = 1;
+        }
+#pragma omp for schedule(dynamic, 1) reduction(| : bad)
+        for (int64_t b = 0; b < scan->nbands; ++b) {
+            if (!cursor) continue;
+            int64_t p0, p1;
+            band_pixels(scan->width, npix, b, &p0, &p1);
+            bad |= !place_band(&c, &scan->buf[b], p0, p1, cursor, keys, deepest);
+        }
+        free(cursor);
+        free(keys);
+    }
+    return nomem ? MDI_ERR_MEMORY : bad ? MDI_ERR_ARGUMENT : MDI_OK;
+}
+
 mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *view,
                            const int32_t *offset, const int32_t *count, int64_t nbuckets,
                            double bucket_base, double bucket_size, void *mask, float *depth,
                            float *slope, int64_t ndepth, int nthreads) {
-    if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !offset || !count || !mask ||
-        (nbuckets != 32 && nbuckets != 64) || !(bucket_size > 0) || (ndepth > 0 && !depth))
-        return MDI_ERR_ARGUMENT;
-    int64_t npix = view->width * view->height;
-    int wide = nbuckets == 64;
-    memset(mask, 0, (size_t)npix * (wide ? 8 : 4));
-    int32_t *cursor = (int32_t *)calloc((size_t)npix, sizeof(int32_t));
-    if (!cursor) return MDI_ERR_MEMORY;
-    fill_ctx base = {offset, count, cursor,   depth,       slope,
-                     mask,   wide,  nbuckets, bucket_base, 1.0 / bucket_size};
-    int32_t deepest = 0;
-    for (int64_t p = 0; p < npix; ++p) deepest = count[p] > deepest ? count[p] : deepest;
-    int bad = 0, nomem = 0;
-#pragma omp parallel num_threads(mdi_threads(nthreads))
-    {
-        fill_ctx ctx = base;
-#pragma omp for schedule(dynamic, 256)
-        for (int64_t k = 0; k < ntris; ++k)
-            raster_triangle(view, tris + k * 9, 1, k, visit_fill, &ctx);
-        /* The radix sort's two key arrays, for the deepest pixel. */
-        uint64_t *keys = NULL;
-        if (deepest > INSERTION_DEPTHS) {
-            keys = (uint64_t *)malloc(sizeof(uint64_t) * 2 * (size_t)deepest);
-            if (!keys) {
-#pragma omp atomic write
-                nomem = 1;
-            }
-        }
-#pragma omp for schedule(dynamic, 1024) reduction(| : bad)
-        for (int64_t p = 0; p < npix; ++p) {
-            if (cursor[p] != count[p]) bad |= 1;
-            if (count[p] > 1 && (keys || count[p] <= INSERTION_DEPTHS))
-                sort_depths(depth + offset[p], slope ? slope + offset[p] : NULL, count[p], keys,
-                            keys ? keys + deepest : NULL);
-            if (count[p] > 0 && cursor[p] == count[p]) pixel_mask(&ctx, p);
-        }
-        free(keys);
-    }
-    free(cursor);
-    return nomem ? MDI_ERR_MEMORY : bad ? MDI_ERR_ARGUMENT : MDI_OK;
+    if (!view_ok(view) || !offset || !count) return MDI_ERR_ARGUMENT;
+    int32_t *own = (int32_t *)malloc(sizeof(int32_t) * (size_t)(view->width * view->height));
+    if (!own) return MDI_ERR_MEMORY;
+    mdi_raster_scan *scan = NULL;
+    mdi_status st = mdi_raster_scan_begin(tris, ntris, view, slope != NULL, own, NULL, NULL,
+                                          INT64_MAX, &scan, nthreads);
+    free(own);
+    if (st == MDI_OK)
+        st = mdi_raster_store(scan, view->width * view->height, offset, count, nbuckets,
+                              bucket_base, bucket_size, mask, depth, slope, ndepth, nthreads);
+    mdi_raster_scan_free(scan);
+    return st;
 }
 
 /* Where each of npix layered depth pixels' depths start in a packed depth array: start[p] =

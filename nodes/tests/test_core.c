@@ -77,6 +77,29 @@ static void test_raster(void) {
     for (int i = 0; i < 16; ++i) wrong[i] = 1;
     CHECK(mdi_raster_fill(tris, 2, &v, offset, wrong, 32, 0.0, 0.125, mask, depth, NULL, total,
                           1) == MDI_ERR_ARGUMENT);
+    /* The one-scan form: the same counts and placing; a store too short for them, or a budget
+     * that holds no chunk of depth pixels, refused. */
+    mdi_raster_scan *scan = NULL;
+    int32_t again[16];
+    CHECK(mdi_raster_scan_begin(tris, 2, &v, 0, again, &dmin, &dmax, INT64_MAX, &scan, 2) ==
+          MDI_OK);
+    CHECK(memcmp(again, count, sizeof count) == 0 && fabs(dmax - 3.0) < 1e-9);
+    CHECK(mdi_raster_store(scan, 16, offset, count, 32, 0.0, 0.125, mask, depth, NULL, total - 1,
+                           2) == MDI_ERR_ARGUMENT);
+    CHECK(mdi_raster_store(scan, 15, offset, count, 32, 0.0, 0.125, mask, depth, NULL, total, 2) ==
+          MDI_ERR_ARGUMENT);
+    memset(depth, 0, sizeof depth);
+    CHECK(mdi_raster_store(scan, 16, offset, count, 32, 0.0, 0.125, mask, depth, NULL, total, 2) ==
+          MDI_OK);
+    for (int i = 0; i < 16; ++i) CHECK(depth[offset[i]] == 1.0f && depth[offset[i] + 1] == 3.0f);
+    /* Placed once: its depth pixels are gone, so a second store finds the counts short. */
+    CHECK(mdi_raster_store(scan, 16, offset, count, 32, 0.0, 0.125, mask, depth, NULL, total, 2) ==
+          MDI_ERR_ARGUMENT);
+    mdi_raster_scan_free(scan);
+    scan = NULL;
+    CHECK(mdi_raster_scan_begin(tris, 2, &v, 0, again, NULL, NULL, 1000, &scan, 1) ==
+          MDI_ERR_MEMORY);
+    CHECK(scan == NULL);
 }
 
 /* Slopes and steep masks: a flat triangle at depth 2 and one whose depth climbs half a unit a

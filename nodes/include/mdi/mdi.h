@@ -122,6 +122,23 @@ mdi_status mdi_raster_fill(const float *tris, int64_t ntris, const mdi_view *vie
                            double bucket_base, double bucket_size, void *mask, float *depth,
                            float *slope, int64_t ndepth, int nthreads);
 
+/* The same in one scan of the triangles (what mdi_raster_fill does inside): the scan counts, as
+ * mdi_raster_count does, and keeps each depth pixel (and its slope when `slopes`) in *out; the
+ * caller makes offset from count and the arrays, and mdi_raster_store places them (npix: P * Q,
+ * as scanned), as
+ * mdi_raster_fill would have (the same bits). The depth pixels kept may take at most max_bytes
+ * (12 a depth pixel; MDI_ERR_MEMORY beyond). *out is freed by mdi_raster_scan_free, stored or
+ * not; mdi_raster_store gives its memory back as it places the depths. */
+typedef struct mdi_raster_scan mdi_raster_scan;
+mdi_status mdi_raster_scan_begin(const float *tris, int64_t ntris, const mdi_view *view, int slopes,
+                                 int32_t *count, double *depth_min, double *depth_max,
+                                 int64_t max_bytes, mdi_raster_scan **out, int nthreads);
+mdi_status mdi_raster_store(mdi_raster_scan *scan, int64_t npix, const int32_t *offset,
+                            const int32_t *count, int64_t nbuckets, double bucket_base,
+                            double bucket_size, void *mask, float *depth, float *slope,
+                            int64_t ndepth, int nthreads);
+void mdi_raster_scan_free(mdi_raster_scan *scan);
+
 /* camera.c --------------------------------------------------------------------------------- */
 
 /* The camera pass: up to max_frags visible surface fragments per camera pixel, from
