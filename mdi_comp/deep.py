@@ -3,10 +3,11 @@
 With ``exr.py`` the only module that imports OpenImageIO. Three kinds of file, all deep scanline,
 ZIPS-compressed, written atomically through :func:`exr.atomic_path`:
 
-- **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = ``ZBack`` = the MDI depth,
-  ``A`` = 1 (half), ``mdi.steep`` (half: 1 where the sample's surface is steep in the MDI, from
-  which the node's steep masks are rebuilt), the light's camera matrices and ``mdi:*`` attributes
-  that make the file enough to rebuild the MDI and the light model (:func:`read_mdi_exr`).
+- **MDI** (:func:`write_mdi_exr`): one sample per depth pixel, ``Z`` = the MDI depth (no
+  ``ZBack``: point samples, which deep readers take as ``ZBack`` = ``Z``), ``A`` = 1 (half),
+  ``mdi.steep`` (half: 1 where the sample's surface is steep in the MDI, from which the node's
+  steep masks are rebuilt), the light's camera matrices and ``mdi:*`` attributes that make the
+  file enough to rebuild the MDI and the light model (:func:`read_mdi_exr`).
 - **Camera deep** (:func:`write_camera_deep`): per pixel the camera fragments, nearest first:
   ``Z``, ``ZBack``, ``A``, premultiplied ``R, G, B``, normals ``N.X, N.Y, N.Z`` and world positions
   ``P.X, P.Y, P.Z`` (premultiplied by ``A`` like every deep channel).
@@ -591,11 +592,13 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
 
     Notes
     -----
-    Channels ``Z`` = ``ZBack`` (float, the MDI depth: planar for parallel MDIs, Euclidean from
-    the light centre for perspective ones), ``A`` = 1 (half) and, when the MDI has slopes,
-    ``mdi.steep`` (half, 1 or 0: whether the sample's surface gains more than a quarter of
-    ``mdi:bucketSize`` of depth over one MDI pixel, the steep masks' test; a flag where the slope
-    itself, a float of noise-like bits, would add 40 % to the file and its writing time). Rows are
+    Channels ``Z`` (float, the MDI depth: planar for parallel MDIs, Euclidean from the light
+    centre for perspective ones; no ``ZBack``, which deep readers then take as equal to ``Z``:
+    a copy of the depths took 45 % of the file and of its compression), ``A`` = 1 (half) and,
+    when the MDI has slopes, ``mdi.steep`` (half, 1 or 0: whether the sample's surface gains
+    more than a quarter of ``mdi:bucketSize`` of depth over one MDI pixel, the steep masks' test;
+    a flag where the slope itself, a float of noise-like bits, would add 40 % to the file and its
+    writing time). Rows are
     MDI rows, row 0 at the top. The rasteriser's bitmasks are those of the depths as stored; when
     an MDI's are not (one edited by hand, or read from a file written by an earlier mdi-comp),
     they are stored per sample in ``mdi.mask`` (and ``mdi.maskHi`` for 64 buckets), so that
@@ -603,10 +606,12 @@ def write_mdi_exr(path: str, mdi: MDI, model: LightModel, attributes: dict | Non
     """
     counts = np.ascontiguousarray(mdi.count, np.int64).reshape(-1)
     depth = np.ascontiguousarray(mdi.depth, np.float32)
-    channels = [_Channel("Z", depth), _Channel("ZBack", depth),
-                _Channel("A", np.ones(depth.size, np.float16), "half")]
+    channels = [_Channel("Z", depth), _Channel("A", np.ones(depth.size, np.float16), "half")]
     if mdi.slope is not None:
-        flags = steep_flags(mdi.slope, mdi.bucket_size).astype(np.float16)
+        # 0 or 1 as half bits (0x3C00 is 1.0): numpy's bool -> float16 cast took 0.05-0.15 s
+        # on the production MDI's 8.7M samples.
+        flags = (steep_flags(mdi.slope, mdi.bucket_size).astype(np.uint16) *
+                 np.uint16(0x3C00)).view(np.float16)
         channels.append(_Channel("mdi.steep", flags, "half"))
     mask = np.asarray(mdi.mask)
     if not np.array_equal(mask, bucket_masks(depth, mdi.count, mdi.nbuckets, mdi.bucket_base,

@@ -136,9 +136,17 @@ def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: floa
 
 def steep_flags(slope: np.ndarray, size: float) -> np.ndarray:
     """Per depth pixel, whether its surface is steep for bucket size D = ``size``: the steep
-    masks' own test (slope / D above ``STEEP_SLOPE``, NaN steep), in the same double arithmetic."""
-    s = np.asarray(slope, np.float32).astype(np.float64) * (1.0 / float(size))
-    return ~(s <= STEEP_SLOPE)
+    masks' own test (slope / D above ``STEEP_SLOPE``, NaN steep), in the same double arithmetic.
+
+    The test is monotonic in the float32 slope, so it is one float32 comparison against the
+    largest float32 that passes (no float64 copy of the slopes: 70 MB on the production MDI)."""
+    inv = 1.0 / float(size)
+    limit = np.float32(STEEP_SLOPE / inv)
+    while not float(limit) * inv <= STEEP_SLOPE:
+        limit = np.nextafter(limit, np.float32(-np.inf))
+    while float(np.nextafter(limit, np.float32(np.inf))) * inv <= STEEP_SLOPE:
+        limit = np.nextafter(limit, np.float32(np.inf))
+    return ~(np.asarray(slope, np.float32) <= limit)
 
 
 def steep_masks(depth: np.ndarray, slope: np.ndarray, count: np.ndarray, nbuckets: int,

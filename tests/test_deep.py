@@ -89,6 +89,25 @@ def assert_same_mdi(a, b):
                                                            b.bucket_size)
 
 
+@pytest.mark.parametrize("size", [0.125, 1.0 / 3.0, 1.80731026552631, 7.0, 1e-3])
+def test_steep_flags_are_the_steep_masks_double_test(size):
+    """steep_flags compares float32 slopes with one float32 limit: the same answers as the C
+    test (slope as a double times 1 / D, above STEEP_SLOPE, NaN steep), at the limit too."""
+    from mdi_comp.mdi import STEEP_SLOPE
+
+    rng = np.random.default_rng(3)
+    lim = np.float32(STEEP_SLOPE * size)
+    near = np.array([lim, np.nan, np.inf, 0.0, -1.0], np.float32)
+    with np.errstate(over="ignore"):  # the floats around the limit (inf's neighbour: inf)
+        for _ in range(3):
+            near = np.concatenate([near, np.nextafter(near, np.float32(np.inf)),
+                                   np.nextafter(near, np.float32(-np.inf))])
+    s = np.concatenate([(rng.random(100_000) * 4 * STEEP_SLOPE * size).astype(np.float32), near])
+    truth = ~(s.astype(np.float64) * (1.0 / size) <= STEEP_SLOPE)
+    assert np.array_equal(steep_flags(s, size), truth)
+    assert truth.any() and not truth.all()
+
+
 @pytest.mark.parametrize("which", ["fence", "foliage"])
 def test_mdi_round_trip(which, request, tmp_path):
     result = request.getfixturevalue(which)
