@@ -195,11 +195,20 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
     uint64_t *tile_max = (uint64_t *)malloc(sizeof(uint64_t) * (size_t)(ntx * nty));
     uint8_t *dirty = (uint8_t *)calloc((size_t)(ntx * nty), 1);
     int ok = h && order && tile_max && dirty;
+    hiz_tri *hs = NULL; /* h in drawing order: the phases read it in a row */
     if (ok) {
 #pragma omp parallel for schedule(static) num_threads(nt)
         for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, tris + k * 9);
         ok = hiz_order(h, ntris, order);
+        hs = ok ? (hiz_tri *)malloc(sizeof(hiz_tri) * (size_t)(ntris ? ntris : 1)) : NULL;
+        ok = hs != NULL;
     }
+    if (ok) {
+#pragma omp parallel for schedule(static) num_threads(nt)
+        for (int64_t i = 0; i < ntris; ++i) hs[i] = h[order[i]];
+    }
+    free(h);
+    h = NULL;
     if (ok) {
         zc.dirty = dirty;
         zc.tiles_x = ntx;
@@ -212,13 +221,14 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
 #pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
             for (int64_t i = begin; i < end; ++i) {
                 int64_t k = order[i];
-                if (!hiz_hidden(&h[k], tile_max, ntx))
+                if (!hiz_hidden(&hs[i], tile_max, ntx))
                     raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
             }
             begin = end;
         }
     }
     free(h);
+    free(hs);
     free(order);
     free(tile_max);
     free(dirty);
