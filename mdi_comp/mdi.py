@@ -110,7 +110,7 @@ def steep_bytes(width: int, height: int, nbuckets: int, depth_pixels: int) -> in
 
 def bucket_masks(depth: np.ndarray, count: np.ndarray, nbuckets: int, base: float,
                  size: float, nthreads: int = 1) -> np.ndarray:
-    """Bucket bitmasks from sorted depths, as ``raster_fill`` sets them.
+    """Bucket bitmasks from sorted depths, as the MDI's placing (``raster_store``) sets them.
 
     Parameters
     ----------

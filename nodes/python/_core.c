@@ -50,31 +50,6 @@ static PyObject *status_error(mdi_status st) {
             if (bufs_[i_]->obj) PyBuffer_Release(bufs_[i_]);           \
     } while (0)
 
-static PyObject *py_raster_count(PyObject *self, PyObject *args) {
-    (void)self;
-    PyObject *otris, *oview, *ocount;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOi", &otris, &oview, &ocount, &nthreads)) return NULL;
-    Py_buffer tris = {0}, view = {0}, count = {0};
-    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
-        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
-        RELEASE(&tris, &view);
-        return NULL;
-    }
-    const mdi_view *v = (const mdi_view *)view.buf;
-    if (!get_buffer(ocount, &count, 1, (Py_ssize_t)(v->width * v->height * 4), "count")) {
-        RELEASE(&tris, &view);
-        return NULL;
-    }
-    double dmin = 0, dmax = 0;
-    mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_raster_count((const float *)tris.buf, tris.len / 36, v,
-                                                 (int32_t *)count.buf, &dmin, &dmax, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &count);
-    if (st != MDI_OK) return status_error(st);
-    return Py_BuildValue("dd", dmin, dmax);
-}
-
 static PyObject *py_place_triangles(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *opts, *otri, *omats, *oflip, *oout, *ofin;
@@ -129,41 +104,6 @@ static PyObject *py_view_bounds(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS RELEASE(&tris, &view);
     if (st != MDI_OK) Py_RETURN_NONE; /* nothing in front of the view */
     return Py_BuildValue("dddddd", b[0], b[1], b[2], b[3], b[4], b[5]);
-}
-
-static PyObject *py_raster_fill(PyObject *self, PyObject *args) {
-    (void)self;
-    PyObject *otris, *oview, *ooff, *ocount, *omask, *odepth, *oslope;
-    long long nbuckets;
-    double base, size;
-    int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOLddOOOi", &otris, &oview, &ooff, &ocount, &nbuckets, &base,
-                          &size, &omask, &odepth, &oslope, &nthreads))
-        return NULL;
-    Py_buffer tris = {0}, view = {0}, off = {0}, count = {0}, mask = {0}, depth = {0}, slope = {0};
-    if (!get_buffer(otris, &tris, 0, -1, "tris") ||
-        !get_buffer(oview, &view, 0, sizeof(mdi_view), "view")) {
-        RELEASE(&tris, &view);
-        return NULL;
-    }
-    const mdi_view *v = (const mdi_view *)view.buf;
-    Py_ssize_t npix = (Py_ssize_t)(v->width * v->height);
-    if (!get_buffer(ooff, &off, 0, npix * 4, "offset") ||
-        !get_buffer(ocount, &count, 0, npix * 4, "count") ||
-        !get_buffer(omask, &mask, 1, mask_bytes(npix, nbuckets), "mask") ||
-        !get_buffer(odepth, &depth, 1, -1, "depth") ||
-        (oslope != Py_None && !get_buffer(oslope, &slope, 1, depth.len, "slope"))) {
-        RELEASE(&tris, &view, &off, &count, &mask, &depth, &slope);
-        return NULL;
-    }
-    mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_raster_fill(
-        (const float *)tris.buf, tris.len / 36, v, (const int32_t *)off.buf,
-        (const int32_t *)count.buf, nbuckets, base, size, mask.buf, (float *)depth.buf,
-        slope.obj ? (float *)slope.buf : NULL, depth.len / 4, nthreads);
-    Py_END_ALLOW_THREADS RELEASE(&tris, &view, &off, &count, &mask, &depth, &slope);
-    if (st != MDI_OK) return status_error(st);
-    Py_RETURN_NONE;
 }
 
 #define SCAN_CAPSULE "mdi_comp._core.raster_scan"
@@ -668,8 +608,6 @@ static PyMethodDef methods[] = {
     {"denoise", py_denoise, METH_VARARGS, "Edge-aware a-trous wavelet denoiser."},
     {"place_triangles", py_place_triangles, METH_VARARGS, "A mesh's triangles per instance."},
     {"view_bounds", py_view_bounds, METH_VARARGS, "Vertex bounds as a view sees them."},
-    {"raster_count", py_raster_count, METH_VARARGS, "Count depth pixels per layered depth pixel."},
-    {"raster_fill", py_raster_fill, METH_VARARGS, "Fill sorted depths and bucket bitmasks."},
     {"raster_scan", py_raster_scan, METH_VARARGS, "Count and keep the depth pixels in one scan."},
     {"raster_store", py_raster_store, METH_VARARGS, "Place a scan's depths, sorted, and masks."},
     {"camera_pass", py_camera_pass, METH_VARARGS, "Visible fragments per camera pixel."},
