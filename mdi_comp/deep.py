@@ -24,12 +24,15 @@ coverage-weighted sums of the flat AOV (``sum c_i s_i``), and we read every file
 renderer's, with ``c_i = A_i * prod_{j<i}(1 - A_j)`` (header ``mdi:alpha`` = ``"over"``).
 
 Files are written in one pass by :mod:`mdi_comp.exr_deep` (a native layout pass, zlib streams in
-threads, the whole header, typed ``deepImageState`` included). Samples are read through
-OpenImageIO's ``DeepData``, one C-level call per sample value
-(``np.fromiter(map(deep.deep_value, pixels, channels, samples))``: no Python bytecode per
-sample), about 3x faster than the OpenEXR bindings' per-pixel object arrays on a 1920x1080
-camera deep (``benchmarks/bench_deep_io.py``); the bindings' reader also refuses a typed
-``deepImageState`` ("unsupported attribute type"), which every file here carries.
+threads, the whole header, typed ``deepImageState`` included), and deep scanline files of one
+part (NONE, RLE or ZIPS, what the OpenEXR library writes deep data with: ours and renderers')
+are read by it too: the file read whole, its chunks inflated in threads and laid out by one
+native pass, 5x faster than OpenImageIO's ``DeepData`` on the production shot's files (one
+C-level call per sample value, which the bindings offer no bulk path around). Anything else
+(tiled or multi-part deep files) is read through ``DeepData``
+(``np.fromiter(map(deep.deep_value, pixels, channels, samples))``); the header's values come from
+OpenImageIO either way. The OpenEXR bindings' reader refuses a typed ``deepImageState``
+("unsupported attribute type"), which every file here carries.
 
 Every file is probed first (:func:`_probe`, our own header parser): not an EXR, a flat file
 where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table give one
@@ -91,6 +94,8 @@ class _Probe:
     deep: bool
     attrs: dict
     channels: dict
+    table_at: int = 0  # where the headers end (the chunk table starts)
+    multipart: bool = False
 
     def has(self, name: str) -> bool:
         return name in self.attrs
@@ -174,7 +179,8 @@ def _probe(path: str) -> _Probe:
                     raise MdiCompError(f"{path}: corrupt EXR header: {exc}") from None
             kind = attrs.get("type", ("", b""))[1].decode("latin-1")
             probe = _Probe(path, size, bool(version & _FLAG_DEEP) or kind.startswith("deep"),
-                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]))
+                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]), end,
+                           bool(version & _FLAG_MULTIPART))
             if probe.deep and not version & _FLAG_MULTIPART:
                 _check_chunks(probe, f, end, kind == "deeptile")
     except OSError as exc:
@@ -210,11 +216,11 @@ def _require_deep(probe: _Probe) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Reading with OpenImageIO, writing with mdi_comp.exr_deep.
+# Reading (mdi_comp.exr_deep, else OpenImageIO), writing with mdi_comp.exr_deep.
 
 
 class _DeepFile:
-    """A deep EXR as OpenImageIO reads it: sample counts, header, channels on demand.
+    """A deep EXR as read: sample counts, header, channels (from OpenImageIO, on demand).
 
     OpenImageIO's ``DeepData`` has no bulk accessor: values come out one C-level call per sample
     (``np.fromiter(map(deep_value, pixels, channels, samples))``, no Python bytecode per sample),
@@ -247,11 +253,29 @@ class _DeepFile:
         self._deep = deep
         self._index = None
 
+    @classmethod
+    def from_arrays(cls, path: str, spec, counts: np.ndarray, channels: dict) -> _DeepFile:
+        """The same from counts and channel arrays already read (exr_deep's reader)."""
+        self = cls.__new__(cls)
+        self.path = path
+        self.width, self.height = int(spec.width), int(spec.height)
+        self.header = _header_of(spec)
+        self.names = {n: i for i, n in enumerate(channels)}
+        self.counts = np.asarray(counts, np.int64)
+        self.present = self.counts > 0
+        self.total = int(self.counts.sum())
+        self._deep = None
+        self._index = None
+        self._arrays = channels
+        return self
+
     def has(self, *names: str) -> bool:
         return all(n in self.names for n in names)
 
     def get(self, name: str, dtype=np.float32) -> np.ndarray:
         """(S,) values of one channel, in file order (pixel by pixel)."""
+        if self._deep is None:
+            return self._arrays[name].astype(dtype)
         if self._index is None:  # one (pixel, sample) pair per sample, as Python ints
             pix = _pixel_of_sample(self.counts)
             self._index = (pix.tolist(), (np.arange(self.total) - _starts(self.counts)[pix])
@@ -283,14 +307,28 @@ def _header_of(spec) -> dict:
 
 
 def _read_deep(probe: _Probe) -> _DeepFile:
-    """Read a probed deep file with OpenImageIO (MdiCompError naming the file on failure)."""
+    """Read a probed deep file (MdiCompError naming the file on failure): one part of deep
+    scanlines natively (``exr_deep.read_deep_scanline``), anything else (tiled, multi-part) with
+    OpenImageIO; the header's values come from OpenImageIO either way."""
     import OpenImageIO as oiio
+
+    from . import exr_deep
 
     inp = oiio.ImageInput.open(probe.path)
     if inp is None:
         raise MdiCompError(f"{probe.path}: cannot read EXR: {_one_line(oiio.geterror())}")
     try:
         spec = inp.spec()
+        if exr_deep.readable(probe.attrs, probe.multipart):
+            inp.close()
+            try:
+                counts, channels = exr_deep.read_deep_scanline(probe.path, probe.table_at,
+                                                               probe.attrs)
+            except exr_deep.CorruptDeep as exc:
+                raise MdiCompError(f"{probe.path}: truncated or corrupt EXR ({exc})") from None
+            except OSError as exc:
+                raise _open_error(probe.path, exc) from exc
+            return _DeepFile.from_arrays(probe.path, spec, counts, channels)
         deep = inp.read_native_deep_image()
         if deep is None:
             raise MdiCompError(f"{probe.path}: truncated or corrupt EXR "

@@ -1,4 +1,4 @@
-"""A bulk writer of deep scanline OpenEXR files from numpy arrays.
+"""A bulk writer (and reader) of deep scanline OpenEXR files from (and to) numpy arrays.
 
 Neither binding installed with mdi-comp has a bulk path for deep samples: OpenImageIO's
 ``DeepData`` takes one call per sample value and OpenEXR's takes one Python object per pixel, so a
@@ -16,6 +16,11 @@ OpenEXR bindings take for their header dict (``int``, ``float``, ``str``, lists 
 strings, float32 / float64 numpy vectors and matrices), stored as the bindings would store them,
 and the typed ``deepImageState``, which the bindings can only write as an opaque value (and then
 cannot read back): each file is written once, with no copy under a header the bindings complete.
+
+:func:`read_deep_scanline` reads such files back, ours or any writer's (one part; NONE, RLE or
+ZIPS), the same way round: the whole file read, its chunks inflated by ISA-L in threads, one
+native pass (``_core.exr_unzip_chunks``) undoing the predictor and interleave (and RLE) and laying
+each line's channel runs into per-channel arrays.
 """
 
 from __future__ import annotations
@@ -212,3 +217,137 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
         f.write(offsets.tobytes())
         for c in chunks:
             f.write(c)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading: deep scanline files of any writer (one part; NONE, RLE or ZIPS: the compressions the
+# OpenEXR library writes deep data with; it refuses ZIP's 16-line chunks for deep data, so such a
+# file, and any other, is left to OpenImageIO).
+
+_LINES_PER_CHUNK = {0: 1, 1: 1, 2: 1}  # compression -> scanlines a chunk
+_TYPE_OF = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}
+
+
+class CorruptDeep(ValueError):
+    """The file's chunks do not hold what its header and tables say."""
+
+
+def readable(attrs: dict, multipart: bool) -> bool:
+    """Does :func:`read_deep_scanline` read a file of this first header (else OpenImageIO)?"""
+    kind = attrs.get("type", ("", b""))[1]
+    comp = attrs.get("compression", ("", b""))[1]
+    return (not multipart and kind == b"deepscanline" and len(comp) == 1
+            and comp[0] in _LINES_PER_CHUNK and attrs.get("chunkCount", ("", b""))[0] == "int"
+            and attrs.get("dataWindow", ("", b""))[0] == "box2i")
+
+
+def _channels_of(raw: bytes) -> list[tuple[str, np.dtype]]:
+    """(name, dtype) of each channel of a ``chlist`` in file order; CorruptDeep for subsampled
+    ones."""
+    out, pos = [], 0
+    while pos < len(raw) and raw[pos] != 0:
+        end = raw.index(b"\0", pos)
+        name = raw[pos:end].decode("latin-1")
+        kind, _linear, xs, ys = struct.unpack_from("<iB3xii", raw, end + 1)
+        if kind not in _TYPE_OF or xs != 1 or ys != 1:
+            raise CorruptDeep(f"channel {name!r}: type {kind}, sampling {xs} x {ys}")
+        out.append((name, _TYPE_OF[kind]))
+        pos = end + 17
+    return out
+
+
+def _inflate(raw, size: int) -> bytes:
+    try:
+        out = isal_zlib.decompress(raw, bufsize=max(size, 1))
+    except isal_zlib.error as exc:
+        raise CorruptDeep(f"a chunk does not inflate: {exc}") from None
+    if len(out) != size:
+        raise CorruptDeep(f"a chunk inflates to {len(out)} bytes, not {size}")
+    return out
+
+
+def _decoded(comp: int, raw, size: int, workers: ThreadPoolExecutor):
+    """Each chunk's bytes (raw: a list of buffers, size: their unpacked sizes) and its form for
+    ``_core.exr_unzip_chunks``: stored (0), inflated (1) or still run-length coded (2)."""
+    if comp == 0 and any(len(r) != s for r, s in zip(raw, size, strict=True)):
+        raise CorruptDeep("an uncompressed chunk of the wrong size")
+    forms = np.array([0 if len(r) == s else 2 if comp == 1 else 1
+                      for r, s in zip(raw, size, strict=True)], np.uint8)
+    zipped = [k for k in range(len(raw)) if forms[k] == 1]
+    out = list(raw)
+    for k, b in zip(zipped, workers.map(lambda k: _inflate(raw[k], size[k]), zipped),
+                    strict=True):
+        out[k] = b
+    return tuple(out), forms
+
+
+def read_deep_scanline(path: str, table_at: int, attrs: dict,
+                       threads: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Sample counts and channels of a deep scanline EXR whose first header is ``attrs`` (as
+    ``deep._parse_header`` gives them; :func:`readable` true) and ends at ``table_at``.
+
+    Returns ``(counts, channels)``: ``(height * width,)`` int64 samples per pixel over the data
+    window, row-major, and per channel name its values (``uint32``, ``float16`` or ``float32``)
+    sample after sample, pixel by pixel. ``CorruptDeep`` where the chunks do not hold what the
+    header and tables say; OSError as reading the file raises it.
+
+    The file is read whole; the chunks are inflated by ISA-L in threads and laid out by one
+    native pass (``_core.exr_unzip_chunks``): OpenImageIO's Python ``DeepData`` gives one value a
+    call, 6 s for a 1920 x 1080 camera deep of 4M samples.
+    """
+    comp = attrs["compression"][1][0]
+    x0, y0, x1, y1 = struct.unpack("<4i", attrs["dataWindow"][1])
+    width, height = x1 - x0 + 1, y1 - y0 + 1
+    if width <= 0 or height <= 0:
+        raise CorruptDeep(f"data window {width} x {height}")
+    per = _LINES_PER_CHUNK[comp]
+    nchunks = struct.unpack("<i", attrs["chunkCount"][1])[0]
+    if nchunks != -(-height // per):
+        raise CorruptDeep(f"{nchunks} chunks for {height} lines of {per}")
+    channels = _channels_of(attrs["channels"][1])
+    with open(path, "rb") as f:
+        data = f.read()
+    view = memoryview(data)
+    table = np.frombuffer(data, "<u8", nchunks, table_at) if nchunks else np.zeros(0, "<u8")
+    blocks: list = [None] * nchunks
+    for off in table.tolist():
+        if off + 28 > len(data):
+            raise CorruptDeep("a chunk starts past the end of the file")
+        y, counts_size, data_size, unpacked = struct.unpack_from("<iQQQ", data, off)
+        k, rem = divmod(y - y0, per)
+        if rem or not 0 <= k < nchunks or blocks[k] is not None:
+            raise CorruptDeep(f"a chunk at line {y}")
+        end = off + 28 + counts_size + data_size
+        if end > len(data):
+            raise CorruptDeep(f"the chunk of line {y} runs past the end of the file")
+        blocks[k] = (view[off + 28:off + 28 + counts_size], view[off + 28 + counts_size:end],
+                     unpacked)
+    lines_of = np.minimum(np.arange(nchunks + 1, dtype=np.int64) * per, height)
+    line_start = np.arange(height + 1, dtype=np.int64) * width  # the tables: width values a line
+    workers = threads or default_threads()
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        sizes = (np.diff(lines_of) * width * 4).tolist()
+        raw, forms = _decoded(comp, [b[0] for b in blocks], sizes, pool)
+        cumulative = np.empty(height * width, np.int32)
+        _unzip(raw, forms, lines_of, line_start, (cumulative,), workers)
+        cumulative = cumulative.reshape(height, width)
+        counts = np.diff(cumulative, axis=1, prepend=0).astype(np.int64)
+        if (counts < 0).any():
+            raise CorruptDeep("a sample count table decreases")
+        line_start = np.zeros(height + 1, np.int64)
+        np.cumsum(cumulative[:, -1], out=line_start[1:])
+        item = sum(dt.itemsize for _, dt in channels)
+        want = np.diff(line_start[lines_of]) * item
+        if [b[2] for b in blocks] != want.tolist():
+            raise CorruptDeep("a chunk's unpacked size differs from its samples'")
+        raw, forms = _decoded(comp, [b[1] for b in blocks], want.tolist(), pool)
+    out = {name: np.empty(int(line_start[-1]), dt) for name, dt in channels}
+    _unzip(raw, forms, lines_of, line_start, tuple(out.values()), workers)
+    return counts.reshape(-1), out
+
+
+def _unzip(raw, forms, lines_of, line_start, channels, workers) -> None:
+    try:
+        _core.exr_unzip_chunks(raw, forms, lines_of, line_start, channels, workers)
+    except ValueError as exc:
+        raise CorruptDeep(f"chunks that do not hold their lines' samples ({exc})") from None

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import struct
 import subprocess
 import sys
 
@@ -395,6 +396,63 @@ def test_samples_beyond_k_merge_into_the_last(fence, tmp_path):
     assert back.depth.shape[2] == 1
     assert np.abs(back.coverage[..., 0] - fr.alpha).max() < 2e-3
     assert np.array_equal(back.depth[..., 0], fr.depth[..., 0])
+
+
+@pytest.mark.parametrize("compression", ["NO", "RLE", "ZIPS"])
+def test_deep_scanlines_read_natively_as_openimageio_reads_them(compression, tmp_path,
+                                                                 monkeypatch):
+    """exr_deep's reader against OpenImageIO's, on files the OpenEXR bindings write: every
+    compression the OpenEXR library writes deep scanlines with (it refuses ZIP), half, float and
+    uint channels, empty pixels and an empty line, noise that does not compress (its chunks
+    stored raw) and runs that do."""
+    from mdi_comp import exr_deep
+
+    rng = np.random.default_rng(5)
+    h, w = 37, 23
+    n = rng.integers(0, 4, (h, w))
+    n[5] = 0  # a line without samples
+    chans = {"Z": np.float32, "A": np.float16, "id": np.uint32, "R": np.float32}
+    data = {c: np.full((h, w), None, object) for c in chans}
+    for y in range(h):
+        for x in range(w):
+            if n[y, x]:
+                for c, dt in chans.items():
+                    v = (rng.integers(0, 2**32, n[y, x], dtype=np.uint64).astype(dt)
+                         if dt is np.uint32 else rng.random(n[y, x]).astype(dt))
+                    data[c][y, x] = np.full(n[y, x], dt(1), dt) if c == "A" else v
+    header = {"type": OpenEXR.deepscanline,
+              "compression": getattr(OpenEXR, f"{compression}_COMPRESSION")}
+    path = str(tmp_path / f"{compression}.exr")
+    OpenEXR.File(header, data).write(path)
+    probe = deep._probe(path)
+    assert probe.attrs["compression"][1][0] == {"NO": 0, "RLE": 1, "ZIPS": 2}[compression]
+    assert exr_deep.readable(probe.attrs, probe.multipart)
+    native = deep._read_deep(probe)
+    monkeypatch.setattr(exr_deep, "readable", lambda attrs, multipart: False)
+    oiio = deep._read_deep(probe)
+    assert oiio._deep is not None and native._deep is None
+    assert np.array_equal(native.counts, oiio.counts) and native.counts.sum() > 1000
+    assert set(native.names) == set(oiio.names) == set(chans)
+    for c, dt in chans.items():
+        kind = np.uint32 if dt is np.uint32 else np.float32
+        assert np.array_equal(native.get(c, kind), oiio.get(c, kind)), c
+
+
+def test_a_corrupt_deep_chunk_is_refused_naming_the_file(fence, tmp_path):
+    """A chunk whose zlib stream is damaged (the file's size and tables intact): one line
+    naming the file, from the native reader."""
+    path = tmp_path / "cam.exr"
+    deep.write_camera_deep(str(path), fence.fragments, fence.view)
+    raw = bytearray(path.read_bytes())
+    probe = deep._probe(str(path))
+    table = np.frombuffer(bytes(raw), "<u8", 4, probe.table_at)
+    mid = int(table[len(table) // 2]) if len(table) > 1 else int(table[0])
+    y, counts_size, data_size, _ = struct.unpack_from("<iQQQ", raw, mid)
+    start = mid + 28 + counts_size
+    raw[start:start + min(data_size, 16)] = b"\xff" * min(data_size, 16)
+    path.write_bytes(bytes(raw))
+    with pytest.raises(MdiCompError, match=r"cam\.exr: truncated or corrupt EXR"):
+        deep.read_camera_deep(str(path))
 
 
 # ------------------------------------------------------------------------------------ refusals

@@ -429,6 +429,73 @@ static PyObject *py_exr_zip_lines(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_exr_unzip_chunks(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *ochunks, *oform, *oline, *ostart, *ochannels;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "O!OOOO!i", &PyTuple_Type, &ochunks, &oform, &oline, &ostart,
+                          &PyTuple_Type, &ochannels, &nthreads))
+        return NULL;
+    Py_ssize_t nch = PyTuple_GET_SIZE(ochannels), nk = PyTuple_GET_SIZE(ochunks);
+    if (nch > MAX_EXR_CHANNELS) {
+        PyErr_Format(PyExc_ValueError, "exr_unzip_chunks: more than %d channels", MAX_EXR_CHANNELS);
+        return NULL;
+    }
+    Py_buffer ch[MAX_EXR_CHANNELS] = {{0}}, form = {0}, line = {0}, start = {0};
+    uint8_t *ptr[MAX_EXR_CHANNELS];
+    int32_t size[MAX_EXR_CHANNELS];
+    Py_buffer *kb = (Py_buffer *)calloc((size_t)(nk ? nk : 1), sizeof(Py_buffer));
+    const uint8_t **kp = (const uint8_t **)malloc(sizeof(uint8_t *) * (size_t)(nk ? nk : 1));
+    int64_t *kn = (int64_t *)malloc(sizeof(int64_t) * (size_t)(nk ? nk : 1));
+    Py_ssize_t got_ch = 0, got_k = 0;
+    PyObject *result = NULL;
+    if (!kb || !kp || !kn) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (; got_ch < nch; ++got_ch) {
+        if (!get_buffer(PyTuple_GET_ITEM(ochannels, got_ch), &ch[got_ch], 1, -1, "channel"))
+            goto done;
+        ptr[got_ch] = (uint8_t *)ch[got_ch].buf;
+        size[got_ch] = (int32_t)ch[got_ch].itemsize;
+    }
+    for (; got_k < nk; ++got_k) {
+        if (!get_buffer(PyTuple_GET_ITEM(ochunks, got_k), &kb[got_k], 0, -1, "chunk")) goto done;
+        kp[got_k] = (const uint8_t *)kb[got_k].buf;
+        kn[got_k] = (int64_t)kb[got_k].len;
+    }
+    if (!get_buffer(oform, &form, 0, nk, "form") ||
+        !get_buffer(oline, &line, 0, (nk + 1) * 8, "chunk_line") ||
+        !get_buffer(ostart, &start, 0, -1, "line_start") || start.len < 8 || start.itemsize != 8)
+        goto done;
+    int64_t nlines = (int64_t)(start.len / 8) - 1, samples = ((const int64_t *)start.buf)[nlines];
+    const int64_t *cl = (const int64_t *)line.buf;
+    int ok = samples >= 0 && (nk == 0 || (cl[0] >= 0 && cl[nk] <= nlines));
+    for (Py_ssize_t c = 0; ok && c < nch; ++c) ok = ch[c].len >= samples * ch[c].itemsize;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "exr_unzip_chunks: lines past the channels' ends");
+        goto done;
+    }
+    mdi_status st;
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_exr_unzip_chunks(kp, kn, (const uint8_t *)form.buf, cl, (int64_t)nk,
+                             (const int64_t *)start.buf, size, (int)nch, ptr, nthreads);
+    Py_END_ALLOW_THREADS if (st != MDI_OK) {
+        status_error(st);
+        goto done;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release_all(ch, (int)got_ch);
+    for (Py_ssize_t k = 0; k < got_k; ++k) PyBuffer_Release(&kb[k]);
+    RELEASE(&form, &line, &start);
+    free(kb);
+    free(kp);
+    free(kn);
+    return result;
+}
+
 /* Do the int32 counts add up to the float depths' `depth_bytes`? Sets the error when not. */
 static int counts_cover(const Py_buffer *count, Py_ssize_t depth_bytes, const char *who) {
     int64_t total = 0;
@@ -625,6 +692,8 @@ static PyMethodDef methods[] = {
     {"steep_masks", py_steep_masks, METH_VARARGS, "Steep masks from sorted depths and slopes."},
     {"exr_zip_lines", py_exr_zip_lines, METH_VARARGS,
      "OpenEXR's ZIP pre-pass (reorder + predictor) of many deep scanlines' channels."},
+    {"exr_unzip_chunks", py_exr_unzip_chunks, METH_VARARGS,
+     "Deep scanline chunks (raw, ZIP-inflated or RLE) into their channels."},
     {"growth_finite", py_growth_finite, METH_VARARGS, "Exact per-boundary filter growth."},
     {"growth_paper", py_growth_paper, METH_VARARGS, "The paper's closed-form filter growth."},
     {NULL, NULL, 0, NULL}};

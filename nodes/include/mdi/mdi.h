@@ -356,6 +356,17 @@ mdi_status mdi_denoise(const float *shadow, const float *alpha, const float *dep
 mdi_status mdi_exr_zip_lines(const uint8_t *const *channel, const int32_t *size, int nchannels,
                              const int64_t *line_start, int64_t nlines, uint8_t *out, int nthreads);
 
+/* The reverse, for a reader of deep scanline chunks. Chunk k holds lines chunk_line[k] ..
+ * chunk_line[k + 1] - 1 (line_start's lines, as above; nchunks + 1 entries) as chunk_bytes[k]
+ * bytes at chunk[k], in form form[k]: 0 as laid out (a chunk stored raw), 1 reordered and
+ * predicted (what a ZIP / ZIPS chunk's zlib stream holds), 2 that, run-length coded (RLE). Each
+ * line's channel runs go to channel[c] + line_start[l] * size[c]. MDI_ERR_ARGUMENT where a
+ * chunk's bytes do not make exactly its lines' samples (a corrupt file). */
+mdi_status mdi_exr_unzip_chunks(const uint8_t *const *chunk, const int64_t *chunk_bytes,
+                                const uint8_t *form, const int64_t *chunk_line, int64_t nchunks,
+                                const int64_t *line_start, const int32_t *size, int nchannels,
+                                uint8_t *const *channel, int nthreads);
+
 #ifdef __cplusplus
 }
 #endif
