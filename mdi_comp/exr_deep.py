@@ -25,6 +25,7 @@ each line's channel runs into per-channel arrays.
 
 from __future__ import annotations
 
+import mmap
 import struct
 from concurrent.futures import ThreadPoolExecutor
 
@@ -226,6 +227,7 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
 
 _LINES_PER_CHUNK = {0: 1, 1: 1, 2: 1}  # compression -> scanlines a chunk
 _TYPE_OF = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}
+_CHUNKS_A_BATCH = 256  # chunks inflated, then laid out, together
 
 
 class CorruptDeep(ValueError):
@@ -291,8 +293,8 @@ def read_deep_scanline(path: str, table_at: int, attrs: dict,
     sample after sample, pixel by pixel. ``CorruptDeep`` where the chunks do not hold what the
     header and tables say; OSError as reading the file raises it.
 
-    The file is read whole; the chunks are inflated by ISA-L in threads and laid out by one
-    native pass (``_core.exr_unzip_chunks``): OpenImageIO's Python ``DeepData`` gives one value a
+    The file is mapped; its chunks are inflated by ISA-L in threads and laid out by one native
+    pass (``_core.exr_unzip_chunks``): OpenImageIO's Python ``DeepData`` gives one value a
     call, 6 s for a 1920 x 1080 camera deep of 4M samples.
     """
     comp = attrs["compression"][1][0]
@@ -305,8 +307,8 @@ def read_deep_scanline(path: str, table_at: int, attrs: dict,
     if nchunks != -(-height // per):
         raise CorruptDeep(f"{nchunks} chunks for {height} lines of {per}")
     channels = _channels_of(attrs["channels"][1])
-    with open(path, "rb") as f:
-        data = f.read()
+    with open(path, "rb") as f:  # mapped, not copied: the chunks are read where they lie
+        data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     view = memoryview(data)
     table = np.frombuffer(data, "<u8", nchunks, table_at) if nchunks else np.zeros(0, "<u8")
     blocks: list = [None] * nchunks
@@ -340,9 +342,14 @@ def read_deep_scanline(path: str, table_at: int, attrs: dict,
         want = np.diff(line_start[lines_of]) * item
         if [b[2] for b in blocks] != want.tolist():
             raise CorruptDeep("a chunk's unpacked size differs from its samples'")
-        raw, forms = _decoded(comp, [b[1] for b in blocks], want.tolist(), pool)
-    out = {name: np.empty(int(line_start[-1]), dt) for name, dt in channels}
-    _unzip(raw, forms, lines_of, line_start, tuple(out.values()), workers)
+        out = {name: np.empty(int(line_start[-1]), dt) for name, dt in channels}
+        # The chunks inflated and laid out a batch at a time: the inflated bytes of only one
+        # batch are held beside the file and the channels.
+        for k0 in range(0, nchunks, _CHUNKS_A_BATCH):
+            k1 = min(k0 + _CHUNKS_A_BATCH, nchunks)
+            raw, forms = _decoded(comp, [b[1] for b in blocks[k0:k1]], want[k0:k1].tolist(),
+                                  pool)
+            _unzip(raw, forms, lines_of[k0:k1 + 1], line_start, tuple(out.values()), workers)
     return counts.reshape(-1), out
 
 
