@@ -173,6 +173,8 @@ static mdi_status raster_scan(const float *tris, int64_t ntris, const mdi_view *
     return MDI_OK;
 }
 
+/* The counts alone: the scan's kept depth pixels are dropped (the package scans once and places
+ * what it kept; this form serves callers that only count). */
 mdi_status mdi_raster_count(const float *tris, int64_t ntris, const mdi_view *view, int32_t *count,
                             double *depth_min, double *depth_max, int nthreads) {
     mdi_raster_scan *scan = NULL;
