@@ -404,7 +404,7 @@ def test_deep_scanlines_read_natively_as_openimageio_reads_them(compression, tmp
     """exr_deep's reader against OpenImageIO's, on files the OpenEXR bindings write: every
     compression the OpenEXR library writes deep scanlines with (it refuses ZIP), half, float and
     uint channels, empty pixels and an empty line, noise that does not compress (its chunks
-    stored raw) and runs that do."""
+    stored raw) and runs that do; a data window off the origin, lines written bottom up."""
     from mdi_comp import exr_deep
 
     rng = np.random.default_rng(5)
@@ -421,7 +421,9 @@ def test_deep_scanlines_read_natively_as_openimageio_reads_them(compression, tmp
                          if dt is np.uint32 else rng.random(n[y, x]).astype(dt))
                     data[c][y, x] = np.full(n[y, x], dt(1), dt) if c == "A" else v
     header = {"type": OpenEXR.deepscanline,
-              "compression": getattr(OpenEXR, f"{compression}_COMPRESSION")}
+              "compression": getattr(OpenEXR, f"{compression}_COMPRESSION"),
+              "dataWindow": ((5, 3), (5 + w - 1, 3 + h - 1)), "displayWindow": ((0, 0), (63, 63)),
+              "lineOrder": OpenEXR.DECREASING_Y}  # chunks placed by their own line numbers
     path = str(tmp_path / f"{compression}.exr")
     OpenEXR.File(header, data).write(path)
     probe = deep._probe(path)
