@@ -86,7 +86,8 @@ class _Probe:
     attrs : dict
         Attribute name -> (type name, raw value bytes).
     channels : dict
-        Channel name -> pixel type (0 uint, 1 half, 2 float).
+        Channel name -> (pixel type (0 uint, 1 half, 2 float), x sampling, y sampling), in file
+        order.
     """
 
     path: str
@@ -143,11 +144,13 @@ def _parse_header(buf: bytes, multipart: bool):
     return parts[0], pos
 
 
-def _parse_chlist(raw: bytes) -> dict[str, int]:
+def _parse_chlist(raw: bytes) -> dict[str, tuple[int, int, int]]:
+    """Channel name -> (pixel type, x sampling, y sampling), in file order."""
     out, pos = {}, 0
     while pos < len(raw) and raw[pos] != 0:
         name, pos = _cstr(raw, pos)
-        out[name] = struct.unpack_from("<i", raw, pos)[0]
+        kind, xs, ys = struct.unpack_from("<i4xii", raw, pos)
+        out[name] = (kind, xs, ys)
         pos += 16
     return out
 
@@ -178,9 +181,12 @@ def _probe(path: str) -> _Probe:
                 except (ValueError, UnicodeDecodeError, struct.error) as exc:
                     raise MdiCompError(f"{path}: corrupt EXR header: {exc}") from None
             kind = attrs.get("type", ("", b""))[1].decode("latin-1")
+            try:
+                channels = _parse_chlist(attrs.get("channels", ("", b""))[1])
+            except (_Short, ValueError, UnicodeDecodeError, struct.error) as exc:
+                raise MdiCompError(f"{path}: corrupt EXR header: channel list {exc}") from None
             probe = _Probe(path, size, bool(version & _FLAG_DEEP) or kind.startswith("deep"),
-                           attrs, _parse_chlist(attrs.get("channels", ("", b""))[1]), end,
-                           bool(version & _FLAG_MULTIPART))
+                           attrs, channels, end, bool(version & _FLAG_MULTIPART))
             if probe.deep and not version & _FLAG_MULTIPART:
                 _check_chunks(probe, f, end, kind == "deeptile")
     except OSError as exc:
@@ -241,33 +247,25 @@ class _DeepFile:
         (P,) bool: the pixels holding samples.
     """
 
-    def __init__(self, path: str, deep, spec):
+    def __init__(self, path: str, spec, counts: np.ndarray, names, deep=None, arrays=None):
+        """From the counts and either OpenImageIO's ``deep`` (values on demand) or the channel
+        ``arrays`` already read (exr_deep's reader)."""
         self.path = path
         self.width, self.height = int(spec.width), int(spec.height)
         self.header = _header_of(spec)
-        self.names = {str(n): i for i, n in enumerate(spec.channelnames)}
-        npix = self.width * self.height
-        self.counts = np.fromiter(map(deep.samples, range(npix)), np.int64, count=npix)
-        self.present = self.counts > 0
-        self.total = int(self.counts.sum())
-        self._deep = deep
-        self._index = None
-
-    @classmethod
-    def from_arrays(cls, path: str, spec, counts: np.ndarray, channels: dict) -> _DeepFile:
-        """The same from counts and channel arrays already read (exr_deep's reader)."""
-        self = cls.__new__(cls)
-        self.path = path
-        self.width, self.height = int(spec.width), int(spec.height)
-        self.header = _header_of(spec)
-        self.names = {n: i for i, n in enumerate(channels)}
+        self.names = {str(n): i for i, n in enumerate(names)}
         self.counts = np.asarray(counts, np.int64)
         self.present = self.counts > 0
         self.total = int(self.counts.sum())
-        self._deep = None
+        self._deep = deep
+        self._arrays = arrays
         self._index = None
-        self._arrays = channels
-        return self
+
+    @classmethod
+    def from_deepdata(cls, path: str, deep, spec) -> _DeepFile:
+        npix = int(spec.width) * int(spec.height)
+        counts = np.fromiter(map(deep.samples, range(npix)), np.int64, count=npix)
+        return cls(path, spec, counts, spec.channelnames, deep=deep)
 
     def has(self, *names: str) -> bool:
         return all(n in self.names for n in names)
@@ -323,17 +321,17 @@ def _read_deep(probe: _Probe) -> _DeepFile:
             inp.close()
             try:
                 counts, channels = exr_deep.read_deep_scanline(probe.path, probe.table_at,
-                                                               probe.attrs)
+                                                               probe.attrs, probe.channels)
             except exr_deep.CorruptDeep as exc:
                 raise MdiCompError(f"{probe.path}: truncated or corrupt EXR ({exc})") from None
             except OSError as exc:
                 raise _open_error(probe.path, exc) from exc
-            return _DeepFile.from_arrays(probe.path, spec, counts, channels)
+            return _DeepFile(probe.path, spec, counts, channels, arrays=channels)
         deep = inp.read_native_deep_image()
         if deep is None:
             raise MdiCompError(f"{probe.path}: truncated or corrupt EXR "
                                f"({_one_line(inp.geterror() or oiio.geterror())})")
-        return _DeepFile(probe.path, deep, spec)
+        return _DeepFile.from_deepdata(probe.path, deep, spec)
     finally:
         inp.close()
 

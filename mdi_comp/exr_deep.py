@@ -243,18 +243,14 @@ def readable(attrs: dict, multipart: bool) -> bool:
             and attrs.get("dataWindow", ("", b""))[0] == "box2i")
 
 
-def _channels_of(raw: bytes) -> list[tuple[str, np.dtype]]:
-    """(name, dtype) of each channel of a ``chlist`` in file order; CorruptDeep for subsampled
-    ones."""
-    out, pos = [], 0
-    while pos < len(raw) and raw[pos] != 0:
-        end = raw.index(b"\0", pos)
-        name = raw[pos:end].decode("latin-1")
-        kind, _linear, xs, ys = struct.unpack_from("<iB3xii", raw, end + 1)
+def _channel_types(channels: dict) -> list[tuple[str, np.dtype]]:
+    """(name, dtype) of each channel (name -> (type, x sampling, y sampling), in file order);
+    CorruptDeep for an unknown type or a subsampled channel."""
+    out = []
+    for name, (kind, xs, ys) in channels.items():
         if kind not in _TYPE_OF or xs != 1 or ys != 1:
             raise CorruptDeep(f"channel {name!r}: type {kind}, sampling {xs} x {ys}")
         out.append((name, _TYPE_OF[kind]))
-        pos = end + 17
     return out
 
 
@@ -283,10 +279,11 @@ def _decoded(comp: int, raw, size: int, workers: ThreadPoolExecutor):
     return tuple(out), forms
 
 
-def read_deep_scanline(path: str, table_at: int, attrs: dict,
+def read_deep_scanline(path: str, table_at: int, attrs: dict, channels: dict,
                        threads: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Sample counts and channels of a deep scanline EXR whose first header is ``attrs`` (as
-    ``deep._parse_header`` gives them; :func:`readable` true) and ends at ``table_at``.
+    ``deep._parse_header`` gives them; :func:`readable` true), ``channels`` its channel list
+    (``deep._parse_chlist``), the headers ending at ``table_at``.
 
     Returns ``(counts, channels)``: ``(height * width,)`` int64 samples per pixel over the data
     window, row-major, and per channel name its values (``uint32``, ``float16`` or ``float32``)
@@ -306,7 +303,7 @@ def read_deep_scanline(path: str, table_at: int, attrs: dict,
     nchunks = struct.unpack("<i", attrs["chunkCount"][1])[0]
     if nchunks != -(-height // per):
         raise CorruptDeep(f"{nchunks} chunks for {height} lines of {per}")
-    channels = _channels_of(attrs["channels"][1])
+    channels = _channel_types(channels)
     with open(path, "rb") as f:  # mapped, not copied: the chunks are read where they lie
         data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     view = memoryview(data)

@@ -21,8 +21,8 @@ static int view_ok(const mdi_view *v) {
  * placed without atomics, and sorted while they are in cache. */
 #define BAND_ROWS 16
 
-/* One depth pixel as the scan found it, before it is placed: its pixel within the band, its
- * depth and slope. */
+/* One depth pixel as the scan found it, before it is placed: its pixel within the band (view_ok's
+ * width limit keeps BAND_ROWS rows of it within 32 bits), its depth and slope. */
 typedef struct band_rec {
     uint32_t p;
     float d, s;
@@ -122,7 +122,6 @@ static mdi_status raster_scan(const float *tris, int64_t ntris, const mdi_view *
                               int64_t max_bytes, mdi_raster_scan **out, int nthreads) {
     if (!view_ok(view) || ntris < 0 || (ntris > 0 && !tris) || !count || !out)
         return MDI_ERR_ARGUMENT;
-    if (view->width * BAND_ROWS > UINT32_MAX) return MDI_ERR_ARGUMENT;
     int64_t npix = view->width * view->height, nb = (view->height + BAND_ROWS - 1) / BAND_ROWS;
     mdi_raster_scan *scan = (mdi_raster_scan *)calloc(1, sizeof *scan);
     if (scan) scan->buf = (band_buf *)calloc((size_t)nb, sizeof(band_buf));
