@@ -466,11 +466,18 @@ static PyObject *py_exr_unzip_chunks(PyObject *self, PyObject *args) {
     }
     if (!get_buffer(oform, &form, 0, nk, "form") ||
         !get_buffer(oline, &line, 0, (nk + 1) * 8, "chunk_line") ||
-        !get_buffer(ostart, &start, 0, -1, "line_start") || start.len < 8 || start.itemsize != 8)
+        !get_buffer(ostart, &start, 0, -1, "line_start"))
         goto done;
+    if (start.len < 8 || start.itemsize != 8 || line.itemsize != 8) {
+        PyErr_SetString(PyExc_ValueError,
+                        "exr_unzip_chunks: line_start and chunk_line must be int64, not empty");
+        goto done;
+    }
     int64_t nlines = (int64_t)(start.len / 8) - 1, samples = ((const int64_t *)start.buf)[nlines];
     const int64_t *cl = (const int64_t *)line.buf;
-    int ok = samples >= 0 && (nk == 0 || (cl[0] >= 0 && cl[nk] <= nlines));
+    /* Chunk lines non-decreasing from 0 up to at most nlines: every line the core reads exists. */
+    int ok = samples >= 0 && cl[0] >= 0 && cl[nk] <= nlines;
+    for (Py_ssize_t k = 0; ok && k < nk; ++k) ok = cl[k + 1] >= cl[k];
     for (Py_ssize_t c = 0; ok && c < nch; ++c) ok = ch[c].len >= samples * ch[c].itemsize;
     if (!ok) {
         PyErr_SetString(PyExc_ValueError, "exr_unzip_chunks: lines past the channels' ends");
