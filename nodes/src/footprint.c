@@ -8,18 +8,8 @@
  * seen edge-on by the camera would otherwise stretch its footprint without bound. */
 #define MAX_CORNER_REACH 4.0
 
-/* World point -> MDI pixel coordinates and the node's depth, and the light-space point. */
-static void world_to_mdi(const mdi_view *light, const double pw[3], double *x, double *y, double *z,
-                         double pl[3]) {
-    mdi_xform_point(light->world_to_view, pw, pl);
-    if (!mdi_project(light, pl, 1, x, y, z)) {
-        *x = *y = -1e30;
-        *z = 0;
-    }
-}
-
 /* A view-space point on the view's image plane (before the window and the pixel size); 0 when
- * it is behind a perspective view. */
+ * it is behind a perspective view. One division: a corner's point costs it per receiver. */
 static inline int image_plane(const mdi_view *v, const double p[3], double *x, double *y) {
     if (!v->perspective) {
         *x = p[0];
@@ -80,34 +70,45 @@ static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, cons
                           double *sy) {
     const double bo_n = mdi_dot3(c->bo, n), bd_n = mdi_dot3(c->bd, n);
     const double hx_n = mdi_dot3(c->h_x, n), hy_n = mdi_dot3(c->h_y, n);
+    const int so = c->shift_origin;
+    /* Each phase over the four corners at once: their divisions overlap. */
+    double t[4], q[4][3], w[4];
+    int ok[4];
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
         double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
-        int so = c->shift_origin;
         double on = so ? bo_n + a * hx_n + b * hy_n : bo_n;
         double dn = so ? bd_n : bd_n + a * hx_n + b * hy_n;
-        double o[3], d[3], o_l[3], d_l[3];
+        ok[k] = fabs(dn) >= MDI_PARALLEL_EPS; /* else the ray runs along the plane */
+        t[k] = -on / (ok[k] ? dn : 1.0);
+        ok[k] &= t[k] > 0; /* else the plane is behind the camera there */
+    }
+    for (int k = 0; k < 4; ++k) {
+        double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0, e[3], el[3];
         for (int i = 0; i < 3; ++i) {
-            o[i] = so ? c->bo[i] + a * c->h_x[i] + b * c->h_y[i] : c->bo[i];
-            d[i] = so ? c->bd[i] : c->bd[i] + a * c->h_x[i] + b * c->h_y[i];
-            o_l[i] = so ? c->bo_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i] : c->bo_l[i];
-            d_l[i] = so ? c->bd_l[i] : c->bd_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i];
-        }
-        if (fabs(dn) < MDI_PARALLEL_EPS) continue; /* the ray runs along the plane */
-        double t = -on / dn;
-        if (!(t > 0)) continue; /* the plane is behind the camera there */
-        double e[3], el[3];
-        for (int i = 0; i < 3; ++i) {
-            e[i] = o[i] + t * d[i];
-            el[i] = o_l[i] + t * d_l[i];
+            double o = so ? c->bo[i] + a * c->h_x[i] + b * c->h_y[i] : c->bo[i];
+            double d = so ? c->bd[i] : c->bd[i] + a * c->h_x[i] + b * c->h_y[i];
+            double o_l = so ? c->bo_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i] : c->bo_l[i];
+            double d_l = so ? c->bd_l[i] : c->bd_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i];
+            e[i] = o + t[k] * d;
+            el[i] = o_l + t[k] * d_l;
         }
         double len2 = mdi_dot3(e, e);
-        if (len2 > reach * reach) { /* a grazing plane: the corner pulled back to the reach */
+        if (ok[k] && len2 > reach * reach) { /* a grazing plane: pulled back to the reach */
             double s = reach / sqrt(len2);
             for (int i = 0; i < 3; ++i) el[i] *= s;
         }
-        double ql[3] = {pl[0] + el[0], pl[1] + el[1], pl[2] + el[2]}, qx, qy;
-        if (!image_plane(f->light, ql, &qx, &qy)) qx = qy = 1e30; /* behind the light */
+        for (int i = 0; i < 3; ++i) q[k][i] = pl[i] + el[i];
+        w[k] = f->light->perspective ? -q[k][2] : 1.0;
+    }
+    for (int k = 0; k < 4; ++k) {
+        if (!ok[k]) continue;
+        double qx = 1e30, qy = 1e30; /* behind the light */
+        if (w[k] > 1e-12) {
+            double inv = 1.0 / w[k];
+            qx = f->light->perspective ? q[k][0] * inv : q[k][0];
+            qy = f->light->perspective ? q[k][1] * inv : q[k][1];
+        }
         *sx = mdi_max(*sx, fabs(qx - rx));
         *sy = mdi_max(*sy, fabs(qy - ry));
     }
@@ -117,17 +118,27 @@ void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float
                        mdi_receiver *r) {
     const mdi_view *camera = f->camera, *light = f->light;
     double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
-    world_to_mdi(light, p, &r->x, &r->y, &r->z, pl);
+    /* The point in the MDI: its image-plane point (rx, ry) serves the corners too. */
+    mdi_xform_point(light->world_to_view, p, pl);
     r->lx = pl[0];
     r->ly = pl[1];
     r->lz = pl[2];
     r->dist = sqrt(mdi_dot3(pl, pl));
-    /* Where the point falls in the camera, and the world size of a camera pixel there. */
-    double pc[3], cx, cy, cd;
+    double rx, ry;
+    if (image_plane(light, pl, &rx, &ry)) {
+        r->x = (rx - light->x_left) / light->pixel_x;
+        r->y = (light->y_top - ry) / light->pixel_y;
+        r->z = light->perspective ? r->dist : -pl[2];
+    } else { /* behind the light */
+        r->x = r->y = -1e30;
+        r->z = 0;
+        rx = ry = 0.0;
+    }
+    /* The world size of a camera pixel at the point: only its depth in the camera is needed. */
+    double pc[3];
     mdi_xform_point(camera->world_to_view, p, pc);
-    double fx = 0.5, fy = 0.5, rx, ry, sx = 0.0, sy = 0.0;
-    if (!image_plane(light, pl, &rx, &ry)) rx = ry = 0.0;
-    if (mdi_project(camera, pc, 0, &cx, &cy, &cd)) {
+    double cd = -pc[2], fx = 0.5, fy = 0.5, sx = 0.0, sy = 0.0;
+    if (!camera->perspective || cd > 1e-12) {
         double reach = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y) *
                        (camera->perspective ? cd : 1.0);
         corner_rays c = {.h_x = f->half_x,
@@ -156,10 +167,10 @@ void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float
     /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
     double nl[3];
     mdi_xform_dir(light->world_to_view, n, nl);
-    double nlen = sqrt(mdi_dot3(nl, nl));
-    r->nx = nlen > 0 ? nl[0] / nlen : 0.0;
-    r->ny = nlen > 0 ? nl[1] / nlen : 0.0;
-    r->nz = nlen > 0 ? nl[2] / nlen : 0.0;
+    double nlen = sqrt(mdi_dot3(nl, nl)), inv_len = nlen > 0 ? 1.0 / nlen : 0.0;
+    r->nx = nl[0] * inv_len;
+    r->ny = nl[1] * inv_len;
+    r->nz = nl[2] * inv_len;
     double zx = plane_depth(light, pl, nl, r->x + 1.0, r->y);
     double zy = plane_depth(light, pl, nl, r->x, r->y + 1.0);
     r->gx = isfinite(zx) ? zx - r->z : 0.0;
