@@ -137,6 +137,29 @@ static int segment_hits(const or_pyramid *pyr, uint64_t bit, const uint64_t *wor
            segment_hits(pyr, bit, words, test, mx, my, bx, by);
 }
 
+/* A run of two or more pixel steps, a -> n (pixels (ix0, iy0) and (ix1, iy1)): is `test` set
+ * in `words` along it (bit `bit` of the OR pyramid culls)? Short runs inside the image by their
+ * bounding box, others clipped to the image and culled by the pyramid. */
+MDI_ALWAYS_INLINE static inline int run_hits(const shade_ctx *c, const uint64_t *words,
+                                             uint64_t test, uint64_t bit, double ax, double ay,
+                                             double nx, double ny, int64_t span) {
+    int64_t w = c->mdi->width, h = c->mdi->height;
+    double fw = (double)w, fh = (double)h;
+    int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx), iy1 = mdi_ifloor(ny);
+    int inside =
+        ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h && ix1 < w && iy1 < h;
+    if (inside && span <= SHORT_RUN) return short_run_hits(words, w, ax, ay, nx, ny, test);
+    if (!inside) {
+        if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) return 0;
+        /* A run on the right or bottom edge of the image clips to x = w: step inside. */
+        ax = mdi_min(ax, fw - 0.5);
+        nx = mdi_min(nx, fw - 0.5);
+        ay = mdi_min(ay, fh - 0.5);
+        ny = mdi_min(ny, fh - 0.5);
+    }
+    return segment_hits(c->pyr, bit, words, test, ax, ay, nx, ny);
+}
+
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
  * in buckets bs - 2 .. 0 (the receiver's own two buckets are the z-test's), farthest first.
  * Inside bucket k it runs from its crossing of boundary k + 1 to its crossing of boundary k.
@@ -149,7 +172,6 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
     const mdi_image *m = c->mdi;
     const uint64_t *mask = c->pyr->level[0];
     int64_t w = m->width, h = m->height;
-    double fw = (double)w, fh = (double)h;
     int64_t far_k = -1;
     double fx = 0.0, fy = 0.0;
     /* Bits owed by one layered depth pixel: runs that stay in a pixel (most of them, under a
@@ -197,21 +219,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             words = c->steep;
             test = bit << c->steep_shift;
         }
-        int inside = ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h &&
-                     ix1 < w && iy1 < h;
-        if (inside && span <= SHORT_RUN) {
-            if (short_run_hits(words, w, ax, ay, nx, ny, test)) return 1 + k;
-            continue;
-        }
-        if (!inside) {
-            if (!clip_segment(fw, fh, &ax, &ay, &nx, &ny)) continue;
-            /* A run on the right or bottom edge of the image clips to x = w: step inside. */
-            ax = mdi_min(ax, fw - 0.5);
-            nx = mdi_min(nx, fw - 0.5);
-            ay = mdi_min(ay, fh - 0.5);
-            ny = mdi_min(ny, fh - 0.5);
-        }
-        if (segment_hits(c->pyr, bit, words, test, ax, ay, nx, ny)) return 1 + k;
+        if (run_hits(c, words, test, bit, ax, ay, nx, ny, span)) return 1 + k;
     }
 #undef OWE
     return cur >= 0 && (mask[cur] & owed) ? 1 + __builtin_ctzll(mask[cur] & owed) : 0;
@@ -253,24 +261,30 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
     return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
 }
 
-/* Does the ray's run in bucket k block at the pixel whose every surface every form of the test
- * looks at: the pixel of its crossing of boundary k + 1, or, for a run tested by steepness, its
- * middle pixel? */
-static inline int run_first_blocks(const shade_ctx *c, double sx, double sy, double su, double sv,
-                                   double zs, int64_t k, const double *gx, const double *gy) {
-    double x, y;
-    crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &x, &y);
-    int64_t ix = mdi_ifloor(x), iy = mdi_ifloor(y), w = c->mdi->width;
-    if (c->steep) {
-        double nx, ny;
-        crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
-        if (run_by_steepness(c, llabs(mdi_ifloor(nx) - ix) + llabs(mdi_ifloor(ny) - iy))) {
-            ix = mdi_ifloor(0.5 * (x + nx));
-            iy = mdi_ifloor(0.5 * (y + ny));
-        }
-    }
-    return ix >= 0 && iy >= 0 && ix < w && iy < c->mdi->height &&
-           (c->pyr->level[0][iy * w + ix] >> k & 1);
+/* Does the ray's run in bucket k block (ray_buckets_hit over bucket k alone)? Its crossings are
+ * found once and the pixel whose every surface every form of the test looks at is read first:
+ * the pixel of its crossing of boundary k + 1, or, for a run tested by steepness, its middle
+ * pixel. Under a canopy that pixel answers most blocked rays. */
+MDI_ALWAYS_INLINE static inline int ray_bucket_hit(const shade_ctx *c, double sx, double sy,
+                                                   double su, double sv, double zs, int64_t k,
+                                                   const double *gx, const double *gy) {
+    const uint64_t *mask = c->pyr->level[0];
+    int64_t w = c->mdi->width, h = c->mdi->height;
+    uint64_t bit = 1ULL << k;
+    double ax, ay, nx, ny;
+    crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &ax, &ay);
+    crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+    int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx), iy1 = mdi_ifloor(ny);
+    int64_t span = llabs(ix1 - ix0) + llabs(iy1 - iy0);
+    int by_steepness = run_by_steepness(c, span);
+    int64_t fx = by_steepness ? mdi_ifloor(0.5 * (ax + nx)) : ix0;
+    int64_t fy = by_steepness ? mdi_ifloor(0.5 * (ay + ny)) : iy0;
+    if (fx >= 0 && fy >= 0 && fx < w && fy < h && (mask[fy * w + fx] & bit)) return 1;
+    if (!c->prm->slab_sides || span <= 1) /* the paper's two pixels */
+        return ix1 >= 0 && iy1 >= 0 && ix1 < w && iy1 < h && (mask[iy1 * w + ix1] & bit);
+    const uint64_t *words = by_steepness ? c->steep : mask; /* the middle is read: steep ones */
+    uint64_t test = by_steepness ? bit << c->steep_shift : bit;
+    return run_hits(c, words, test, bit, ax, ay, nx, ny, span);
 }
 
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested
@@ -285,16 +299,19 @@ int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, doubl
     if (bs < 2) return 0;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
     if (*hint >= 0 && (todo >> *hint & 1)) {
-        int k = *hint;
-        uint64_t one = 1ULL << k;
-        if (run_first_blocks(c, sx, sy, su, sv, zs, k, gx, gy) ||
-            ray_buckets_hit(c, sx, sy, su, sv, zs, one, gx, gy))
-            return 1;
-        todo &= ~one;
+        if (ray_bucket_hit(c, sx, sy, su, sv, zs, *hint, gx, gy)) return 1;
+        todo &= ~(1ULL << *hint);
     }
-    int hit = mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS)
+    if (!todo) return 0;
+    int hit;
+    if (!(todo & (todo - 1))) { /* one bucket left */
+        int k = __builtin_ctzll(todo);
+        hit = ray_bucket_hit(c, sx, sy, su, sv, zs, k, gx, gy) ? 1 + k : 0;
+    } else {
+        hit = mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS)
                   ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy)
                   : ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    }
     if (hit) *hint = hit - 1;
     return hit != 0;
 }
