@@ -137,9 +137,9 @@ static int segment_hits(const or_pyramid *pyr, uint64_t bit, const uint64_t *wor
            segment_hits(pyr, bit, words, test, mx, my, bx, by);
 }
 
-/* A run of two or more pixel steps, a -> n (pixels (ix0, iy0) and (ix1, iy1)): is `test` set
- * in `words` along it (bit `bit` of the OR pyramid culls)? Short runs inside the image by their
- * bounding box, others clipped to the image and culled by the pyramid. */
+/* A run of `span` >= 2 pixel steps, a -> n: is `test` set in `words` at a layered depth pixel it
+ * passes through (the pyramid's `bit` culls)? Short runs inside the image by their bounding box,
+ * others clipped to the image and culled by the pyramid. */
 MDI_ALWAYS_INLINE static inline int run_hits(const shade_ctx *c, const uint64_t *words,
                                              uint64_t test, uint64_t bit, double ax, double ay,
                                              double nx, double ny, int64_t span) {
@@ -282,7 +282,8 @@ MDI_ALWAYS_INLINE static inline int ray_bucket_hit(const shade_ctx *c, double sx
     if (fx >= 0 && fy >= 0 && fx < w && fy < h && (mask[fy * w + fx] & bit)) return 1;
     if (!c->prm->slab_sides || span <= 1) /* the paper's two pixels */
         return ix1 >= 0 && iy1 >= 0 && ix1 < w && iy1 < h && (mask[iy1 * w + ix1] & bit);
-    const uint64_t *words = by_steepness ? c->steep : mask; /* the middle is read: steep ones */
+    /* By steepness the middle pixel was read for every surface: the rest for the steep ones. */
+    const uint64_t *words = by_steepness ? c->steep : mask;
     uint64_t test = by_steepness ? bit << c->steep_shift : bit;
     return run_hits(c, words, test, bit, ax, ay, nx, ny, span);
 }
