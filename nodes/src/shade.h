@@ -140,6 +140,10 @@ typedef struct shade_memo {
     int last_lit;  /* the thread's last receiver past the horizon test was certainly lit */
     int hint;      /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
     int64_t cells; /* pyramid cells searched, not yet told to the squares */
+    /* A rectangle around the last receivers' reach and the OR of its bitmasks (a superset of
+     * the OR of any reach inside it), kept while it holds no bucket that those rays test. */
+    int64_t reach_box[4]; /* x0 > x1 while none */
+    uint64_t reach_bits;
     /* The z-test's depth lookups (the first depth of a layered depth pixel at or behind a
      * bucket's lower boundary), by pixel and bucket, direct-mapped: neighbouring receivers'
      * footprints share most of their pixels. key 0: empty. */

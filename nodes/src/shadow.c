@@ -68,6 +68,9 @@ void shade_memo_init(shade_memo *m) {
     m->last_lit = 1;
     m->hint = -1;
     m->cells = 0;
+    m->reach_box[0] = 1;
+    m->reach_box[1] = m->reach_box[2] = m->reach_box[3] = 0;
+    m->reach_bits = 0;
     memset(m->front_key, 0, sizeof m->front_key);
 }
 
@@ -305,6 +308,14 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
     }
 }
 
+/* The OR of the bitmasks in the clipped rectangle b: exact from the squares once they are built,
+ * else the pyramid's superset. */
+static inline uint64_t reach_or(const shade_ctx *c, const int64_t b[4]) {
+    uint64_t v;
+    if (or_squares_query(c->squares, b[0], b[1], b[2], b[3], &v)) return v;
+    return or_pyramid_query(c->pyr, b[0], b[1], b[2], b[3]);
+}
+
 /* A bound on a planar light's growth C (mdi_growth_bound), at the depth shade_mdi measures C. */
 static int growth_bound(const shade_ctx *c, const mdi_receiver *r, double *bx, double *by) {
     const mdi_shadow_params *p = c->prm;
@@ -339,12 +350,27 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
      * 2-6 % of the node on the tree, forest, production and fence stages). */
     int64_t rb[4];
     uint64_t reach = 0;
+    uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
     or_pyramid_clip(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey), mdi_ifloor(r->x + ex),
                     mdi_ifloor(r->y + ey), rb);
-    if (rb[0] <= rb[2] && rb[1] <= rb[3] &&
-        !or_squares_query(c->squares, rb[0], rb[1], rb[2], rb[3], &reach))
-        reach = or_pyramid_query(c->pyr, rb[0], rb[1], rb[2], rb[3]);
-    uint64_t ray_buckets = b_hi >= 2 ? (1ULL << (b_hi - 1)) - 1 : 0;
+    if (rb[0] <= rb[2] && rb[1] <= rb[3]) {
+        const int64_t *mb = memo->reach_box;
+        if (rb[0] >= mb[0] && rb[2] <= mb[2] && rb[1] >= mb[1] && rb[3] <= mb[3] &&
+            !(memo->reach_bits & ray_buckets))
+            return 0; /* no ray bucket anywhere around: no candidate */
+        reach = reach_or(c, rb);
+        if (!(reach & ray_buckets)) { /* remember a wider rectangle, if it too holds none */
+            int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(rb[2] - rb[0]));
+            int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(rb[3] - rb[1]));
+            int64_t big[4];
+            or_pyramid_clip(c->pyr, rb[0] - wx, rb[1] - wy, rb[2] + wx, rb[3] + wy, big);
+            uint64_t v = reach_or(c, big);
+            if (!(v & ray_buckets)) {
+                memcpy(memo->reach_box, big, sizeof big);
+                memo->reach_bits = v;
+            }
+        }
+    }
     uint64_t cand = reach & ray_buckets, live = 0;
     if (p->perspective) {
         /* The growth at the boundaries the rays of candidate buckets k use: k and k + 1. */
