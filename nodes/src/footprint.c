@@ -9,7 +9,7 @@
 #define MAX_CORNER_REACH 4.0
 
 /* A view-space point on the view's image plane (before the window and the pixel size); 0 when
- * it is behind a perspective view. One division: a corner's point costs it per receiver. */
+ * it is behind a perspective view. */
 static inline int image_plane(const mdi_view *v, const double p[3], double *x, double *y) {
     if (!v->perspective) {
         *x = p[0];
@@ -72,7 +72,7 @@ static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, cons
     const double hx_n = mdi_dot3(c->h_x, n), hy_n = mdi_dot3(c->h_y, n);
     const int so = c->shift_origin;
     /* Each phase over the four corners at once: their divisions overlap. */
-    double t[4], q[4][3], w[4];
+    double t[4], q[4][3];
     int ok[4];
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
@@ -99,16 +99,11 @@ static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, cons
             for (int i = 0; i < 3; ++i) el[i] *= s;
         }
         for (int i = 0; i < 3; ++i) q[k][i] = pl[i] + el[i];
-        w[k] = f->light->perspective ? -q[k][2] : 1.0;
     }
     for (int k = 0; k < 4; ++k) {
         if (!ok[k]) continue;
-        double qx = 1e30, qy = 1e30; /* behind the light */
-        if (w[k] > 1e-12) {
-            double inv = 1.0 / w[k];
-            qx = f->light->perspective ? q[k][0] * inv : q[k][0];
-            qy = f->light->perspective ? q[k][1] * inv : q[k][1];
-        }
+        double qx, qy;
+        if (!image_plane(f->light, q[k], &qx, &qy)) qx = qy = 1e30; /* behind the light */
         *sx = mdi_max(*sx, fabs(qx - rx));
         *sy = mdi_max(*sy, fabs(qy - ry));
     }

@@ -66,6 +66,12 @@ static inline int run_by_steepness(const shade_ctx *c, int64_t span) {
     return c->steep && span >= 2 && span <= 4;
 }
 
+/* Is pixel (x, y) inside the w x h image, with `test` set in its word? */
+static inline int pixel_holds(const uint64_t *words, int64_t w, int64_t h, int64_t x, int64_t y,
+                              uint64_t test) {
+    return x >= 0 && y >= 0 && x < w && y < h && (words[y * w + x] & test);
+}
+
 /* Is `test` set in the word of a layered depth pixel the segment a -> b passes through (a 2-D
  * DDA)? `words` is the OR pyramid's level 0 (test: a bucket's bit) or the steep masks. */
 static int walk_hits(const uint64_t *words, int64_t w, int64_t h, double ax, double ay, double bx,
@@ -83,7 +89,7 @@ static int walk_hits(const uint64_t *words, int64_t w, int64_t h, double ax, dou
                          : INFINITY;
     int64_t steps = llabs(ex - ix) + llabs(ey - iy);
     for (int64_t s = 0;; ++s) {
-        if (ix >= 0 && iy >= 0 && ix < w && iy < h && (words[iy * w + ix] & test)) return 1;
+        if (pixel_holds(words, w, h, ix, iy, test)) return 1;
         if (s == steps) return 0;
         if (tx < ty) {
             tx += tdx;
@@ -137,15 +143,16 @@ static int segment_hits(const or_pyramid *pyr, uint64_t bit, const uint64_t *wor
            segment_hits(pyr, bit, words, test, mx, my, bx, by);
 }
 
-/* A run of `span` >= 2 pixel steps, a -> n: is `test` set in `words` at a layered depth pixel it
- * passes through (the pyramid's `bit` culls)? Short runs inside the image by their bounding box,
- * others clipped to the image and culled by the pyramid. */
+/* A run of `span` >= 2 pixel steps, a -> n, from pixel (ix0, iy0) to (ix1, iy1): is `test` set
+ * in `words` at a layered depth pixel it passes through (the pyramid's `bit` culls)? Short runs
+ * inside the image by their bounding box, others clipped to the image and culled by the
+ * pyramid. */
 MDI_ALWAYS_INLINE static inline int run_hits(const shade_ctx *c, const uint64_t *words,
                                              uint64_t test, uint64_t bit, double ax, double ay,
-                                             double nx, double ny, int64_t span) {
+                                             double nx, double ny, int64_t ix0, int64_t iy0,
+                                             int64_t ix1, int64_t iy1, int64_t span) {
     int64_t w = c->mdi->width, h = c->mdi->height;
     double fw = (double)w, fh = (double)h;
-    int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx), iy1 = mdi_ifloor(ny);
     int inside =
         ix0 >= 0 && iy0 >= 0 && ix1 >= 0 && iy1 >= 0 && ix0 < w && iy0 < h && ix1 < w && iy1 < h;
     if (inside && span <= SHORT_RUN) return short_run_hits(words, w, ax, ay, nx, ny, test);
@@ -219,7 +226,7 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
             words = c->steep;
             test = bit << c->steep_shift;
         }
-        if (run_hits(c, words, test, bit, ax, ay, nx, ny, span)) return 1 + k;
+        if (run_hits(c, words, test, bit, ax, ay, nx, ny, ix0, iy0, ix1, iy1, span)) return 1 + k;
     }
 #undef OWE
     return cur >= 0 && (mask[cur] & owed) ? 1 + __builtin_ctzll(mask[cur] & owed) : 0;
@@ -279,13 +286,13 @@ MDI_ALWAYS_INLINE static inline int ray_bucket_hit(const shade_ctx *c, double sx
     int by_steepness = run_by_steepness(c, span);
     int64_t fx = by_steepness ? mdi_ifloor(0.5 * (ax + nx)) : ix0;
     int64_t fy = by_steepness ? mdi_ifloor(0.5 * (ay + ny)) : iy0;
-    if (fx >= 0 && fy >= 0 && fx < w && fy < h && (mask[fy * w + fx] & bit)) return 1;
+    if (pixel_holds(mask, w, h, fx, fy, bit)) return 1;
     if (!c->prm->slab_sides || span <= 1) /* the paper's two pixels */
-        return ix1 >= 0 && iy1 >= 0 && ix1 < w && iy1 < h && (mask[iy1 * w + ix1] & bit);
+        return pixel_holds(mask, w, h, ix1, iy1, bit);
     /* By steepness the middle pixel was read for every surface: the rest for the steep ones. */
     const uint64_t *words = by_steepness ? c->steep : mask;
     uint64_t test = by_steepness ? bit << c->steep_shift : bit;
-    return run_hits(c, words, test, bit, ax, ay, nx, ny, span);
+    return run_hits(c, words, test, bit, ax, ay, nx, ny, ix0, iy0, ix1, iy1, span);
 }
 
 /* §3.2, and §5's voxel-like slabs: the ray from the sample (bucket bs) toward the light, tested

@@ -81,6 +81,18 @@ void shade_memo_init(shade_memo *m) {
 /* Pyramid cells a thread searches before it tells the squares (one atomic add per batch). */
 #define CELLS_BATCH 4096
 
+/* Does rectangle a = {x0, y0, x1, y1} (inclusive) lie within b? */
+static inline int rect_within(const int64_t a[4], const int64_t b[4]) {
+    return a[0] >= b[0] && a[2] <= b[2] && a[1] >= b[1] && a[3] <= b[3];
+}
+
+/* Rectangle a widened by MEMO_WIDEN of its size and 2 pixels, clipped to the image. */
+static inline void rect_widened(const or_pyramid *p, const int64_t a[4], int64_t out[4]) {
+    int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(a[2] - a[0]));
+    int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(a[3] - a[1]));
+    or_pyramid_clip(p, a[0] - wx, a[1] - wy, a[2] + wx, a[3] + wy, out);
+}
+
 /* A rectangle whose exact OR is known (a squares answer): a rectangle inside it holds no bit
  * that it lacks. The filters of one receiver are nested (the growth widens toward the light),
  * so asking them widest first lets one answer settle the narrower filters' buckets. */
@@ -97,8 +109,7 @@ static inline void known_or_init(known_or *k) {
 
 /* Does `known` say that the (clipped) rectangle `own` holds no `bit`? */
 static inline int known_absent(const known_or *k, const int64_t own[4], uint64_t bit) {
-    return !(k->bits & bit) && own[0] >= k->box[0] && own[2] <= k->box[2] && own[1] >= k->box[1] &&
-           own[3] <= k->box[3];
+    return !(k->bits & bit) && rect_within(own, k->box);
 }
 
 /* Does the rectangle `box` hold `bit` anywhere (the paper's culling, exact)? `known` (or NULL)
@@ -115,7 +126,7 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
     if (known && known_absent(known, own, bit)) return 0;
     const int64_t *e = memo->empty[slot], *s = memo->seen[slot];
     if (s[0] >= x0 && s[0] <= x1 && s[1] >= y0 && s[1] <= y1) return 1;
-    if (x0 >= e[0] && x1 <= e[2] && y0 >= e[1] && y1 <= e[3]) return 0;
+    if (rect_within(own, e)) return 0;
     uint64_t v;
     if (or_squares_query(c->squares, x0, y0, x1, y1, &v)) {
         if (!(v & bit)) memcpy(memo->empty[slot], own, sizeof own);
@@ -129,9 +140,7 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
         or_squares_note(c->squares, memo->cells);
         memo->cells = 0;
     }
-    int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(x1 - x0));
-    int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(y1 - y0));
-    or_pyramid_clip(p, x0 - wx, y0 - wy, x1 + wx, y1 + wy, big);
+    rect_widened(p, own, big);
     const int64_t *empty = big;
     if (or_pyramid_find(p, big[0], big[1], big[2], big[3], bit, &px, &py, &memo->cells)) {
         if ((px >= x0 && px <= x1 && py >= y0 && py <= y1) ||
@@ -354,16 +363,12 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
     or_pyramid_clip(c->pyr, mdi_ifloor(r->x - ex), mdi_ifloor(r->y - ey), mdi_ifloor(r->x + ex),
                     mdi_ifloor(r->y + ey), rb);
     if (rb[0] <= rb[2] && rb[1] <= rb[3]) {
-        const int64_t *mb = memo->reach_box;
-        if (rb[0] >= mb[0] && rb[2] <= mb[2] && rb[1] >= mb[1] && rb[3] <= mb[3] &&
-            !(memo->reach_bits & ray_buckets))
+        if (rect_within(rb, memo->reach_box) && !(memo->reach_bits & ray_buckets))
             return 0; /* no ray bucket anywhere around: no candidate */
         reach = reach_or(c, rb);
         if (!(reach & ray_buckets)) { /* remember a wider rectangle, if it too holds none */
-            int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(rb[2] - rb[0]));
-            int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(rb[3] - rb[1]));
             int64_t big[4];
-            or_pyramid_clip(c->pyr, rb[0] - wx, rb[1] - wy, rb[2] + wx, rb[3] + wy, big);
+            rect_widened(c->pyr, rb, big);
             uint64_t v = reach_or(c, big);
             if (!(v & ray_buckets)) {
                 memcpy(memo->reach_box, big, sizeof big);
