@@ -30,6 +30,11 @@ set_target_properties(mdi_core PROPERTIES POSITION_INDEPENDENT_CODE ON C_VISIBIL
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # -fno-fast-math and no FMA contraction keep results identical across machines and thread counts.
   target_compile_options(mdi_core PRIVATE -O3 -Wall -Wextra -fno-fast-math -ffp-contract=off)
+  # No errno from sqrt and no FP traps (the core reads neither) change no value, but let the
+  # compiler turn the footprint batches' selects into SIMD blends (elsewhere it made the
+  # node's branchy loops slower: the louvres stage 20 %).
+  set_source_files_properties(nodes/src/footprint.c PROPERTIES COMPILE_OPTIONS
+                              "-fno-math-errno;-fno-trapping-math")
 endif()
 # x86-64-v2 (SSE4.2, every x86-64 CPU since 2009): the floors of the node's inner loops become
 # one instruction (5-9 % of the node's time). The same results either way (no FMA there);

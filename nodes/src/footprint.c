@@ -24,16 +24,6 @@ static inline int image_plane(const mdi_view *v, const double p[3], double *x, d
     return 1;
 }
 
-/* Depth of the receiver's tangent plane along the MDI ray through (px, py); NaN if parallel. */
-static double plane_depth(const mdi_view *light, const double pl[3], const double nl[3], double px,
-                          double py) {
-    double o[3], d[3], q[3], t;
-    mdi_pixel_ray(light, px, py, o, d);
-    if (!mdi_ray_plane(o, d, pl, nl, &t)) return NAN;
-    for (int k = 0; k < 3; ++k) q[k] = o[k] + t * d[k];
-    return light->perspective ? sqrt(mdi_dot3(q, q)) : -q[2];
-}
-
 int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light) {
     double c2w[16];
     if (!mdi_invert4(camera->world_to_view, c2w)) return 0;
@@ -53,123 +43,223 @@ int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_
     return 1;
 }
 
-/* The footprint's half sizes on the MDI's image plane (view units): the camera pixel's four
- * corner rays met with the fragment's tangent plane (each corner at most `reach` from p, world
- * units), projected into the light, their largest offsets from the fragment's own projection
- * (rx, ry). The pixel centre's ray, relative to p, is origin bo and direction bd (world, and _l
- * in the light's space); a corner adds a h_x + b h_y (a, b = +-1, half a camera pixel) to the
- * direction of a perspective camera's ray, to the origin of an orthographic one's. */
-typedef struct corner_rays {
-    double bo[3], bd[3], bo_l[3], bd_l[3];
-    const double *h_x, *h_y, *h_x_l, *h_y_l;
-    int shift_origin; /* orthographic: the half pixel moves the origin, not the direction */
-} corner_rays;
+/* Receivers are made in batches of this many: each step of the footprint runs over the whole
+ * batch, so the divisions and square roots of different receivers overlap (one receiver's are a
+ * chain) and pair up in SIMD lanes. The arithmetic is the same, operation for operation, as one
+ * receiver at a time: the results do not depend on the batching. */
+#define FOOTPRINT_LANES 16
 
-static void corner_spread(const mdi_footprint_ctx *f, const corner_rays *c, const double n[3],
-                          const double pl[3], double reach, double rx, double ry, double *sx,
-                          double *sy) {
-    const double bo_n = mdi_dot3(c->bo, n), bd_n = mdi_dot3(c->bd, n);
-    const double hx_n = mdi_dot3(c->h_x, n), hy_n = mdi_dot3(c->h_y, n);
-    const int so = c->shift_origin;
-    /* Each phase over the four corners at once: their divisions overlap. */
-    double t[4], q[4][3];
-    int ok[4];
+/* The batch's working values, one array per quantity. */
+typedef struct footprint_lanes {
+    double p[3][FOOTPRINT_LANES], n[3][FOOTPRINT_LANES], pl[3][FOOTPRINT_LANES];
+    double nl[3][FOOTPRINT_LANES], rx[FOOTPRINT_LANES], ry[FOOTPRINT_LANES];
+    double cd[FOOTPRINT_LANES], pc2[FOOTPRINT_LANES], sx[FOOTPRINT_LANES], sy[FOOTPRINT_LANES];
+} footprint_lanes;
+
+/* The footprint's half sizes on the MDI's image plane (view units), L->sx and L->sy: the camera
+ * pixel's four corner rays met with the fragment's tangent plane (each corner at most `reach`
+ * from p, world units), projected into the light, their largest offsets from the fragment's own
+ * projection (rx, ry). The pixel centre's ray, relative to p, has origin bo and direction bd
+ * (world, and _l in the light's space); a corner adds a h_x + b h_y (a, b = +-1, half a camera
+ * pixel) to the direction of a perspective camera's ray, to the origin of an orthographic one's
+ * (so). Each step runs over all lanes without branches (so and lp, a perspective light, are
+ * constants of each copy), so that it compiles to SIMD. */
+MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f, footprint_lanes *L,
+                                                     const int so, const int lp) {
+    const mdi_view *camera = f->camera;
+    const double *h_x = f->half_x, *h_y = f->half_y, *h_x_l = f->half_x_l, *h_y_l = f->half_y_l;
+    const double pix = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y);
+    enum { N = FOOTPRINT_LANES };
+    double bo[3][N], bd[3][N], bo_l[3][N], bd_l[3][N], reach2[N], reach[N];
+    double bo_n[N], bd_n[N], hx_n[N], hy_n[N];
+    for (int i = 0; i < N; ++i) {
+        double cd = L->cd[i];
+        reach[i] = so ? pix * 1.0 : pix * cd;
+        reach2[i] = reach[i] * reach[i];
+        double inv_w = 1.0 / (so | (cd > 1e-12) ? cd : 1.0);
+        for (int c = 0; c < 3; ++c) {
+            /* perspective: from the eye, d = (p - eye) / w; parallel: from the camera's plane
+             * z = 0, pc[2] behind p */
+            bo[c][i] = so ? L->pc2[i] * f->axis[c] : f->eye[c] - L->p[c][i];
+            bd[c][i] = so ? f->axis[c] : (L->p[c][i] - f->eye[c]) * inv_w;
+            bo_l[c][i] = so ? L->pc2[i] * f->axis_l[c] : f->eye_l[c] - L->pl[c][i];
+            bd_l[c][i] = so ? f->axis_l[c] : (L->pl[c][i] - f->eye_l[c]) * inv_w;
+        }
+        bo_n[i] = bo[0][i] * L->n[0][i] + bo[1][i] * L->n[1][i] + bo[2][i] * L->n[2][i];
+        bd_n[i] = bd[0][i] * L->n[0][i] + bd[1][i] * L->n[1][i] + bd[2][i] * L->n[2][i];
+        hx_n[i] = h_x[0] * L->n[0][i] + h_x[1] * L->n[1][i] + h_x[2] * L->n[2][i];
+        hy_n[i] = h_y[0] * L->n[0][i] + h_y[1] * L->n[1][i] + h_y[2] * L->n[2][i];
+        L->sx[i] = L->sy[i] = 0.0;
+    }
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
-        double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
-        double on = so ? bo_n + a * hx_n + b * hy_n : bo_n;
-        double dn = so ? bd_n : bd_n + a * hx_n + b * hy_n;
-        ok[k] = fabs(dn) >= MDI_PARALLEL_EPS; /* else the ray runs along the plane */
-        t[k] = -on / (ok[k] ? dn : 1.0);
-        ok[k] &= t[k] > 0; /* else the plane is behind the camera there */
-    }
-    for (int k = 0; k < 4; ++k) {
-        double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0, e[3], el[3];
-        for (int i = 0; i < 3; ++i) {
-            double o = so ? c->bo[i] + a * c->h_x[i] + b * c->h_y[i] : c->bo[i];
-            double d = so ? c->bd[i] : c->bd[i] + a * c->h_x[i] + b * c->h_y[i];
-            double o_l = so ? c->bo_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i] : c->bo_l[i];
-            double d_l = so ? c->bd_l[i] : c->bd_l[i] + a * c->h_x_l[i] + b * c->h_y_l[i];
-            e[i] = o + t[k] * d;
-            el[i] = o_l + t[k] * d_l;
+        const double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
+        double hx[3], hy[3], hx_l[3], hy_l[3];
+        for (int c = 0; c < 3; ++c) {
+            hx[c] = a * h_x[c];
+            hy[c] = b * h_y[c];
+            hx_l[c] = a * h_x_l[c];
+            hy_l[c] = b * h_y_l[c];
         }
-        double len2 = mdi_dot3(e, e);
-        if (ok[k] && len2 > reach * reach) { /* a grazing plane: pulled back to the reach */
-            double s = reach / sqrt(len2);
-            for (int i = 0; i < 3; ++i) el[i] *= s;
+        for (int i = 0; i < N; ++i) {
+            double on = so ? bo_n[i] + a * hx_n[i] + b * hy_n[i] : bo_n[i];
+            double dn = so ? bd_n[i] : bd_n[i] + a * hx_n[i] + b * hy_n[i];
+            int along = !(fabs(dn) >= MDI_PARALLEL_EPS); /* the ray runs along the plane */
+            double t = -on / (along ? 1.0 : dn);
+            int ok = !along & (t > 0); /* else the plane is behind the camera there */
+            double e0, e1, e2, q0, q1, q2, el[3];
+            {
+                double o[3], d[3];
+                for (int c = 0; c < 3; ++c) {
+                    o[c] = so ? bo[c][i] + hx[c] + hy[c] : bo[c][i];
+                    d[c] = so ? bd[c][i] : bd[c][i] + hx[c] + hy[c];
+                    double o_l = so ? bo_l[c][i] + hx_l[c] + hy_l[c] : bo_l[c][i];
+                    double d_l = so ? bd_l[c][i] : bd_l[c][i] + hx_l[c] + hy_l[c];
+                    el[c] = o_l + t * d_l;
+                }
+                e0 = o[0] + t * d[0];
+                e1 = o[1] + t * d[1];
+                e2 = o[2] + t * d[2];
+            }
+            double len2 = e0 * e0 + e1 * e1 + e2 * e2;
+            int grazing = ok & (len2 > reach2[i]); /* pulled back to the reach */
+            double s = reach[i] / sqrt(grazing ? len2 : 1.0);
+            q0 = L->pl[0][i] + (grazing ? el[0] * s : el[0]);
+            q1 = L->pl[1][i] + (grazing ? el[1] * s : el[1]);
+            q2 = L->pl[2][i] + (grazing ? el[2] * s : el[2]);
+            /* its image-plane point; 1e30 behind a perspective light */
+            double w = -q2;
+            int behind = lp & (w <= 1e-12);
+            double inv = 1.0 / (lp & !behind ? w : 1.0);
+            double qx = behind ? 1e30 : lp ? q0 * inv : q0;
+            double qy = behind ? 1e30 : lp ? q1 * inv : q1;
+            double dx = fabs(qx - L->rx[i]), dy = fabs(qy - L->ry[i]);
+            L->sx[i] = ok & (dx > L->sx[i]) ? dx : L->sx[i];
+            L->sy[i] = ok & (dy > L->sy[i]) ? dy : L->sy[i];
         }
-        for (int i = 0; i < 3; ++i) q[k][i] = pl[i] + el[i];
     }
-    for (int k = 0; k < 4; ++k) {
-        if (!ok[k]) continue;
-        double qx, qy;
-        if (!image_plane(f->light, q[k], &qx, &qy)) qx = qy = 1e30; /* behind the light */
-        *sx = mdi_max(*sx, fabs(qx - rx));
-        *sy = mdi_max(*sy, fabs(qy - ry));
+    for (int i = 0; i < N; ++i) {
+        int seen = so | (L->cd[i] > 1e-12);
+        L->sx[i] = seen ? L->sx[i] : 0.0;
+        L->sy[i] = seen ? L->sy[i] : 0.0;
     }
 }
 
-void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
-                       mdi_receiver *r) {
-    const mdi_view *camera = f->camera, *light = f->light;
-    double p[3] = {pos[0], pos[1], pos[2]}, n[3] = {nrm[0], nrm[1], nrm[2]}, pl[3];
-    /* The point in the MDI: its image-plane point (rx, ry) serves the corners too. */
-    mdi_xform_point(light->world_to_view, p, pl);
-    r->lx = pl[0];
-    r->ly = pl[1];
-    r->lz = pl[2];
-    r->dist = sqrt(mdi_dot3(pl, pl));
-    double rx, ry;
-    if (image_plane(light, pl, &rx, &ry)) {
-        r->x = (rx - light->x_left) / light->pixel_x;
-        r->y = (light->y_top - ry) / light->pixel_y;
-        r->z = light->perspective ? r->dist : -pl[2];
-    } else { /* behind the light */
-        r->x = r->y = -1e30;
-        r->z = 0;
-        rx = ry = 0.0;
-    }
-    /* The world size of a camera pixel at the point: only its depth in the camera is needed. */
-    double pc[3];
-    mdi_xform_point(camera->world_to_view, p, pc);
-    double cd = -pc[2], fx = 0.5, fy = 0.5, sx = 0.0, sy = 0.0;
-    if (!camera->perspective || cd > 1e-12) {
-        double reach = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y) *
-                       (camera->perspective ? cd : 1.0);
-        corner_rays c = {.h_x = f->half_x,
-                         .h_y = f->half_y,
-                         .h_x_l = f->half_x_l,
-                         .h_y_l = f->half_y_l,
-                         .shift_origin = !camera->perspective};
-        double inv_w = 1.0 / cd;
-        for (int i = 0; i < 3; ++i) {
-            if (camera->perspective) { /* from the eye: d = (p - eye) / w */
-                c.bo[i] = f->eye[i] - p[i];
-                c.bd[i] = (p[i] - f->eye[i]) * inv_w;
-                c.bo_l[i] = f->eye_l[i] - pl[i];
-                c.bd_l[i] = (pl[i] - f->eye_l[i]) * inv_w;
-            } else { /* parallel, from the camera's plane z = 0, pc[2] behind p */
-                c.bo[i] = pc[2] * f->axis[i];
-                c.bd[i] = f->axis[i];
-                c.bo_l[i] = pc[2] * f->axis_l[i];
-                c.bd_l[i] = f->axis_l[i];
-            }
+/* Depth of the receiver's tangent plane (through pl, normal nl) along the MDI ray through
+ * (px, py) of a perspective (lp) or parallel light; NaN where the ray runs along it. The same
+ * arithmetic as mdi_pixel_ray and mdi_ray_plane. */
+MDI_ALWAYS_INLINE static inline double plane_depth(const mdi_view *light, const int lp,
+                                                   const double pl[3], const double nl[3],
+                                                   double px, double py) {
+    double sx = light->x_left + px * light->pixel_x, sy = light->y_top - py * light->pixel_y;
+    double o[3] = {lp ? 0.0 : sx, lp ? 0.0 : sy, 0.0};
+    double d[3] = {lp ? sx : 0.0, lp ? sy : 0.0, -1.0};
+    double den = d[0] * nl[0] + d[1] * nl[1] + d[2] * nl[2];
+    int along = fabs(den) < MDI_PARALLEL_EPS;
+    double t = ((pl[0] - o[0]) * nl[0] + (pl[1] - o[1]) * nl[1] + (pl[2] - o[2]) * nl[2]) /
+               (along ? 1.0 : den);
+    double q0 = o[0] + t * d[0], q1 = o[1] + t * d[1], q2 = o[2] + t * d[2];
+    double depth = lp ? sqrt(q0 * q0 + q1 * q1 + q2 * q2) : -q2;
+    return along ? NAN : depth;
+}
+
+/* Receivers for the fragments frag[0 .. n) of pos and nrm (3 floats each), n <= the batch, for
+ * an orthographic camera or not (so) and a perspective light or not (lp). */
+MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *f, const float *pos,
+                                                       const float *nrm, const int64_t *frag, int n,
+                                                       mdi_receiver *out, const int so,
+                                                       const int lp) {
+    const mdi_view *light = f->light;
+    const double *lm = light->world_to_view, *cm = f->camera->world_to_view;
+    const double x_left = light->x_left, y_top = light->y_top;
+    const double pixel_x = light->pixel_x, pixel_y = light->pixel_y;
+    enum { N = FOOTPRINT_LANES };
+    footprint_lanes L;
+    for (int i = 0; i < N; ++i) { /* spare lanes repeat the first fragment */
+        int64_t g = frag[i < n ? i : 0];
+        for (int c = 0; c < 3; ++c) {
+            L.p[c][i] = pos[3 * g + c];
+            L.n[c][i] = nrm[3 * g + c];
         }
-        corner_spread(f, &c, n, pl, reach, rx, ry, &sx, &sy);
     }
-    r->fx = mdi_max(fx, sx / light->pixel_x);
-    r->fy = mdi_max(fy, sy / light->pixel_y);
-    /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
-    double nl[3];
-    mdi_xform_dir(light->world_to_view, n, nl);
-    double nlen = sqrt(mdi_dot3(nl, nl)), inv_len = nlen > 0 ? 1.0 / nlen : 0.0;
-    r->nx = nl[0] * inv_len;
-    r->ny = nl[1] * inv_len;
-    r->nz = nl[2] * inv_len;
-    double zx = plane_depth(light, pl, nl, r->x + 1.0, r->y);
-    double zy = plane_depth(light, pl, nl, r->x, r->y + 1.0);
-    r->gx = isfinite(zx) ? zx - r->z : 0.0;
-    r->gy = isfinite(zy) ? zy - r->z : 0.0;
+    double x[N], y[N], z[N], dist[N];
+    for (int i = 0; i < N; ++i) {
+        double p0 = L.p[0][i], p1 = L.p[1][i], p2 = L.p[2][i];
+        double n0 = L.n[0][i], n1 = L.n[1][i], n2 = L.n[2][i];
+        for (int c = 0; c < 3; ++c) { /* mdi_xform_point and mdi_xform_dir, lane by lane */
+            L.pl[c][i] = p0 * lm[c] + p1 * lm[4 + c] + p2 * lm[8 + c] + lm[12 + c];
+            L.nl[c][i] = n0 * lm[c] + n1 * lm[4 + c] + n2 * lm[8 + c];
+        }
+        /* The world size of a camera pixel at the point: only its depth in the camera. */
+        L.pc2[i] = p0 * cm[2] + p1 * cm[6] + p2 * cm[10] + cm[14];
+        L.cd[i] = -L.pc2[i];
+        /* The point in the MDI: its image-plane point (rx, ry) serves the corners too. */
+        double pl0 = L.pl[0][i], pl1 = L.pl[1][i], pl2 = L.pl[2][i];
+        dist[i] = sqrt(pl0 * pl0 + pl1 * pl1 + pl2 * pl2);
+        double w = -pl2;
+        int front = !lp | !(w <= 1e-12);
+        double inv = 1.0 / (lp & front ? w : 1.0);
+        double rx = lp ? pl0 * inv : pl0, ry = lp ? pl1 * inv : pl1;
+        x[i] = front ? (rx - x_left) / pixel_x : -1e30;
+        y[i] = front ? (y_top - ry) / pixel_y : -1e30;
+        z[i] = !front ? 0.0 : lp ? dist[i] : -pl2;
+        L.rx[i] = front ? rx : 0.0; /* behind the light */
+        L.ry[i] = front ? ry : 0.0;
+    }
+    corner_spread_v(f, &L, so, lp);
+    double fx[N], fy[N], nx[N], ny[N], nz[N], gx[N], gy[N];
+    for (int i = 0; i < N; ++i) {
+        fx[i] = mdi_max(0.5, L.sx[i] / pixel_x);
+        fy[i] = mdi_max(0.5, L.sy[i] / pixel_y);
+        /* Receiver-plane depth gradient per MDI pixel, for the self-shadow z-test. */
+        double nl[3] = {L.nl[0][i], L.nl[1][i], L.nl[2][i]};
+        double pl[3] = {L.pl[0][i], L.pl[1][i], L.pl[2][i]};
+        double nlen = sqrt(nl[0] * nl[0] + nl[1] * nl[1] + nl[2] * nl[2]);
+        double inv_len = nlen > 0 ? 1.0 / (nlen > 0 ? nlen : 1.0) : 0.0;
+        nx[i] = nl[0] * inv_len;
+        ny[i] = nl[1] * inv_len;
+        nz[i] = nl[2] * inv_len;
+        double zx = plane_depth(light, lp, pl, nl, x[i] + 1.0, y[i]);
+        double zy = plane_depth(light, lp, pl, nl, x[i], y[i] + 1.0);
+        gx[i] = isfinite(zx) ? zx - z[i] : 0.0;
+        gy[i] = isfinite(zy) ? zy - z[i] : 0.0;
+    }
+    for (int i = 0; i < n; ++i) {
+        mdi_receiver *r = &out[i];
+        r->x = x[i];
+        r->y = y[i];
+        r->z = z[i];
+        r->fx = fx[i];
+        r->fy = fy[i];
+        r->gx = gx[i];
+        r->gy = gy[i];
+        r->dist = dist[i];
+        r->lx = L.pl[0][i];
+        r->ly = L.pl[1][i];
+        r->lz = L.pl[2][i];
+        r->nx = nx[i];
+        r->ny = ny[i];
+        r->nz = nz[i];
+    }
+}
+
+static void footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                            const int64_t *frag, int n, mdi_receiver *out) {
+    int so = !f->camera->perspective, lp = f->light->perspective != 0;
+    if (so)
+        lp ? footprint_batch_v(f, pos, nrm, frag, n, out, 1, 1)
+           : footprint_batch_v(f, pos, nrm, frag, n, out, 1, 0);
+    else
+        lp ? footprint_batch_v(f, pos, nrm, frag, n, out, 0, 1)
+           : footprint_batch_v(f, pos, nrm, frag, n, out, 0, 0);
+}
+
+void mdi_footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                         const int64_t *frag, int64_t n, mdi_receiver *out) {
+    for (int64_t i = 0; i < n; i += FOOTPRINT_LANES) {
+        int m = n - i < FOOTPRINT_LANES ? (int)(n - i) : FOOTPRINT_LANES;
+        footprint_batch(f, pos, nrm, frag + i, m, out + i);
+    }
 }
 
 mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
@@ -180,9 +270,14 @@ mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
         return MDI_ERR_ARGUMENT;
     mdi_footprint_ctx f;
     if (!mdi_footprint_begin(&f, camera, light)) return MDI_ERR_ARGUMENT;
+    int64_t batches = (n + FOOTPRINT_LANES - 1) / FOOTPRINT_LANES;
 #pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
-    for (int64_t i = 0; i < n; ++i)
-        mdi_footprint_one(&f, position + i * 3, normal + i * 3, &out[i]);
+    for (int64_t b = 0; b < batches; ++b) {
+        int64_t frag[FOOTPRINT_LANES], i0 = b * FOOTPRINT_LANES;
+        int m = n - i0 < FOOTPRINT_LANES ? (int)(n - i0) : FOOTPRINT_LANES;
+        for (int i = 0; i < m; ++i) frag[i] = i0 + i;
+        footprint_batch(&f, position, normal, frag, m, out + i0);
+    }
     return MDI_OK;
 }
 

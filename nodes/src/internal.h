@@ -186,9 +186,9 @@ typedef struct mdi_footprint_ctx {
 /* Fill f; 0 when the camera's world_to_view is singular. */
 int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light);
 
-/* Fragment (position, normal) -> receiver in the MDI of f's light: what mdi_footprints does for
- * each fragment. */
-void mdi_footprint_one(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
-                       mdi_receiver *r);
+/* Fragments frag[0 .. n) of pos and nrm (3 floats a fragment: world position and normal) ->
+ * receivers in the MDI of f's light: what mdi_footprints does for each fragment. */
+void mdi_footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                         const int64_t *frag, int64_t n, mdi_receiver *out);
 
 #endif /* MDI_INTERNAL_H */

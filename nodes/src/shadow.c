@@ -677,28 +677,45 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
  * grab). Small images take fewer, so that every thread gets 32 grabs or more to balance. */
 #define TILES_PER_GRAB 12
 
-/* Camera pixel px: each of its fragments made a receiver and shaded, their coverage-weighted
- * sum its flat value. */
-static void shade_pixel(const node_run *run, const mdi_footprint_ctx *fp, int64_t k,
-                        const int32_t *nfrag, const float *position, const float *normal,
-                        const float *coverage, int64_t px, float *per_fragment, float *flat,
-                        shade_memo *memo) {
-    int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
-    float sum = 0.0f;
-    for (int64_t s = 0; s < k; ++s) {
-        int64_t i = px * k + s;
-        float value = 0.0f;
-        if (s < used) {
-            mdi_receiver r;
-            mdi_footprint_one(fp, position + 3 * i, normal + 3 * i, &r);
-            int64_t n = run->c.prm->n;
-            int64_t m = run->c.prm->coverage_samples ? mdi_coverage_samples(n, coverage[i]) : n;
-            value = node_shade(run, m, &r, (uint64_t)i, memo);
+/* Receivers made at once (mdi_footprint_batch), then shaded in order. */
+#define RECEIVER_BATCH 16
+
+/* Camera pixels px0 .. px1 - 1 of a row: each of their fragments made a receiver and shaded, in
+ * order (pixel, then fragment), and each pixel's coverage-weighted sum its flat value. */
+static void shade_pixels(const node_run *run, const mdi_footprint_ctx *fp, int64_t k,
+                         const int32_t *nfrag, const float *position, const float *normal,
+                         const float *coverage, int64_t px0, int64_t px1, float *per_fragment,
+                         float *flat, shade_memo *memo) {
+    int64_t n = run->c.prm->n, frag[RECEIVER_BATCH];
+    mdi_receiver r[RECEIVER_BATCH];
+    int queued = 0;
+    for (int64_t px = px0; px <= px1; ++px) {
+        int64_t used = px == px1 ? 0 : nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+        for (int64_t s = 0; s <= used; ++s) {
+            int last = px == px1 && s == used;
+            if (s < used) frag[queued++] = px * k + s;
+            if (queued == RECEIVER_BATCH || (last && queued)) {
+                mdi_footprint_batch(fp, position, normal, frag, queued, r);
+                for (int q = 0; q < queued; ++q) {
+                    int64_t i = frag[q];
+                    int64_t m =
+                        run->c.prm->coverage_samples ? mdi_coverage_samples(n, coverage[i]) : n;
+                    per_fragment[i] = node_shade(run, m, &r[q], (uint64_t)i, memo);
+                }
+                queued = 0;
+            }
         }
-        per_fragment[i] = value;
-        sum += value * coverage[i];
     }
-    flat[px] = sum;
+    for (int64_t px = px0; px < px1; ++px) {
+        int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+        float sum = 0.0f;
+        for (int64_t s = 0; s < k; ++s) {
+            int64_t i = px * k + s;
+            if (s >= used) per_fragment[i] = 0.0f;
+            sum += per_fragment[i] * coverage[i];
+        }
+        flat[px] = sum;
+    }
 }
 
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
@@ -732,10 +749,10 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
 #pragma omp for schedule(dynamic, grab)
         for (int64_t tile = 0; tile < tiles_x * tiles_y; ++tile) {
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
+            int64_t x1 = tx + TILE < width ? tx + TILE : width;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y)
-                for (int64_t x = tx; x < tx + TILE && x < width; ++x)
-                    shade_pixel(&run, &fp, k, nfrag, position, normal, coverage, y * width + x,
-                                per_fragment, flat, &memo);
+                shade_pixels(&run, &fp, k, nfrag, position, normal, coverage, y * width + tx,
+                             y * width + x1, per_fragment, flat, &memo);
             or_squares_done(&run.squares, 1);
         }
         add_counts(&total, &memo.counts);
