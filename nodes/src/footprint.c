@@ -281,22 +281,6 @@ mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
     return MDI_OK;
 }
 
-/* Where the ray from the receiver p toward the light point l meets the shell |q| = dk
- * (c = p.p - dk^2), on the view's image plane: view units, since the growth wants differences
- * only (the window's corner and the pixel size enter once, in half_span). */
-static void shell_crossing(const mdi_view *light, const double p[3], double c, const double l[3],
-                           double *x, double *y) {
-    double e[3] = {l[0] - p[0], l[1] - p[1], l[2] - p[2]};
-    double a = mdi_dot3(e, e), b = 2.0 * mdi_dot3(p, e);
-    double disc = b * b - 4.0 * a * c, t = 1.0;
-    if (a > 0 && disc >= 0) {
-        t = (-b - sqrt(disc)) / (2.0 * a);
-        if (!(t >= 0 && t <= 1)) t = 1.0;
-    }
-    double q[3] = {p[0] + t * e[0], p[1] + t * e[1], p[2] + t * e[2]};
-    if (!image_plane(light, q, x, y)) *x = *y = 0.0; /* behind the light: no growth from it */
-}
-
 /* Half the distance between two image-plane points, in MDI pixels. */
 static inline double half_span(const mdi_view *light, double x0, double y0, double x1, double y1) {
     double dx = (x1 - x0) / light->pixel_x, dy = (y1 - y0) / light->pixel_y;
@@ -323,6 +307,29 @@ void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical,
     }
 }
 
+/* Where the rays from the receiver p toward the light points l_j meet the shell |q| = dk
+ * (c = p.p - dk^2), on the view's image plane (x_j, y_j): view units, since the growth wants
+ * differences only (the window's corner and the pixel size enter once, in half_span). The four
+ * crossings side by side, without branches, so that they overlap. */
+static void shell_crossings(const mdi_view *light, const double p[3], double c, const double lx[4],
+                            const double ly[4], const double lz[4], double x[4], double y[4]) {
+    const int lp = light->perspective != 0;
+    for (int j = 0; j < 4; ++j) {
+        double e0 = lx[j] - p[0], e1 = ly[j] - p[1], e2 = lz[j] - p[2];
+        double a = e0 * e0 + e1 * e1 + e2 * e2, b = 2.0 * (p[0] * e0 + p[1] * e1 + p[2] * e2);
+        double disc = b * b - 4.0 * a * c;
+        int ok = (a > 0) & (disc >= 0);
+        double t = (-b - sqrt(ok ? disc : 0.0)) / (2.0 * (ok ? a : 1.0));
+        t = ok & (t >= 0) & (t <= 1) ? t : 1.0;
+        double q0 = p[0] + t * e0, q1 = p[1] + t * e1, q2 = p[2] + t * e2;
+        double w = -q2;
+        int behind = lp & (w <= 1e-12); /* behind the light: no growth from it */
+        double inv = 1.0 / (lp & !behind ? w : 1.0);
+        x[j] = behind ? 0.0 : lp ? q0 * inv : q0;
+        y[j] = behind ? 0.0 : lp ? q1 * inv : q1;
+    }
+}
+
 void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
                           int spherical, double dk, double *gx, double *gy) {
     double p[3] = {r->lx, r->ly, r->lz}, ex[3], ey[3];
@@ -331,17 +338,13 @@ void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double a
         return;
     }
     mdi_light_half_axes(p, ax, ay, spherical, ex, ey);
-    double x0, y0, x1, y1, l[3], c2 = mdi_dot3(p, p) - dk * dk;
-    for (int c = 0; c < 3; ++c) l[c] = ex[c];
-    shell_crossing(light, p, c2, l, &x1, &y1);
-    for (int c = 0; c < 3; ++c) l[c] = -ex[c];
-    shell_crossing(light, p, c2, l, &x0, &y0);
-    *gx = half_span(light, x0, y0, x1, y1);
-    for (int c = 0; c < 3; ++c) l[c] = ey[c];
-    shell_crossing(light, p, c2, l, &x1, &y1);
-    for (int c = 0; c < 3; ++c) l[c] = -ey[c];
-    shell_crossing(light, p, c2, l, &x0, &y0);
-    *gy = half_span(light, x0, y0, x1, y1);
+    double c2 = mdi_dot3(p, p) - dk * dk, x[4], y[4];
+    /* the light points +ex, -ex, +ey, -ey */
+    const double lx[4] = {ex[0], -ex[0], ey[0], -ey[0]}, ly[4] = {ex[1], -ex[1], ey[1], -ey[1]};
+    const double lz[4] = {ex[2], -ex[2], ey[2], -ey[2]};
+    shell_crossings(light, p, c2, lx, ly, lz, x, y);
+    *gx = half_span(light, x[1], y[1], x[0], y[0]);
+    *gy = half_span(light, x[3], y[3], x[2], y[2]);
 }
 
 /* The light's points l = (+-a, 0, 0) lie in the light-space plane z = 0, so the ray from the
