@@ -116,11 +116,11 @@ static inline int known_absent(const known_or *k, const int64_t own[4], uint64_t
  * answers a rectangle inside its own that lacks the bit; then the memo's `slot`, when its pixel
  * lies in the rectangle or its empty rectangle holds it; then the squares once they are built
  * (their answer becomes `known`); before, the pyramid, on a widened rectangle first. */
-static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
-                       const int64_t box[4], known_or *known) {
+static int bucket_live_in(const shade_ctx *c, shade_memo *memo, int64_t slot, uint64_t bit,
+                          int64_t bx0, int64_t by0, int64_t bx1, int64_t by1, known_or *known) {
     const or_pyramid *p = c->pyr;
     int64_t own[4], big[4], px, py;
-    or_pyramid_clip(p, box[0], box[1], box[2], box[3], own);
+    or_pyramid_clip(p, bx0, by0, bx1, by1, own);
     int64_t x0 = own[0], y0 = own[1], x1 = own[2], y1 = own[3];
     if (x0 > x1 || y0 > y1) return 0;
     if (known && known_absent(known, own, bit)) return 0;
@@ -153,6 +153,14 @@ static int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot, uint6
     }
     memcpy(memo->empty[slot], empty, sizeof big);
     return 0;
+}
+
+/* The same for box = {x0, y0, x1, y1}, its corners read one by one: the box was just stored
+ * that way, and a wider load of it would wait for the stores to land. */
+MDI_ALWAYS_INLINE static inline int bucket_live(const shade_ctx *c, shade_memo *memo, int64_t slot,
+                                                uint64_t bit, const int64_t box[4],
+                                                known_or *known) {
+    return bucket_live_in(c, memo, slot, bit, box[0], box[1], box[2], box[3], known);
 }
 
 /* Footprints of at most this many layered depth pixels get the z-test's table. */
