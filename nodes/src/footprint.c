@@ -4,6 +4,15 @@
 
 #include "internal.h"
 
+/* The footprint batches are built twice where the compiler can pick at load time: for AVX2
+ * (four lanes a vector instead of two) and for the build's baseline. The lanes' arithmetic is the
+ * same either way (no FMA: contraction is off), so are the results. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define FOOTPRINT_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define FOOTPRINT_CLONES
+#endif
+
 /* Longest a footprint corner may reach from its point, in world-space pixel widths: a surface
  * seen edge-on by the camera would otherwise stretch its footprint without bound. */
 #define MAX_CORNER_REACH 4.0
@@ -243,6 +252,7 @@ MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *
     }
 }
 
+FOOTPRINT_CLONES
 static void footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
                             const int64_t *frag, int n, mdi_receiver *out) {
     int so = !f->camera->perspective, lp = f->light->perspective != 0;
