@@ -4,14 +4,17 @@
 
 #include "internal.h"
 
-/* The footprint batches are built twice where the compiler can pick at load time: for AVX2
- * (four lanes a vector instead of two) and for the build's baseline. The lanes' arithmetic is the
- * same either way (no FMA: contraction is off), so are the results. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
-#define FOOTPRINT_CLONES __attribute__((target_clones("avx2", "default")))
+/* The footprint batches are built twice on x86-64: for AVX2 (four lanes a vector instead of two)
+ * and for the build's baseline, the one picked at run time where the CPU has AVX2. The lanes'
+ * arithmetic is the same either way (no FMA: contraction is off), so are the results (a C test
+ * compares the two). */
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+#define FOOTPRINT_AVX2 1
 #else
-#define FOOTPRINT_CLONES
+#define FOOTPRINT_AVX2 0
 #endif
+
+static int footprint_simd = 1; /* the AVX2 build where the CPU has it (mdi_footprint_simd) */
 
 /* Longest a footprint corner may reach from its point, in world-space pixel widths: a surface
  * seen edge-on by the camera would otherwise stretch its footprint without bound. */
@@ -252,16 +255,46 @@ MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *
     }
 }
 
-FOOTPRINT_CLONES
+#define FOOTPRINT_KINDS(f, pos, nrm, frag, n, out)                               \
+    do {                                                                         \
+        int so_ = !(f)->camera->perspective, lp_ = (f)->light->perspective != 0; \
+        if (so_)                                                                 \
+            lp_ ? footprint_batch_v(f, pos, nrm, frag, n, out, 1, 1)             \
+                : footprint_batch_v(f, pos, nrm, frag, n, out, 1, 0);            \
+        else                                                                     \
+            lp_ ? footprint_batch_v(f, pos, nrm, frag, n, out, 0, 1)             \
+                : footprint_batch_v(f, pos, nrm, frag, n, out, 0, 0);            \
+    } while (0)
+
+static void footprint_batch_base(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
+                                 const int64_t *frag, int n, mdi_receiver *out) {
+    FOOTPRINT_KINDS(f, pos, nrm, frag, n, out);
+}
+
+#if FOOTPRINT_AVX2
+__attribute__((target("avx2"))) static void footprint_batch_avx2(const mdi_footprint_ctx *f,
+                                                                 const float *pos, const float *nrm,
+                                                                 const int64_t *frag, int n,
+                                                                 mdi_receiver *out) {
+    FOOTPRINT_KINDS(f, pos, nrm, frag, n, out);
+}
+#endif
+
 static void footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
                             const int64_t *frag, int n, mdi_receiver *out) {
-    int so = !f->camera->perspective, lp = f->light->perspective != 0;
-    if (so)
-        lp ? footprint_batch_v(f, pos, nrm, frag, n, out, 1, 1)
-           : footprint_batch_v(f, pos, nrm, frag, n, out, 1, 0);
-    else
-        lp ? footprint_batch_v(f, pos, nrm, frag, n, out, 0, 1)
-           : footprint_batch_v(f, pos, nrm, frag, n, out, 0, 0);
+#if FOOTPRINT_AVX2
+    if (footprint_simd && __builtin_cpu_supports("avx2")) {
+        footprint_batch_avx2(f, pos, nrm, frag, n, out);
+        return;
+    }
+#endif
+    footprint_batch_base(f, pos, nrm, frag, n, out);
+}
+
+int mdi_footprint_simd(int on) {
+    int was = footprint_simd;
+    footprint_simd = on != 0;
+    return was;
 }
 
 void mdi_footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,

@@ -191,4 +191,9 @@ int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_
 void mdi_footprint_batch(const mdi_footprint_ctx *f, const float *pos, const float *nrm,
                          const int64_t *frag, int64_t n, mdi_receiver *out);
 
+/* Whether the footprints may use their AVX2 build (where the CPU has it; on by default): off,
+ * the baseline build, which gives the same receivers bit for bit. Returns the setting before.
+ * For tests: not to be changed while footprints are being made. */
+int mdi_footprint_simd(int on);
+
 #endif /* MDI_INTERNAL_H */

@@ -426,6 +426,72 @@ static void test_growth_bound(void) {
     CHECK(n > 10000 && tight > 0);
 }
 
+/* A rotation about an axis through the origin then a translation, as a row-vector matrix. */
+static void test_pose(double ax, double ay, double az, double angle, double tx, double ty,
+                      double tz, double m[16]) {
+    double len = sqrt(ax * ax + ay * ay + az * az), x = ax / len, y = ay / len, z = az / len;
+    double c = cos(angle), s = sin(angle), t = 1.0 - c;
+    const double r[9] = {t * x * x + c,     t * x * y + s * z, t * x * z - s * y,
+                         t * x * y - s * z, t * y * y + c,     t * y * z + s * x,
+                         t * x * z + s * y, t * y * z - s * x, t * z * z + c};
+    memset(m, 0, 16 * sizeof(double));
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) m[i * 4 + j] = r[i * 3 + j];
+    m[12] = tx;
+    m[13] = ty;
+    m[14] = tz;
+    m[15] = 1.0;
+}
+
+/* The footprints' two builds (AVX2 where the CPU has it, and the baseline) give the same
+ * receivers bit for bit, and a batch the same as its fragments one at a time, for perspective
+ * and orthographic cameras under perspective and parallel lights; among the fragments, some
+ * behind the light, some seen edge-on by the camera, some facing away. */
+static void test_footprint_builds(void) {
+    enum { N = 203 };
+    static float pos[N * 3], nrm[N * 3];
+    uint64_t seed = 7;
+    for (int i = 0; i < N; ++i) {
+        double u[6];
+        for (int k = 0; k < 6; ++k) {
+            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+            u[k] = (double)(seed >> 11) * 0x1.0p-53;
+        }
+        pos[3 * i + 0] = (float)(8.0 * (u[0] - 0.5));
+        pos[3 * i + 1] = (float)(8.0 * (u[1] - 0.5));
+        pos[3 * i + 2] = (float)(i % 17 == 0 ? 40.0 : 4.0 * (u[2] - 0.5)); /* past the light */
+        double n[3] = {u[3] - 0.5, u[4] - 0.5, i % 5 ? 1.0 : u[5] - 0.5};
+        if (i % 13 == 0) n[0] = n[1] = 0.0, n[2] = 1.0;
+        if (i % 11 == 0) n[0] = 1.0, n[1] = n[2] = 0.0; /* edge-on to a camera along z */
+        double len = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        for (int k = 0; k < 3; ++k) nrm[3 * i + k] = (float)(n[k] / len);
+    }
+    static mdi_receiver a[N], b[N], one[N];
+    int checked = 0;
+    for (int cam_persp = 0; cam_persp < 2; ++cam_persp)
+        for (int light_persp = 0; light_persp < 2; ++light_persp) {
+            mdi_view cam = test_view(cam_persp, -0.6, 0.4, 1.2 / 64, 0.8 / 48, 64, 48);
+            mdi_view light = test_view(light_persp, -1.0, 1.0, 2.0 / 512, 2.0 / 512, 512, 512);
+            if (!cam_persp) cam.x_left = -6.0, cam.y_top = 4.0, cam.pixel_x = cam.pixel_y = 0.19;
+            if (!light_persp) light.x_left = -8.0, light.y_top = 8.0, light.pixel_x = 0.03;
+            if (!light_persp) light.pixel_y = 0.03;
+            test_pose(0.3, 1.0, 0.1, 0.4, 0.5, -0.2, -12.0, cam.world_to_view);
+            test_pose(1.0, 0.2, -0.3, -0.5, -0.3, 0.4, -20.0, light.world_to_view);
+            int was = mdi_footprint_simd(1);
+            CHECK(mdi_footprints(pos, nrm, N, &cam, &light, a, 1) == MDI_OK);
+            mdi_footprint_simd(0);
+            CHECK(mdi_footprints(pos, nrm, N, &cam, &light, b, 2) == MDI_OK);
+            for (int i = 0; i < N; ++i)
+                CHECK(mdi_footprints(pos + 3 * i, nrm + 3 * i, 1, &cam, &light, &one[i], 1) ==
+                      MDI_OK);
+            mdi_footprint_simd(was);
+            CHECK(memcmp(a, b, sizeof a) == 0);
+            CHECK(memcmp(a, one, sizeof a) == 0);
+            for (int i = 0; i < N; ++i) checked += isfinite(a[i].x) && a[i].fx >= 0.5;
+        }
+    CHECK(checked > 3 * N); /* most fragments made ordinary receivers */
+}
+
 int main(void) {
     test_weights();
     test_pyramid();
@@ -438,6 +504,7 @@ int main(void) {
     test_exr_zip_lines();
     test_place_triangles();
     test_growth_bound();
+    test_footprint_builds();
     if (failures) {
         fprintf(stderr, "%d failed\n", failures);
         return 1;
