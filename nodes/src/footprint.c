@@ -20,20 +20,18 @@ static int footprint_simd = 1; /* the AVX2 build where the CPU has it (mdi_footp
  * seen edge-on by the camera would otherwise stretch its footprint without bound. */
 #define MAX_CORNER_REACH 4.0
 
-/* A view-space point on the view's image plane (before the window and the pixel size); 0 when
- * it is behind a perspective view. */
-static inline int image_plane(const mdi_view *v, const double p[3], double *x, double *y) {
-    if (!v->perspective) {
-        *x = p[0];
-        *y = p[1];
-        return 1;
-    }
-    double w = -p[2];
-    if (w <= 1e-12) return 0;
-    double inv = 1.0 / w;
-    *x = p[0] * inv;
-    *y = p[1] * inv;
-    return 1;
+/* A view-space point (q0, q1, q2) on the image plane of a perspective (lp) or parallel view,
+ * before the window and the pixel size, in (x, y); returns 0 when it is behind a perspective
+ * view (x and y are then meaningless). Branch-free, so that the batches' loops over it
+ * vectorise. */
+MDI_ALWAYS_INLINE static inline int image_plane(int lp, double q0, double q1, double q2, double *x,
+                                                double *y) {
+    double w = -q2;
+    int front = !(lp & (w <= 1e-12));
+    double inv = 1.0 / (lp & front ? w : 1.0);
+    *x = lp ? q0 * inv : q0;
+    *y = lp ? q1 * inv : q1;
+    return front;
 }
 
 int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light) {
@@ -86,7 +84,7 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
     double bo_n[N], bd_n[N], hx_n[N], hy_n[N];
     for (int i = 0; i < N; ++i) {
         double cd = L->cd[i];
-        reach[i] = so ? pix * 1.0 : pix * cd;
+        reach[i] = so ? pix : pix * cd;
         reach2[i] = reach[i] * reach[i];
         double inv_w = 1.0 / (so | (cd > 1e-12) ? cd : 1.0);
         for (int c = 0; c < 3; ++c) {
@@ -139,12 +137,10 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
             q0 = L->pl[0][i] + (grazing ? el[0] * s : el[0]);
             q1 = L->pl[1][i] + (grazing ? el[1] * s : el[1]);
             q2 = L->pl[2][i] + (grazing ? el[2] * s : el[2]);
-            /* its image-plane point; 1e30 behind a perspective light */
-            double w = -q2;
-            int behind = lp & (w <= 1e-12);
-            double inv = 1.0 / (lp & !behind ? w : 1.0);
-            double qx = behind ? 1e30 : lp ? q0 * inv : q0;
-            double qy = behind ? 1e30 : lp ? q1 * inv : q1;
+            double qx, qy; /* its image-plane point; 1e30 behind a perspective light */
+            int front = image_plane(lp, q0, q1, q2, &qx, &qy);
+            qx = front ? qx : 1e30;
+            qy = front ? qy : 1e30;
             double dx = fabs(qx - L->rx[i]), dy = fabs(qy - L->ry[i]);
             L->sx[i] = ok & (dx > L->sx[i]) ? dx : L->sx[i];
             L->sy[i] = ok & (dy > L->sy[i]) ? dy : L->sy[i];
@@ -208,10 +204,8 @@ MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *
         /* The point in the MDI: its image-plane point (rx, ry) serves the corners too. */
         double pl0 = L.pl[0][i], pl1 = L.pl[1][i], pl2 = L.pl[2][i];
         dist[i] = sqrt(pl0 * pl0 + pl1 * pl1 + pl2 * pl2);
-        double w = -pl2;
-        int front = !lp | !(w <= 1e-12);
-        double inv = 1.0 / (lp & front ? w : 1.0);
-        double rx = lp ? pl0 * inv : pl0, ry = lp ? pl1 * inv : pl1;
+        double rx, ry;
+        int front = image_plane(lp, pl0, pl1, pl2, &rx, &ry);
         x[i] = front ? (rx - x_left) / pixel_x : -1e30;
         y[i] = front ? (y_top - ry) / pixel_y : -1e30;
         z[i] = !front ? 0.0 : lp ? dist[i] : -pl2;
@@ -365,11 +359,9 @@ static void shell_crossings(const mdi_view *light, const double p[3], double c, 
         double t = (-b - sqrt(ok ? disc : 0.0)) / (2.0 * (ok ? a : 1.0));
         t = ok & (t >= 0) & (t <= 1) ? t : 1.0;
         double q0 = p[0] + t * e0, q1 = p[1] + t * e1, q2 = p[2] + t * e2;
-        double w = -q2;
-        int behind = lp & (w <= 1e-12); /* behind the light: no growth from it */
-        double inv = 1.0 / (lp & !behind ? w : 1.0);
-        x[j] = behind ? 0.0 : lp ? q0 * inv : q0;
-        y[j] = behind ? 0.0 : lp ? q1 * inv : q1;
+        int front = image_plane(lp, q0, q1, q2, &x[j], &y[j]);
+        x[j] = front ? x[j] : 0.0; /* behind the light: no growth from it */
+        y[j] = front ? y[j] : 0.0;
     }
 }
 
