@@ -688,34 +688,45 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
 /* Receivers made at once (mdi_footprint_batch), then shaded in order. */
 #define RECEIVER_BATCH 16
 
+/* Fragments the camera kept for pixel px (at most its k slots). */
+static inline int64_t fragments_used(const int32_t *nfrag, int64_t px, int64_t k) {
+    return nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+}
+
+/* Fragments frag[0 .. n): their receivers made, shaded in order into per_fragment. */
+static void shade_batch(const node_run *run, const mdi_footprint_ctx *fp, const float *position,
+                        const float *normal, const float *coverage, const int64_t *frag, int n,
+                        float *per_fragment, shade_memo *memo) {
+    mdi_receiver r[RECEIVER_BATCH];
+    int64_t samples = run->c.prm->n;
+    mdi_footprint_batch(fp, position, normal, frag, n, r);
+    for (int q = 0; q < n; ++q) {
+        int64_t i = frag[q];
+        int64_t m =
+            run->c.prm->coverage_samples ? mdi_coverage_samples(samples, coverage[i]) : samples;
+        per_fragment[i] = node_shade(run, m, &r[q], (uint64_t)i, memo);
+    }
+}
+
 /* Camera pixels px0 .. px1 - 1 of a row: each of their fragments made a receiver and shaded, in
  * order (pixel, then fragment), and each pixel's coverage-weighted sum its flat value. */
 static void shade_pixels(const node_run *run, const mdi_footprint_ctx *fp, int64_t k,
                          const int32_t *nfrag, const float *position, const float *normal,
                          const float *coverage, int64_t px0, int64_t px1, float *per_fragment,
                          float *flat, shade_memo *memo) {
-    int64_t n = run->c.prm->n, frag[RECEIVER_BATCH];
-    mdi_receiver r[RECEIVER_BATCH];
+    int64_t frag[RECEIVER_BATCH];
     int queued = 0;
-    for (int64_t px = px0; px <= px1; ++px) {
-        int64_t used = px == px1 ? 0 : nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
-        for (int64_t s = 0; s <= used; ++s) {
-            int last = px == px1 && s == used;
-            if (s < used) frag[queued++] = px * k + s;
-            if (queued == RECEIVER_BATCH || (last && queued)) {
-                mdi_footprint_batch(fp, position, normal, frag, queued, r);
-                for (int q = 0; q < queued; ++q) {
-                    int64_t i = frag[q];
-                    int64_t m =
-                        run->c.prm->coverage_samples ? mdi_coverage_samples(n, coverage[i]) : n;
-                    per_fragment[i] = node_shade(run, m, &r[q], (uint64_t)i, memo);
-                }
+    for (int64_t px = px0; px < px1; ++px)
+        for (int64_t s = 0; s < fragments_used(nfrag, px, k); ++s) {
+            frag[queued++] = px * k + s;
+            if (queued == RECEIVER_BATCH) {
+                shade_batch(run, fp, position, normal, coverage, frag, queued, per_fragment, memo);
                 queued = 0;
             }
         }
-    }
+    if (queued) shade_batch(run, fp, position, normal, coverage, frag, queued, per_fragment, memo);
     for (int64_t px = px0; px < px1; ++px) {
-        int64_t used = nfrag[px] < 0 ? 0 : (nfrag[px] > k ? k : nfrag[px]);
+        int64_t used = fragments_used(nfrag, px, k);
         float sum = 0.0f;
         for (int64_t s = 0; s < k; ++s) {
             int64_t i = px * k + s;
