@@ -17,6 +17,15 @@ static int failures = 0;
         }                                                                            \
     } while (0)
 
+/* The tests' pseudo-random stream (a 64-bit LCG): the next state, and a uniform double in
+ * [0, 1) from it. */
+static uint64_t lcg_next(uint64_t *seed) {
+    *seed = *seed * 6364136223846793005ULL + 1442695040888963407ULL;
+    return *seed;
+}
+
+static double lcg_uniform(uint64_t *seed) { return (double)(lcg_next(seed) >> 11) * 0x1.0p-53; }
+
 /* A view at the light-space origin looking down -z (identity world_to_view): its screen
  * window's top-left corner, pixel sizes and pixel counts. */
 static mdi_view test_view(int perspective, double x_left, double y_top, double pixel_x,
@@ -175,7 +184,7 @@ static void test_pyramid(void) {
     for (int i = 0; i < W * H; ++i) {
         bits[i] = 0;
         for (int k = 0; k < 64; ++k) {
-            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+            lcg_next(&seed);
             if ((seed >> 58) < 3) bits[i] |= 1ULL << k; /* each bit set with p = 3/64 */
         }
         offset[i] = count[i] = 0;
@@ -193,7 +202,7 @@ static void test_pyramid(void) {
     CHECK(or_pyramid_build(&p, &m, 2) == MDI_OK);
     int found = 0;
     for (int t = 0; t < 3000; ++t) {
-        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        lcg_next(&seed);
         int64_t x0 = (int64_t)((seed >> 20) % (W + 8)) - 4,
                 y0 = (int64_t)((seed >> 30) % (H + 8)) - 4;
         int64_t x1 = x0 + (int64_t)((seed >> 40) % 24), y1 = y0 + (int64_t)((seed >> 50) % 16);
@@ -235,7 +244,7 @@ static void test_squares(int nbuckets) {
     uint64_t seed = 777;
     uint64_t keep = nbuckets == 32 ? 0xFFFFFFFFULL : ~0ULL;
     for (int i = 0; i < W * H; ++i) {
-        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        lcg_next(&seed);
         /* a few bits in a few pixels: most rectangles hold some buckets, not all */
         uint64_t b = (seed >> 61) == 0 ? (1ULL << ((seed >> 20) % 64)) : 0;
         wide[i] = b & keep;
@@ -257,7 +266,7 @@ static void test_squares(int nbuckets) {
     CHECK(or_squares_query(&q, 0, 0, 3, 3, &v));
     int answered = 0, refused = 0;
     for (int t = 0; t < 4000; ++t) {
-        seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+        lcg_next(&seed);
         int64_t x0 = (int64_t)((seed >> 20) % W), y0 = (int64_t)((seed >> 30) % H);
         int64_t x1 = x0 + (int64_t)((seed >> 40) % (W - x0)),
                 y1 = y0 + (int64_t)((seed >> 50) % (H - y0));
@@ -306,8 +315,7 @@ static void test_camera_hiz(void) {
          * off would skip winners). */
         double z = k % 2 ? -(1.0 + 19.0 * (double)(k % 20) / 19.0) : -5.0, u[9];
         for (int i = 0; i < 9; ++i) {
-            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
-            u[i] = (double)(seed >> 11) * 0x1.0p-53;
+            u[i] = lcg_uniform(&seed);
         }
         double cx = (u[0] - 0.5) * 1.4 * -z, cy = (u[1] - 0.5) * 1.0 * -z, r = 0.08 * -z;
         if (k % 97 == 0) r *= 40.0;  /* huge */
@@ -454,8 +462,7 @@ static void test_footprint_builds(void) {
     for (int i = 0; i < N; ++i) {
         double u[6];
         for (int k = 0; k < 6; ++k) {
-            seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
-            u[k] = (double)(seed >> 11) * 0x1.0p-53;
+            u[k] = lcg_uniform(&seed);
         }
         pos[3 * i + 0] = (float)(8.0 * (u[0] - 0.5));
         pos[3 * i + 1] = (float)(8.0 * (u[1] - 0.5));
