@@ -161,6 +161,23 @@ def fence_under_rect() -> Scene:
     return make_scene(tris, cam, [lt])
 
 
+def furrows_under_rect(period=0.8, depth=0.35) -> Scene:
+    """Ploughed ground (V-shaped furrows ``depth`` deep every ``period``) and a box under a rect
+    light: in a furrow's bottom the far wall lies in front of the receiver's tangent plane, by
+    more than the bias a few MDI pixels off, so the z-test hits on the last surface the MDI
+    holds there (what the ground's pixels settle from their last two depths elsewhere)."""
+    tris = []
+    xs = np.arange(-10.0, 10.0 + 1e-9, 0.5 * period)
+    for i in range(len(xs) - 1):
+        y0, y1 = (0.0, depth) if i % 2 else (depth, 0.0)
+        tris += quad([xs[i], y0, -10.0], [xs[i], y0, 10.0], [xs[i + 1], y1, 10.0],
+                     [xs[i + 1], y1, -10.0])
+    tris += box((1.0, 2.0, 0.5), (2.0, 1.0, 2.0))
+    lt = rect("area", (3.0, 12.0, 2.0), (0.0, 0.0, 0.0), 3.0, 3.0)
+    cam = camera((-3.0, 14.0, -8.0), (0.0, 0.0, 0.0), focal=30.0)
+    return make_scene(tris, cam, [lt])
+
+
 def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
     """A ball of small random leaves on a trunk under a 3 degree sun."""
     rng = np.random.default_rng(seed)

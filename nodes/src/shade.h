@@ -14,6 +14,13 @@ typedef struct shade_grid {
     const float *weights; /* n x n, row-major */
 } shade_grid;
 
+/* A layered depth pixel's last two depths: `last` (+inf when it is empty) and `prev`, the one
+ * before it (-inf when there is none). A receiver on the farthest surface there (the ground,
+ * mostly) settles its z-test from these alone, without a search of the depth list. */
+typedef struct depth_tail {
+    float prev, last;
+} depth_tail;
+
 typedef struct shade_ctx {
     const mdi_image *mdi;
     const mdi_view *light;
@@ -29,6 +36,7 @@ typedef struct shade_ctx {
     int steep_shift;         /* bucket k's steep bit is bit k + steep_shift of steep[p] */
     int fixed_axes;          /* the light's half axes are the same for every receiver: */
     double ex[3], ey[3];     /* these (all but a spherical light's) */
+    const depth_tail *tail;  /* per layered depth pixel (shadow.c:depth_tails_build) */
 } shade_ctx;
 
 static inline int64_t bucket_of(const shade_ctx *c, double d) {

@@ -239,6 +239,11 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     if (!t->valid) return 1;
     int nb = t->nb, any = 0;
     for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
+    /* A pixel whose depth before the last lies in front of bucket b_lo - 1 has at most its last
+     * depth at or behind that boundary: the front depth of both buckets is that or none, and when
+     * it is not in front of the plane less the smallest bias, no sample there can hit (an exact
+     * shortcut: without certificates every pixel is searched). */
+    double lower = b_lo >= 2 && c->prm->certificates ? boundary(m, b_lo - 1) : NAN; /* NAN: never */
     for (int64_t iy = y0; iy <= y1; ++iy)
         for (int64_t ix = x0; ix <= x1; ++ix) {
             int64_t e = (iy - y0) * t->w + (ix - x0);
@@ -247,6 +252,8 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
             if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
             int64_t idx = iy * m->width + ix;
             double up = t->plane[e] - c->prm->bias_min;
+            depth_tail tail = c->tail[idx];
+            if ((double)tail.prev < lower && (double)tail.last >= up) continue;
             for (int k = 0; k < nb; ++k) {
                 t->front[e][k] = front_depth_memo(c, memo, idx, b_lo + k);
                 any |= t->front[e][k] < mdi_min(t->upper[k], up);
@@ -522,6 +529,7 @@ typedef struct node_run {
     or_squares squares;
     shade_grid grid[64]; /* m x m, m = 1 .. n (only n without coverage_samples) */
     float *grid_weights;
+    depth_tail *tail;
     shade_method method;
 } node_run;
 
@@ -561,6 +569,21 @@ static mdi_status grids_build(node_run *run, const mdi_shadow_params *params,
     return MDI_OK;
 }
 
+/* Every layered depth pixel's last two depths (depth_tail). */
+static depth_tail *depth_tails_build(const mdi_image *m, int nthreads) {
+    int64_t n = m->width * m->height;
+    depth_tail *t = malloc(sizeof *t * (size_t)n);
+    if (!t) return NULL;
+#pragma omp parallel for schedule(static) num_threads(mdi_threads(nthreads))
+    for (int64_t i = 0; i < n; ++i) {
+        int32_t c = m->count[i];
+        const float *d = m->depth + (c > 0 ? m->offset[i] : 0);
+        t[i].last = c > 0 ? d[c - 1] : INFINITY;
+        t[i].prev = c > 1 ? d[c - 2] : -INFINITY;
+    }
+    return t;
+}
+
 /* `work`: the run's units of work, which its loop reports done to the squares. */
 static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view *light,
                              const mdi_shadow_params *params, const float *weights, int64_t work,
@@ -571,6 +594,11 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
     if (st != MDI_OK) {
         free(run->grid_weights);
         return st;
+    }
+    if (!(run->tail = depth_tails_build(mdi, nthreads))) {
+        or_pyramid_free(&run->pyr);
+        free(run->grid_weights);
+        return MDI_ERR_MEMORY;
     }
     int64_t build_after =
         params->squares == MDI_SQUARES_NEVER
@@ -595,7 +623,8 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
                    0,
                    !params->perspective || !params->spherical,
                    {0},
-                   {0}};
+                   {0},
+                   run->tail};
     if (c.fixed_axes) {
         double z[3] = {0, 0, -1}; /* unused: only a spherical light's axes turn */
         double ax = params->perspective ? params->half_x : params->tan_half_angle;
@@ -622,6 +651,7 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
 
 static void node_end(node_run *run) {
     free(run->grid_weights);
+    free(run->tail);
     or_squares_free(&run->squares);
     or_pyramid_free(&run->pyr);
 }
