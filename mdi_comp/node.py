@@ -156,9 +156,9 @@ def add_counts(total: dict | None, part: dict) -> None:
 
 #: What the node's ``counts`` hold: receivers shaded; of them, those facing away from the whole
 #: light (or behind a planar one: 1), certainly lit (no bucket bit the rays can reach: 0),
-#: certainly in umbra (every ray's run starts on a set bit: 1) and shaded by their samples; and
-#: the samples whose ray walked the MDI (not settled by the horizon or the z-test). Sums: the
-#: same for any thread count or split into tiles.
+#: certainly in umbra (every ray's run starts on a set bit, or every sample's z-test hits: 1) and
+#: shaded by their samples; and the samples whose ray walked the MDI (not settled by the horizon
+#: or the z-test). Sums: the same for any thread count or split into tiles.
 COUNTS = ("receivers", "facing_away", "lit", "umbra", "sampled", "rays")
 
 

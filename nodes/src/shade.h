@@ -80,6 +80,12 @@ typedef struct shade_sample {
     double su, sv, sx, sy, bias, w;
 } shade_sample;
 
+/* A sample's depth bias for the jitter jb in [0, 1): the largest any sample gets is
+ * shade_bias(p, MDI_RNG_UNIFORM3_MAX), as rounded. */
+static inline double shade_bias(const mdi_shadow_params *p, double jb) {
+    return p->bias_min + jb * (p->bias_max - p->bias_min);
+}
+
 /* Draw sample (i, j) of grid g. Every sample's numbers are drawn, used or not, so that the
  * streams never shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
 static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
@@ -94,7 +100,7 @@ static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_
     s->sv = 2.0 * (((double)j + jv) * g->inv_n) - 1.0;
     s->sx = r->x + s->su * hx;
     s->sy = r->y + s->sv * hy;
-    s->bias = p->bias_min + jb * (p->bias_max - p->bias_min);
+    s->bias = shade_bias(p, jb);
     return 1;
 }
 

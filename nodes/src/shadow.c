@@ -174,6 +174,7 @@ MDI_ALWAYS_INLINE static inline int bucket_live(const shade_ctx *c, shade_memo *
 typedef struct ztest_table {
     int valid; /* 0: footprint too large or the bias spans more buckets (test each sample) */
     int nb;    /* buckets tabled: b_lo, and b_lo + 1 when the bias reaches it */
+    int every; /* every pixel and bucket hits even under the largest bias: every sample does */
     int64_t x0, y0, w, h, b_lo;
     double upper[2];
     double front[ZTEST_TABLE_PIXELS][2], plane[ZTEST_TABLE_PIXELS];
@@ -236,8 +237,10 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     /* Sides first: a footprint that reaches the clamp of mdi_ifloor would overflow the area. */
     t->valid = b_hi - b_lo <= 1 && x1 - x0 < ZTEST_TABLE_PIXELS && y1 - y0 < ZTEST_TABLE_PIXELS &&
                (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
+    t->every = 0;
     if (!t->valid) return 1;
-    int nb = t->nb, any = 0;
+    int nb = t->nb, any = 0, every = 1;
+    double most = shade_bias(c->prm, MDI_RNG_UNIFORM3_MAX); /* the largest bias drawn */
     for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
     /* A pixel whose depth before the last lies in front of bucket b_lo - 1 has at most its last
      * depth at or behind that boundary: the front depth of both buckets is that or none, and when
@@ -249,16 +252,22 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
             int64_t e = (iy - y0) * t->w + (ix - x0);
             t->front[e][0] = t->front[e][1] = INFINITY;
             t->plane[e] = shade_plane_at(r, ix, iy);
+            int before = every; /* every pixel so far hits; this one until its buckets do not */
+            every = 0;
             if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
             int64_t idx = iy * m->width + ix;
             double up = t->plane[e] - c->prm->bias_min;
             depth_tail tail = c->tail[idx];
             if ((double)tail.prev < lower && (double)tail.last >= up) continue;
+            int hits = 0;
             for (int k = 0; k < nb; ++k) {
                 t->front[e][k] = front_depth_memo(c, memo, idx, b_lo + k);
                 any |= t->front[e][k] < mdi_min(t->upper[k], up);
+                hits += t->front[e][k] < mdi_min(t->upper[k], t->plane[e] - most);
             }
+            every = before && hits == nb;
         }
+    t->every = every;
     return any;
 }
 
@@ -446,6 +455,14 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
             return 0.0f;
         }
     }
+    /* The z-test only where a depth of the receiver's buckets may lie in front of its plane;
+     * where it hits every sample, the receiver is in umbra whatever the rays would say. */
+    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
+    if (certify && zt.every) {
+        memo->last_lit = 0;
+        ++memo->counts.umbra;
+        return c->any_weight ? 1.0f : 0.0f;
+    }
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
          * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
@@ -460,8 +477,6 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
         }
     }
     uint64_t live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
-    /* The z-test only where a depth of the receiver's buckets may lie in front of its plane. */
-    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
     memo->last_lit = certify && !live && !ztest && all_above;
     if (memo->last_lit) { /* nothing between it and the light */
         ++memo->counts.lit;

@@ -288,7 +288,7 @@ typedef struct mdi_shadow_counts {
     int64_t receivers;   /* receivers shaded */
     int64_t facing_away; /* behind a planar light, or facing away from the whole light: 1 */
     int64_t lit;         /* no bucket bit the rays can reach, no z-test possible: 0, unsampled */
-    int64_t umbra;       /* every ray's run starts on a set bit (the umbra certificate): 1 */
+    int64_t umbra;       /* every ray's run starts on a set bit, or every sample's z-test hits: 1 */
     int64_t sampled;     /* shaded by their n x n samples (MDI method; the rest for baselines) */
     int64_t rays;        /* samples whose ray walked the MDI (not settled by horizon, z-test) */
 } mdi_shadow_counts;
