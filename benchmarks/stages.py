@@ -144,14 +144,19 @@ def tree_arrays(leaves, rng, height=8.0, crown=4.5):
     return np.concatenate(pts_all), np.concatenate(counts), np.concatenate(faces_all)
 
 
-def tree(path, leaves=20000, angle=3.0, seed=11):
+TREE_EYE, TREE_TARGET = (-16.0, 20.0, -22.0), (-2.0, 2.0, -3.0)
+
+
+def tree(path, leaves=20000, angle=3.0, seed=11, elevation=55.0, eye=TREE_EYE,
+         target=TREE_TARGET):
+    """The foliage tree on a ground plane under a sun ``elevation`` degrees high."""
     stage = _stage(path)
     _ground(stage, 40)
     pts, counts, idx = tree_arrays(leaves, np.random.default_rng(seed))
     mesh(stage, "/World/tree", pts, counts, idx, color=(0.2, 0.45, 0.15))
-    el = np.radians(55.0)
+    el = np.radians(elevation)
     _sun(stage, (np.cos(el) * 0.6, np.sin(el), np.cos(el) * 0.8), angle)
-    _camera(stage, (-16.0, 20.0, -22.0), (-2.0, 2.0, -3.0))
+    _camera(stage, eye, target)
     stage.GetRootLayer().Save()
     return str(path)
 
@@ -183,6 +188,10 @@ def forest(path, trees=60, leaves=2500, light_size=8.0, seed=5):
     _camera(stage, (30.0, 45.0, 55.0), (0.0, 0.0, 0.0))
     stage.GetRootLayer().Save()
     return str(path)
+
+
+PRODUCTION_LIGHT = (0.0, 30.0, 2.0)  # the square light, facing down
+PRODUCTION_EYE, PRODUCTION_TARGET = (24.0, 26.0, 40.0), (0.0, 3.0, 0.0)
 
 
 def production(folder, triangles=1_400_000, seed=9, light_size=6.0):
@@ -227,8 +236,8 @@ def production(folder, triangles=1_400_000, seed=9, light_size=6.0):
         p.SetInstanceable(True)
         UsdGeom.Xformable(p).AddTranslateOp().Set(
             Gf.Vec3d(float(rng.uniform(-20, 20)), 0.0, float(rng.uniform(8, 20))))
-    _rect(stage, (0.0, 30.0, 2.0), (light_size, light_size))
-    _camera(stage, (24.0, 26.0, 40.0), (0.0, 3.0, 0.0))
+    _rect(stage, PRODUCTION_LIGHT, (light_size, light_size))
+    _camera(stage, PRODUCTION_EYE, PRODUCTION_TARGET)
     stage.GetRootLayer().Save()
     return shot
 

@@ -83,3 +83,19 @@ def test_envelope_benchmark_quick_mode_writes_its_table(tmp_path):
     assert [e["family"] for e in doc["envelope"]] == ["tree", "production", *rounds, "forest",
                                                       "fence"]
     assert "| family |" in r.stdout
+
+
+def test_variations_benchmark_quick_mode_writes_its_table(tmp_path):
+    """benchmarks/variations.py --quick: the first rows of both families and the summary line
+    (it needs the C Embree peer, whose speed-up is the figure)."""
+    r, out = run_script("variations.py", tmp_path)
+    if r.returncode == 1 and "peer did not build" in r.stderr:
+        pytest.skip("no Embree headers: the variations' peer cannot be built")
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert [row["family"] for row in doc["rows"]] == ["tree"] * 2 + ["production"] * 2
+    assert doc["rows"][0]["light"] == doc["rows"][2]["light"] == "as in docs/speed.md"
+    for row in doc["rows"]:
+        assert row["node_s"] > 0 and row["embree_c_36_s"] > 0 and 0.0 <= row["mae"] < 0.2
+        assert row["speedup"] == pytest.approx(row["embree_c_36_s"] / row["node_s"])
+    assert "| family | variation |" in r.stdout and "rows at >= 5x" in r.stdout
