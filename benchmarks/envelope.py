@@ -163,16 +163,41 @@ def envelope(rows) -> list[dict]:
     return out
 
 
-def tables(doc) -> str:
-    lines = speed._head("family", "light", "angle °", "tris", "node s", "Embree C-36 s",
+def row_table(rows, label: str = "light") -> list[str]:
+    """The rows' table (markdown lines); ``label`` heads the column of each row's ``light``."""
+    lines = speed._head("family", label, "angle °", "tris", "node s", "Embree C-36 s",
                         "node speed-up", "node MAE", "Embree C-36 MAE", "sampled receivers",
                         "rays a sampled receiver")
-    for r in doc["rows"]:
+    for r in rows:
         met = "" if meets(r) else " (under)"
         lines.append(f"| {r['family']} | {r['light']} | {r['angle_deg']:.1f} | "
                      f"{r['triangles']:,} | {r['node_s']:.3f} | {r['embree_c_36_s']:.3f} | "
                      f"{r['speedup']:.2f}x{met} | {r['mae']:.4f} | {r['embree_c_36_mae']:.4f} | "
                      f"{100 * r['sampled_share']:.0f} % | {r['rays_per_sampled']:.1f} |")
+    return lines
+
+
+def measure_cases(script: str, build_cases, quick: bool, prefix: str):
+    """Every case ``build_cases(folder, quick)`` writes, measured: (resolution, repeats, rows),
+    or None (said on stderr, as ``script``) when the C Embree peer does not build."""
+    resolution = (96, 54) if quick else (960, 540)
+    repeats = 1 if quick else REPEATS
+    folder = tempfile.mkdtemp(prefix=prefix)
+    peer = bench.build_embree_peer(folder)
+    if not peer:
+        print(f"{script}: the C Embree peer did not build (libembree-dev missing?)",
+              file=sys.stderr)
+        return None
+    todo = build_cases(folder, quick)
+    # A warm-up render: the first ones after the stages' writing lag (the sweep's note in
+    # speed.py), and would fall on the first row alone.
+    speed.node_seconds(read_scene(todo[0][3]), resolution, default_threads(), 1)
+    rows = [measure(*case, resolution, peer, folder, repeats) for case in todo]
+    return resolution, repeats, rows
+
+
+def tables(doc) -> str:
+    lines = row_table(doc["rows"])
     lines += [""] + speed._head("family", f"widest light at >= {TARGET:g}x, MAE <= {MAE_BOUND}",
                                 "narrowest light under")
     for e in doc["envelope"]:
@@ -209,20 +234,10 @@ of 7 runs.
 
 def main(argv=None) -> int:
     args = bench.parse_args(argv, __doc__.splitlines()[0], "envelope.json", "envelope.md")
-    resolution = (96, 54) if args.quick else (960, 540)
-    repeats = 1 if args.quick else REPEATS
-    folder = tempfile.mkdtemp(prefix="mdi_envelope_")
-    peer = bench.build_embree_peer(folder)
-    if not peer:
-        print("envelope.py: the C Embree peer did not build (libembree-dev missing?)",
-              file=sys.stderr)
+    measured = measure_cases("envelope.py", cases, args.quick, "mdi_envelope_")
+    if measured is None:
         return 1
-    todo = cases(folder, args.quick)
-    # A warm-up render: the first ones after the stages' writing lag (the sweep's note in
-    # speed.py), and would fall on the first row alone.
-    warm = read_scene(todo[0][3])
-    speed.node_seconds(warm, resolution, default_threads(), 1)
-    rows = [measure(*case, resolution, peer, folder, repeats) for case in todo]
+    resolution, repeats, rows = measured
     doc = {**bench.machine_and_date(),
            "quick": args.quick, "repeats": repeats, "resolution": list(resolution),
            "target": TARGET, "mae_bound": MAE_BOUND, "rows": rows, "envelope": envelope(rows)}

@@ -14,8 +14,9 @@ MDI 1024², all cores):
   to the asset, the camera from the other side.
 
 Each row is envelope.py's (the node's seconds and the C Embree peer's at 36 rays a pixel, both
-the fastest of ``REPEATS`` runs in this run; both MAEs against the peer at 256 rays). Needs
-Embree's headers (``libembree-dev``) for the peer; without them the script says so and exits 1.
+the fastest of ``envelope.REPEATS`` runs in this run; both MAEs against the peer at 256 rays).
+Needs Embree's headers (``libembree-dev``) for the peer; without them the script says so and
+exits 1.
 
 Writes a JSON file and docs/variations.md; prints the table.
 """
@@ -25,20 +26,13 @@ from __future__ import annotations
 import math
 import os
 import sys
-import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 import envelope  # noqa: E402
 import run as bench  # noqa: E402
-import speed  # noqa: E402
 import stages  # noqa: E402
-
-from mdi_comp.native import default_threads  # noqa: E402
-from mdi_comp.stage import read_scene  # noqa: E402
-
-REPEATS = envelope.REPEATS
 
 # (label, stages.tree keywords) for the tree's rows; the first is docs/speed.md's stage.
 TREE = [("as in docs/speed.md", {}),
@@ -106,15 +100,7 @@ def cases(folder: str, quick: bool):
 
 
 def tables(doc) -> str:
-    lines = speed._head("family", "variation", "angle °", "tris", "node s", "Embree C-36 s",
-                        "node speed-up", "node MAE", "Embree C-36 MAE", "sampled receivers",
-                        "rays a sampled receiver")
-    for r in doc["rows"]:
-        met = "" if envelope.meets(r) else " (under)"
-        lines.append(f"| {r['family']} | {r['light']} | {r['angle_deg']:.1f} | "
-                     f"{r['triangles']:,} | {r['node_s']:.3f} | {r['embree_c_36_s']:.3f} | "
-                     f"{r['speedup']:.2f}x{met} | {r['mae']:.4f} | {r['embree_c_36_mae']:.4f} | "
-                     f"{100 * r['sampled_share']:.0f} % | {r['rays_per_sampled']:.1f} |")
+    lines = envelope.row_table(doc["rows"], "variation")
     met = sum(envelope.meets(r) for r in doc["rows"])
     lowest = min(doc["rows"], key=lambda r: r["speedup"])
     lines += ["", f"{met} of {len(doc['rows'])} rows at >= {envelope.TARGET:g}x within MAE "
@@ -144,17 +130,10 @@ compare.
 
 def main(argv=None) -> int:
     args = bench.parse_args(argv, __doc__.splitlines()[0], "variations.json", "variations.md")
-    resolution = (96, 54) if args.quick else (960, 540)
-    repeats = 1 if args.quick else REPEATS
-    folder = tempfile.mkdtemp(prefix="mdi_variations_")
-    peer = bench.build_embree_peer(folder)
-    if not peer:
-        print("variations.py: the C Embree peer did not build (libembree-dev missing?)",
-              file=sys.stderr)
+    measured = envelope.measure_cases("variations.py", cases, args.quick, "mdi_variations_")
+    if measured is None:
         return 1
-    todo = cases(folder, args.quick)
-    speed.node_seconds(read_scene(todo[0][3]), resolution, default_threads(), 1)  # warm-up
-    rows = [envelope.measure(*case, resolution, peer, folder, repeats) for case in todo]
+    resolution, repeats, rows = measured
     doc = {**bench.machine_and_date(),
            "quick": args.quick, "repeats": repeats, "resolution": list(resolution),
            "target": envelope.TARGET, "mae_bound": envelope.MAE_BOUND, "rows": rows}
