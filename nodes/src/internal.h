@@ -155,11 +155,11 @@ static inline mdi_rng mdi_rng_seed(uint64_t seed, uint64_t id) {
     return r;
 }
 
-/* Three uniform doubles in [0, 1) of 21 bits each from one draw (a sample's u and v jitter and
- * its depth bias: one mix instead of three). */
 /* The largest number mdi_rng_uniform3 draws: 21-bit multiples of 2^-21 below 1. */
 #define MDI_RNG_UNIFORM3_MAX (1.0 - 0x1.0p-21)
 
+/* Three uniform doubles in [0, 1) of 21 bits each from one draw (a sample's u and v jitter and
+ * its depth bias: one mix instead of three). */
 static inline void mdi_rng_uniform3(mdi_rng *r, double *a, double *b, double *c) {
     r->state += 0x9e3779b97f4a7c15ULL;
     uint64_t z = mdi_mix64(r->state);
