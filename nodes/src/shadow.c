@@ -442,26 +442,22 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     int64_t b_lo = bucket_of(c, r->z - p->bias_max), b_hi = bucket_of(c, r->z - p->bias_min);
     double gx[65], gy[65], cx = 0.0, cy = 0.0, bx, by;
     int64_t boxes[64][4]; /* the filters of the candidate buckets */
-    ztest_table zt;
-    int ztest = -1; /* not built yet */
-    /* Where the thread's last receiver was lit, its neighbour is tried with a bound on the
-     * growth first: lit under those wider filters is lit under the exact ones, and the exact
-     * growth (four shell crossings) is not needed. */
-    if (certify && memo->last_lit && growth_bound(c, r, &bx, &by) &&
-        !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
-        ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
-        if (!ztest && all_above) {
-            ++memo->counts.lit;
-            return 0.0f;
-        }
-    }
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane;
      * where it hits every sample, the receiver is in umbra whatever the rays would say. */
-    if (ztest < 0) ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
+    ztest_table zt;
+    int ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
     if (certify && zt.every) {
         memo->last_lit = 0;
         ++memo->counts.umbra;
         return c->any_weight ? 1.0f : 0.0f;
+    }
+    /* Where the thread's last receiver was lit and this one may be (its z-test cannot hit), it
+     * is tried with a bound on the growth first: lit under those wider filters is lit under the
+     * exact ones, and the exact growth (four shell crossings) is not needed. */
+    if (certify && !ztest && all_above && memo->last_lit && growth_bound(c, r, &bx, &by) &&
+        !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
+        ++memo->counts.lit;
+        return 0.0f;
     }
     if (p->perspective) {
         /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
