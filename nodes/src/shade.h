@@ -36,7 +36,7 @@ typedef struct shade_ctx {
     int steep_shift;         /* bucket k's steep bit is bit k + steep_shift of steep[p] */
     int fixed_axes;          /* the light's half axes are the same for every receiver: */
     double ex[3], ey[3];     /* these (all but a spherical light's) */
-    const depth_tail *tail;  /* per layered depth pixel (shadow.c:depth_tails_build) */
+    const depth_tail *tail;  /* per layered depth pixel (shadow.c:depth_tails_build); MDI only */
 } shade_ctx;
 
 static inline int64_t bucket_of(const shade_ctx *c, double d) {

@@ -239,7 +239,7 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
                (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
     t->every = 0;
     if (!t->valid) return 1;
-    int nb = t->nb, any = 0, every = 1;
+    int nb = t->nb, any = 0, every = 1; /* every: each pixel so far hits in all nb buckets */
     double most = shade_bias(c->prm, MDI_RNG_UNIFORM3_MAX); /* the largest bias drawn */
     for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
     /* A pixel whose depth before the last lies in front of bucket b_lo - 1 has at most its last
@@ -252,20 +252,24 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
             int64_t e = (iy - y0) * t->w + (ix - x0);
             t->front[e][0] = t->front[e][1] = INFINITY;
             t->plane[e] = shade_plane_at(r, ix, iy);
-            int before = every; /* every pixel so far hits; this one until its buckets do not */
-            every = 0;
-            if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue;
+            if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) { /* no depth: no hit */
+                every = 0;
+                continue;
+            }
             int64_t idx = iy * m->width + ix;
             double up = t->plane[e] - c->prm->bias_min;
             depth_tail tail = c->tail[idx];
-            if ((double)tail.prev < lower && (double)tail.last >= up) continue;
+            if ((double)tail.prev < lower && (double)tail.last >= up) {
+                every = 0;
+                continue;
+            }
             int hits = 0;
             for (int k = 0; k < nb; ++k) {
                 t->front[e][k] = front_depth_memo(c, memo, idx, b_lo + k);
                 any |= t->front[e][k] < mdi_min(t->upper[k], up);
                 hits += t->front[e][k] < mdi_min(t->upper[k], t->plane[e] - most);
             }
-            every = before && hits == nb;
+            every &= hits == nb;
         }
     t->every = every;
     return any;
@@ -606,7 +610,9 @@ static mdi_status node_begin(node_run *run, const mdi_image *mdi, const mdi_view
         free(run->grid_weights);
         return st;
     }
-    if (!(run->tail = depth_tails_build(mdi, nthreads))) {
+    /* Only the paper's node reads the depth tails (its z-test table); the baselines do not. */
+    run->tail = NULL;
+    if (params->method == MDI_METHOD_MDI && !(run->tail = depth_tails_build(mdi, nthreads))) {
         or_pyramid_free(&run->pyr);
         free(run->grid_weights);
         return MDI_ERR_MEMORY;
