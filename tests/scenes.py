@@ -178,6 +178,22 @@ def furrows_under_rect(period=0.8, depth=0.35) -> Scene:
     return make_scene(tris, cam, [lt])
 
 
+def furrows_beyond_rect(period=0.8, depth=0.35, half=30.0) -> Scene:
+    """Furrows under a rect light 2 above them, seen from high up: past about 11 from the
+    light's foot the ground lies outside its MDI (80 degrees off its axis), and the footprints
+    around that edge are partly inside it (the z-test's table covers only their part inside)."""
+    tris = []
+    xs = np.arange(-half, half + 1e-9, 0.5 * period)
+    for i in range(len(xs) - 1):
+        y0, y1 = (0.0, depth) if i % 2 else (depth, 0.0)
+        tris += quad([xs[i], y0, -half], [xs[i], y0, half], [xs[i + 1], y1, half],
+                     [xs[i + 1], y1, -half])
+    tris += box((1.0, 1.0, 0.5), (1.0, 0.6, 1.0))
+    lt = rect("area", (0.0, 2.0, 0.0), (0.0, 0.0, 0.0), 0.5, 0.5)
+    cam = camera((-6.0, 24.0, -20.0), (6.0, 0.0, 4.0), focal=24.0)
+    return make_scene(tris, cam, [lt])
+
+
 def foliage(leaves=1500, angle=3.0, seed=7) -> Scene:
     """A ball of small random leaves on a trunk under a 3 degree sun."""
     rng = np.random.default_rng(seed)

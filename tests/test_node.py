@@ -159,6 +159,7 @@ CERTIFIED = [("edge_over_plane", 512, "lit"), ("box_under_rect", 512, "umbra"),
              ("slanted_wall", 1024, "umbra"), ("fence_under_rect", 512, "lit"),
              ("foliage", 512, "facing_away"), ("canopy_under_rect", 512, "lit"),
              ("canopy_under_sphere", 512, "lit"), ("furrows_under_rect", 512, "lit"),
+             ("furrows_beyond_rect", 512, "lit"),
              ("closed_room_under_rect", 512, None), ("plate_edge_under_sun", 1024, "umbra")]
 
 

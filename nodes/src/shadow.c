@@ -217,8 +217,17 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     const mdi_image *m = c->mdi;
     int64_t ix = mdi_ifloor(sx), iy = mdi_ifloor(sy);
     if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
-    return front_depth(c, iy * m->width + ix, bs) <
-           mdi_min(ztest_upper(m, bs), shade_plane_at(r, ix, iy) - bias);
+    int64_t idx = iy * m->width + ix;
+    double up = shade_plane_at(r, ix, iy) - bias;
+    /* The receiver on the pixel's last surface, as in ztest_build: its front depth is the last
+     * depth or none, and neither lies in front of the plane (an exact shortcut: one read where
+     * the search reads four arrays, for the footprints too large for the table, whose every
+     * sample asks here). */
+    if (c->tail && bs >= 2 && c->prm->certificates) {
+        depth_tail t = c->tail[idx];
+        if ((double)t.prev < boundary(m, bs - 1) && (double)t.last >= up) return 0;
+    }
+    return front_depth(c, idx, bs) < mdi_min(ztest_upper(m, bs), up);
 }
 
 /* Fill the table; returns whether the z-test can hit for some sample (always 1 without a table):
@@ -228,6 +237,22 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     const mdi_image *m = c->mdi;
     int64_t x0 = mdi_ifloor(r->x - r->fx), x1 = mdi_ifloor(r->x + r->fx);
     int64_t y0 = mdi_ifloor(r->y - r->fy), y1 = mdi_ifloor(r->y + r->fy);
+    int outside = x0 < 0 || y0 < 0 || x1 >= m->width || y1 >= m->height;
+    t->every = 0;
+    if (outside && c->prm->certificates) {
+        /* Only the image's pixels hold depths (a sample outside cannot hit), so the table covers
+         * the footprint's part inside, and a footprint wholly outside cannot hit at all: the
+         * ground beyond a finite light's MDI, whose footprints there are stretched past any
+         * table (the fence stage's far ground: two in five of its sampled receivers). Exact. */
+        x0 = x0 < 0 ? 0 : x0;
+        y0 = y0 < 0 ? 0 : y0;
+        x1 = x1 >= m->width ? m->width - 1 : x1;
+        y1 = y1 >= m->height ? m->height - 1 : y1;
+        if (x0 > x1 || y0 > y1) {
+            t->valid = 0;
+            return 0;
+        }
+    }
     t->x0 = x0;
     t->y0 = y0;
     t->w = x1 - x0 + 1;
@@ -237,9 +262,9 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     /* Sides first: a footprint that reaches the clamp of mdi_ifloor would overflow the area. */
     t->valid = b_hi - b_lo <= 1 && x1 - x0 < ZTEST_TABLE_PIXELS && y1 - y0 < ZTEST_TABLE_PIXELS &&
                (x1 - x0 + 1) * (y1 - y0 + 1) <= ZTEST_TABLE_PIXELS;
-    t->every = 0;
     if (!t->valid) return 1;
-    int nb = t->nb, any = 0, every = 1; /* every: each pixel so far hits in all nb buckets */
+    /* every: each pixel so far hits in all nb buckets (a sample outside the image does not) */
+    int nb = t->nb, any = 0, every = !outside;
     double most = shade_bias(c->prm, MDI_RNG_UNIFORM3_MAX); /* the largest bias drawn */
     for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
     /* A pixel whose depth before the last lies in front of bucket b_lo - 1 has at most its last
