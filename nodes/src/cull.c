@@ -108,6 +108,53 @@ int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int
     return 0;
 }
 
+/* Does every pixel of cell (cx, cy) of level l that lies in box hold `bit`? The cell's AND says
+ * yes for all of it; a cell inside the box without the bit in its AND has a pixel without it;
+ * one across the box's edge asks its children that meet the box: those inside it first (one
+ * read each, and a porous filter's answer is mostly there), then those across its edge. */
+static int cell_all(const or_pyramid *p, int l, int64_t cx, int64_t cy, const int64_t *box,
+                    uint64_t bit) {
+    if (p->all[l][cy * p->width[l] + cx] & bit) return 1;
+    if (l == 0) return 0;
+    int64_t half = (int64_t)1 << (l - 1), across[4][2];
+    int n = 0;
+    for (int64_t dy = 0; dy < 2; ++dy)
+        for (int64_t dx = 0; dx < 2; ++dx) {
+            int64_t qx = 2 * cx + dx, qy = 2 * cy + dy, qx0 = qx * half, qy0 = qy * half;
+            if (qx >= p->width[l - 1] || qy >= p->height[l - 1] || qx0 > box[2] || qy0 > box[3] ||
+                qx0 + half <= box[0] || qy0 + half <= box[1])
+                continue; /* outside the image or the box */
+            if (qx0 >= box[0] && qy0 >= box[1] && qx0 + half - 1 <= box[2] &&
+                qy0 + half - 1 <= box[3]) {
+                if (!(p->all[l - 1][qy * p->width[l - 1] + qx] & bit)) return 0;
+            } else {
+                across[n][0] = qx;
+                across[n++][1] = qy;
+            }
+        }
+    for (int i = 0; i < n; ++i)
+        if (!cell_all(p, l - 1, across[i][0], across[i][1], box, bit)) return 0;
+    return 1;
+}
+
+int and_pyramid_all(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
+                    uint64_t bit) {
+    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
+    /* The corners and the centre first: where a blocker covers most of a filter, the pixels it
+     * misses are mostly at the filter's edge, and one read each settles that. */
+    const uint64_t *px = p->level[0];
+    int64_t w = p->width[0], mx = x0 + (x1 - x0) / 2, my = y0 + (y1 - y0) / 2;
+    if (!(px[y0 * w + x0] & px[y0 * w + x1] & px[y1 * w + x0] & px[y1 * w + x1] & px[my * w + mx] &
+          bit))
+        return 0;
+    int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
+    const int64_t box[4] = {x0, y0, x1, y1};
+    for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
+        for (int64_t x = x0 >> l; x <= (x1 >> l); ++x)
+            if (!cell_all(p, l, x, y, box, bit)) return 0;
+    return 1;
+}
+
 void or_squares_init(or_squares *q, const mdi_image *m, int64_t build_after, int64_t work) {
     q->mdi = m;
     q->levels = 0;

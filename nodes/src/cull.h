@@ -67,20 +67,12 @@ static inline uint64_t or_pyramid_query(const or_pyramid *p, int64_t x0, int64_t
 int or_pyramid_find(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
                     uint64_t bit, int64_t *wx, int64_t *wy, int64_t *cells);
 
-/* A subset of the AND of the bitmasks in pixels [x0, x1] x [y0, y1] (inclusive): the AND of the
- * same cells, 0 unless the rectangle lies inside the image. A bit set in it is set in every
- * pixel of the rectangle. */
-static inline uint64_t and_pyramid_query(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1,
-                                         int64_t y1) {
-    if (x0 < 0 || y0 < 0 || x1 >= p->width[0] || y1 >= p->height[0] || x0 > x1 || y0 > y1) return 0;
-    int l = or_pyramid_level(p->levels, x0, y0, x1, y1);
-    uint64_t v = ~0ULL;
-    const uint64_t *lv = p->all[l];
-    int64_t w = p->width[l];
-    for (int64_t y = y0 >> l; y <= (y1 >> l); ++y)
-        for (int64_t x = x0 >> l; x <= (x1 >> l); ++x) v &= lv[y * w + x];
-    return v;
-}
+/* Is `bit` set in every layered depth pixel of [x0, x1] x [y0, y1] (inclusive)? Exact: the
+ * rectangle's corners and centre, then the `all` cells at the level where it spans at most 2 x 2
+ * of them, refined along its edges into the children that meet it; 0 unless the rectangle lies
+ * inside the image. */
+int and_pyramid_all(const or_pyramid *p, int64_t x0, int64_t y0, int64_t x1, int64_t y1,
+                    uint64_t bit);
 
 /* Squares tabled for the exact OR: sides 1, 2, 4, ... 64 layered depth pixels. Up to 64 since
  * the receivers' reach is asked of them too (its box is the widest): 5-6 % off the production

@@ -311,18 +311,25 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
     return t->front[e][k] < mdi_min(t->upper[k], t->plane[e] - bias);
 }
 
+/* How many buckets umbra_certain asks, nearest the receiver first: its exact question descends
+ * along the filter's edges where a blocker covers it, and under a light wider than a closed room
+ * every ray bucket's filter is so covered but none everywhere (one bucket: the fence's umbra
+ * certified 30 % less; every bucket: the closed room 3-4 % slower). */
+#define UMBRA_TRIES 2
+
 /* Is every ray blocked? When some bucket k that every sample's ray tests (k <= b_lo - 2) has
  * its bit in every layered depth pixel where the rays enter it (their crossings of boundary
- * k + 1: the filter of k + 1, the AND pyramid), each ray's run in bucket k starts on a set bit:
- * the receiver is in umbra, exactly as the samples would say. With steep masks a run of 2 to 4
+ * k + 1: the filter of k + 1, asked exactly of the AND pyramid: its 2 x 2 cells alone, wider than
+ * the filter, let none of the fence's umbra through), each ray's run in bucket k starts on a set
+ * bit: the receiver is in umbra, exactly as the samples would say. With steep masks a run of 2 to 4
  * pixel steps tests its middle pixel for every surface instead: the middle of its crossings of k +
  * 1 and k, which (the crossings being linear in the growth) lies in the box of the two filters'
  * mean half size, around the filter of k + 1. */
 static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
                          const double *gx, const double *gy) {
     uint64_t todo = live & (b_lo >= 2 ? (1ULL << (b_lo - 1)) - 1 : 0);
-    int middle = c->steep != NULL;
-    while (todo) {
+    int middle = c->steep != NULL, tries = 0;
+    while (todo && tries++ < UMBRA_TRIES) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
         double hx, hy;
@@ -335,7 +342,7 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
         }
         int64_t box[4];
         half_box(r, hx, hy, box);
-        if (and_pyramid_query(c->pyr, box[0], box[1], box[2], box[3]) & (1ULL << k)) return 1;
+        if (and_pyramid_all(c->pyr, box[0], box[1], box[2], box[3], 1ULL << k)) return 1;
     }
     return 0;
 }

@@ -174,8 +174,9 @@ static void test_growth(void) {
 }
 
 /* The OR pyramid's three queries against brute force over random sparse masks on an image whose
- * sides are not powers of two: or_pyramid_query a superset of the OR, and_pyramid_query a subset
- * of the AND, or_pyramid_find exact with a witness inside the rectangle. */
+ * sides are not powers of two (with a dense bit and a block of another, so that the AND is not
+ * empty): or_pyramid_query a superset of the OR, and_pyramid_all exact, or_pyramid_find exact with
+ * a witness inside the rectangle. */
 static void test_pyramid(void) {
     enum { W = 37, H = 23 };
     static uint64_t bits[W * H];
@@ -190,6 +191,11 @@ static void test_pyramid(void) {
         offset[i] = count[i] = 0;
     }
     for (int i = 0; i < W; ++i) bits[5 * W + i] |= 1ULL << 7; /* one full row of bit 7 */
+    for (int i = 0; i < W * H; ++i) {
+        lcg_next(&seed);
+        if ((seed >> 60) != 0) bits[i] |= 1ULL << 9; /* bit 9 in 15 pixels of 16 */
+        if (i % W >= 6 && i % W < 29 && i / W >= 3 && i / W < 19) bits[i] |= 1ULL << 11;
+    }
     mdi_image m;
     memset(&m, 0, sizeof m);
     m.width = W;
@@ -200,7 +206,7 @@ static void test_pyramid(void) {
     m.count = count;
     or_pyramid p;
     CHECK(or_pyramid_build(&p, &m, 2) == MDI_OK);
-    int found = 0;
+    int found = 0, alls = 0;
     for (int t = 0; t < 3000; ++t) {
         lcg_next(&seed);
         int64_t x0 = (int64_t)((seed >> 20) % (W + 8)) - 4,
@@ -215,8 +221,13 @@ static void test_pyramid(void) {
             }
         int inside = x0 >= 0 && y0 >= 0 && x1 < W && y1 < H;
         CHECK((or_pyramid_query(&p, x0, y0, x1, y1) & any) == any);
-        if (inside) CHECK((and_pyramid_query(&p, x0, y0, x1, y1) & ~all) == 0);
         int k = (int)((seed >> 8) % 64);
+        const int probe[4] = {7, 9, 11, k};
+        for (int i = 0; i < 4; ++i) {
+            int every = and_pyramid_all(&p, x0, y0, x1, y1, 1ULL << probe[i]);
+            CHECK(every == (inside && ((all >> probe[i]) & 1)));
+            alls += every;
+        }
         int64_t cx0 = x0 < 0 ? 0 : x0, cy0 = y0 < 0 ? 0 : y0;
         int64_t cx1 = x1 >= W ? W - 1 : x1, cy1 = y1 >= H ? H - 1 : y1;
         int64_t wx = -1, wy = -1;
@@ -230,6 +241,7 @@ static void test_pyramid(void) {
         }
     }
     CHECK(found > 300); /* the test saw both answers */
+    CHECK(alls > 100 && alls < 3000 * 4 - 100);
     or_pyramid_free(&p);
 }
 
