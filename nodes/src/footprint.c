@@ -391,8 +391,9 @@ int mdi_growth_bound(const mdi_receiver *r, const mdi_view *light, double ax, do
                      double *bx, double *by) {
     double w = -r->lz;
     if (!(w > 0) || !(dm > 1.000001 * mdi_max(ax, ay))) return 0;
-    *bx = ax / (w * light->pixel_x) * dm / (dm - ax) * (1.0 + 1e-9) + 1e-12;
-    *by = ay / (w * light->pixel_y) * dm / (dm - ay) * (1.0 + 1e-9) + 1e-12;
+    /* One division an axis (the receiver's tests wait on it); the margin covers the rounding. */
+    *bx = ax * dm / (w * light->pixel_x * (dm - ax)) * (1.0 + 1e-9) + 1e-12;
+    *by = ay * dm / (w * light->pixel_y * (dm - ay)) * (1.0 + 1e-9) + 1e-12;
     return 1;
 }
 
