@@ -849,9 +849,10 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
             int64_t x1 = tx + TILE < width ? tx + TILE : width;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y) {
-                /* The tile's next row of fragments, a whole image row further on: 16 pixels
-                 * are too short a run for the hardware to prefetch (3 % off the tree and the
-                 * boxes, lit mostly; the rest within noise). */
+                /* The tile's next row of fragments and their counts, a whole image row further
+                 * on: 16 pixels are too short a run for the hardware to prefetch (the fragments:
+                 * 3 % off the tree and the boxes; the counts, which every pixel's batch waits
+                 * on: 3-5 % more off the fence, forest and production shots). */
                 if (y + 1 < y1 && y + 1 < ty + TILE) {
                     int64_t a = ((y + 1) * width + tx) * k, b = ((y + 1) * width + x1) * k;
                     for (int64_t i = a * 3; i < b * 3; i += 16) {
@@ -859,6 +860,7 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                         __builtin_prefetch(normal + i);
                     }
                     for (int64_t i = a; i < b; i += 16) __builtin_prefetch(coverage + i);
+                    __builtin_prefetch(nfrag + (y + 1) * width + tx);
                 }
                 shade_pixels(&run, &fp, k, nfrag, position, normal, coverage, y * width + tx,
                              y * width + x1, per_fragment, flat, &memo);
