@@ -205,6 +205,15 @@ static double front_depth_memo(const shade_ctx *c, shade_memo *memo, int64_t idx
     return (double)memo->front[h];
 }
 
+/* Is the receiver on the last surface of a layered depth pixel whose tail is t? When its depth
+ * before the last lies in front of `lower` (the lower boundary of the z-test's buckets), its
+ * front depth there is the last depth or none, and when the last is not in front of `up` (the
+ * plane less the bias) no sample there can hit: exact, one read where the search reads four
+ * arrays (a NaN `lower` never settles). */
+static inline int tail_misses(depth_tail t, double lower, double up) {
+    return (double)t.prev < lower && (double)t.last >= up;
+}
+
 /* The upper end of the z-test's two buckets bs - 1, bs: boundary bs + 1 (none for the last). */
 static inline double ztest_upper(const mdi_image *m, int64_t bs) {
     return bs + 1 < m->nbuckets ? boundary(m, bs + 1) : INFINITY;
@@ -219,14 +228,10 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) return 0;
     int64_t idx = iy * m->width + ix;
     double up = shade_plane_at(r, ix, iy) - bias;
-    /* The receiver on the pixel's last surface, as in ztest_build: its front depth is the last
-     * depth or none, and neither lies in front of the plane (an exact shortcut: one read where
-     * the search reads four arrays, for the footprints too large for the table, whose every
-     * sample asks here). */
-    if (c->tail && bs >= 2 && c->prm->certificates) {
-        depth_tail t = c->tail[idx];
-        if ((double)t.prev < boundary(m, bs - 1) && (double)t.last >= up) return 0;
-    }
+    /* The footprints too large for the table ask here for every sample. */
+    if (c->tail && bs >= 2 && c->prm->certificates &&
+        tail_misses(c->tail[idx], boundary(m, bs - 1), up))
+        return 0;
     return front_depth(c, idx, bs) < mdi_min(ztest_upper(m, bs), up);
 }
 
@@ -244,10 +249,9 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
          * the footprint's part inside, and a footprint wholly outside cannot hit at all: the
          * ground beyond a finite light's MDI, whose footprints there are stretched past any
          * table (the fence stage's far ground: two in five of its sampled receivers). Exact. */
-        x0 = x0 < 0 ? 0 : x0;
-        y0 = y0 < 0 ? 0 : y0;
-        x1 = x1 >= m->width ? m->width - 1 : x1;
-        y1 = y1 >= m->height ? m->height - 1 : y1;
+        int64_t in[4];
+        or_pyramid_clip(c->pyr, x0, y0, x1, y1, in);
+        x0 = in[0], y0 = in[1], x1 = in[2], y1 = in[3];
         if (x0 > x1 || y0 > y1) {
             t->valid = 0;
             return 0;
@@ -267,9 +271,7 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     int nb = t->nb, any = 0, every = !outside;
     double most = shade_bias(c->prm, MDI_RNG_UNIFORM3_MAX); /* the largest bias drawn */
     for (int k = 0; k < 2; ++k) t->upper[k] = ztest_upper(m, b_lo + k);
-    /* A pixel whose depth before the last lies in front of bucket b_lo - 1 has at most its last
-     * depth at or behind that boundary: the front depth of both buckets is that or none, and when
-     * it is not in front of the plane less the smallest bias, no sample there can hit (an exact
+    /* Pixels where the receiver lies on the last surface are settled from their tails (an exact
      * shortcut: without certificates every pixel is searched). */
     double lower = b_lo >= 2 && c->prm->certificates ? boundary(m, b_lo - 1) : NAN; /* NAN: never */
     for (int64_t iy = y0; iy <= y1; ++iy)
@@ -283,8 +285,7 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
             }
             int64_t idx = iy * m->width + ix;
             double up = t->plane[e] - c->prm->bias_min;
-            depth_tail tail = c->tail[idx];
-            if ((double)tail.prev < lower && (double)tail.last >= up) {
+            if (tail_misses(c->tail[idx], lower, up)) {
                 every = 0;
                 continue;
             }
@@ -816,6 +817,21 @@ static void shade_pixels(const node_run *run, const mdi_footprint_ctx *fp, int64
     }
 }
 
+/* Prefetch the fragments and fragment counts of pixels px0 .. px1 - 1 (a tile's next row, a whole
+ * image row further on: 16 pixels are too short a run for the hardware to prefetch; the
+ * fragments took 3 % off the tree and the boxes, the counts, which every pixel's batch waits on,
+ * 3-5 % more off the fence, forest and production shots). 16 floats a cache line. */
+static inline void prefetch_pixels(int64_t k, const int32_t *nfrag, const float *position,
+                                   const float *normal, const float *coverage, int64_t px0,
+                                   int64_t px1) {
+    for (int64_t i = px0 * k * 3; i < px1 * k * 3; i += 16) {
+        __builtin_prefetch(position + i);
+        __builtin_prefetch(normal + i);
+    }
+    for (int64_t i = px0 * k; i < px1 * k; i += 16) __builtin_prefetch(coverage + i);
+    __builtin_prefetch(nfrag + px0);
+}
+
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
@@ -849,19 +865,9 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
             int64_t tx = (tile % tiles_x) * TILE, ty = y0 + (tile / tiles_x) * TILE;
             int64_t x1 = tx + TILE < width ? tx + TILE : width;
             for (int64_t y = ty; y < ty + TILE && y < y1; ++y) {
-                /* The tile's next row of fragments and their counts, a whole image row further
-                 * on: 16 pixels are too short a run for the hardware to prefetch (the fragments:
-                 * 3 % off the tree and the boxes; the counts, which every pixel's batch waits
-                 * on: 3-5 % more off the fence, forest and production shots). */
-                if (y + 1 < y1 && y + 1 < ty + TILE) {
-                    int64_t a = ((y + 1) * width + tx) * k, b = ((y + 1) * width + x1) * k;
-                    for (int64_t i = a * 3; i < b * 3; i += 16) {
-                        __builtin_prefetch(position + i);
-                        __builtin_prefetch(normal + i);
-                    }
-                    for (int64_t i = a; i < b; i += 16) __builtin_prefetch(coverage + i);
-                    __builtin_prefetch(nfrag + (y + 1) * width + tx);
-                }
+                if (y + 1 < y1 && y + 1 < ty + TILE)
+                    prefetch_pixels(k, nfrag, position, normal, coverage, (y + 1) * width + tx,
+                                    (y + 1) * width + x1);
                 shade_pixels(&run, &fp, k, nfrag, position, normal, coverage, y * width + tx,
                              y * width + x1, per_fragment, flat, &memo);
             }
