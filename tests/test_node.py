@@ -180,7 +180,8 @@ def aov_and_counts(result, settings):
 def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets):
     """Facing away, lit and umbra are decided without samples; sampling every receiver instead
     must give the same bits (the umbra certificate with steep masks looks at the middle of each
-    run, and the ray test's bucket order depends on the receivers sampled before)."""
+    run, the ray test's bucket order depends on the receivers sampled before, and receivers
+    whose rays have no bucket to test get a z-test loop of their own only with certificates)."""
     from mdi_comp import node
 
     result = run(getattr(scenes, name)(), threads=2, buckets=buckets, mdi_resolution=mdi_res)

@@ -27,8 +27,10 @@ mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t n
  * visitors, the node's culling). */
 #if defined(__GNUC__) || defined(__clang__)
 #define MDI_ALWAYS_INLINE __attribute__((always_inline))
+#define MDI_NOINLINE __attribute__((noinline))
 #else
 #define MDI_ALWAYS_INLINE
+#define MDI_NOINLINE
 #endif
 
 /* floor(x) as an integer, clamped to +-4e18 (NaN to the low end): inline, where floor() is a

@@ -87,7 +87,8 @@ static inline int rect_within(const int64_t a[4], const int64_t b[4]) {
 }
 
 /* Rectangle a widened by MEMO_WIDEN of its size and 2 pixels, clipped to the image. */
-static inline void rect_widened(const or_pyramid *p, const int64_t a[4], int64_t out[4]) {
+MDI_ALWAYS_INLINE static inline void rect_widened(const or_pyramid *p, const int64_t a[4],
+                                                  int64_t out[4]) {
     int64_t wx = 2 + (int64_t)(MEMO_WIDEN * (double)(a[2] - a[0]));
     int64_t wy = 2 + (int64_t)(MEMO_WIDEN * (double)(a[3] - a[1]));
     or_pyramid_clip(p, a[0] - wx, a[1] - wy, a[2] + wx, a[3] + wy, out);
@@ -380,7 +381,7 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
 
 /* The OR of the bitmasks in the clipped rectangle b: exact from the squares once they are built,
  * else the pyramid's superset. */
-static inline uint64_t reach_or(const shade_ctx *c, const int64_t b[4]) {
+MDI_NOINLINE static uint64_t reach_or(const shade_ctx *c, const int64_t b[4]) {
     uint64_t v;
     if (or_squares_query(c->squares, b[0], b[1], b[2], b[3], &v)) return v;
     return or_pyramid_query(c->pyr, b[0], b[1], b[2], b[3]);
@@ -460,6 +461,32 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
     return live;
 }
 
+/* The samples of a receiver whose rays have no bucket to test and whose light is wholly above
+ * it: each is shadowed by its z-test alone (a leaf under a canopy, shadowed in part by another
+ * just in front of it: two in three of the forest's sampled receivers), what shade_mdi's loop
+ * gives them. Whether a sample hits is a coin toss for the branch predictor, so nothing here
+ * branches on it (5-7 % off the forest under 1 x 1). Not inlined: GCC's inliner then keeps its
+ * choices in shade_mdi (reach_or out of line, rect_widened in, as they are marked now), which
+ * it otherwise moved at the cost of 2-5 % on the fence and production shots. */
+MDI_NOINLINE static float ztest_samples(const shade_ctx *c, const shade_grid *g,
+                                        const mdi_receiver *r, uint64_t id, const ztest_table *zt,
+                                        shade_memo *memo) {
+    mdi_rng rng = mdi_rng_seed(c->prm->seed, id);
+    int64_t n = g->n, unlit = 0;
+    double sum_w = 0.0, sum_s = 0.0;
+    shade_sample s;
+    for (int64_t j = 0; j < n; ++j)
+        for (int64_t i = 0; i < n; ++i) {
+            if (!shade_draw(c, g, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            int hit = ztest_hit(c, r, zt, s.sx, s.sy, s.bias, bucket_of(c, r->z - s.bias));
+            sum_w += s.w;
+            sum_s += s.w * (double)hit; /* w or +0, which leaves the sum as it was */
+            unlit += !hit;              /* counted as rays, which find no bucket to test */
+        }
+    memo->counts.rays += unlit;
+    return sum_w > 0 ? (float)(sum_s / sum_w) : 0.0f;
+}
+
 float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, uint64_t id,
                 shade_memo *memo) {
     const mdi_image *m = c->mdi;
@@ -521,6 +548,9 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     }
     ++memo->counts.sampled;
 
+    /* Without certificates the loop below samples these too (the tests compare the two). */
+    if (certify && !live && zt.valid && all_above && ztest)
+        return ztest_samples(c, g, r, id, &zt, memo);
     uint64_t live_q[4];
     quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, live_q);
 
