@@ -151,9 +151,9 @@ typedef struct shade_memo {
     int64_t empty[SHADE_MEMO_SLOTS][4]; /* x0, y0, x1, y1 (inclusive); x0 > x1 when none */
     int64_t seen[SHADE_MEMO_SLOTS][2];  /* x, y; -1 when none */
     mdi_shadow_counts counts;           /* and how the thread's receivers were decided */
-    int last_lit;  /* the thread's last receiver past the horizon test was certainly lit */
-    int hint;      /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
-    int64_t cells; /* pyramid cells searched, not yet told to the squares */
+    int last_quiet; /* the thread's last receiver past the horizon test had no live bucket */
+    int hint;       /* the bucket that blocked the thread's last blocked ray (-1: none yet) */
+    int64_t cells;  /* pyramid cells searched, not yet told to the squares */
     /* A rectangle around the last receivers' reach and the OR of its bitmasks (a superset of
      * the OR of any reach inside it), kept while it holds no bucket that those rays test. */
     int64_t reach_box[4]; /* x0 > x1 while none */

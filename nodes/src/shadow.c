@@ -65,7 +65,7 @@ void shade_memo_init(shade_memo *m) {
         m->seen[k][0] = m->seen[k][1] = -1;
     }
     memset(&m->counts, 0, sizeof m->counts);
-    m->last_lit = 1;
+    m->last_quiet = 1;
     m->hint = -1;
     m->cells = 0;
     m->reach_box[0] = 1;
@@ -511,34 +511,39 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     ztest_table zt;
     int ztest = ztest_build(c, r, b_lo, b_hi, &zt, memo);
     if (certify && zt.every) {
-        memo->last_lit = 0;
+        memo->last_quiet = 0;
         ++memo->counts.umbra;
         return c->any_weight ? 1.0f : 0.0f;
     }
-    /* Where the thread's last receiver was lit and this one may be (its z-test cannot hit), it
-     * is tried with a bound on the growth first: lit under those wider filters is lit under the
-     * exact ones, and the exact growth (four shell crossings) is not needed. */
-    if (certify && !ztest && all_above && memo->last_lit && growth_bound(c, r, &bx, &by) &&
-        !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes)) {
+    /* Where the thread's last receiver had no live bucket and the whole light is above this
+     * one, a bound on the growth is tried first: no live bucket under those wider filters is
+     * none under the exact ones, and the exact growth (four shell crossings) is not needed. It
+     * is then lit where its z-test cannot hit, and sampled by the z-test alone where it can. */
+    int quiet = certify && all_above && memo->last_quiet && growth_bound(c, r, &bx, &by) &&
+                !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes);
+    if (quiet && !ztest) {
         ++memo->counts.lit;
         return 0.0f;
     }
-    if (p->perspective) {
-        /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the light's
-         * size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by the exact
-         * shell crossing at a depth between it and the light, then every boundary costs a
-         * multiplication (by the tabled 1 / d_k). */
-        double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy;
-        if (dm > 0 && r->dist > dm) {
-            mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, &gmx,
-                                 &gmy);
-            cx = gmx / (r->dist / dm - 1.0);
-            cy = gmy / (r->dist / dm - 1.0);
+    uint64_t live = 0;
+    if (!quiet) {
+        if (p->perspective) {
+            /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the
+             * light's size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by
+             * the exact shell crossing at a depth between it and the light, then every
+             * boundary costs a multiplication (by the tabled 1 / d_k). */
+            double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy;
+            if (dm > 0 && r->dist > dm) {
+                mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, &gmx,
+                                     &gmy);
+                cx = gmx / (r->dist / dm - 1.0);
+                cy = gmy / (r->dist / dm - 1.0);
+            }
         }
+        live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
     }
-    uint64_t live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
-    memo->last_lit = certify && !live && !ztest && all_above;
-    if (memo->last_lit) { /* nothing between it and the light */
+    memo->last_quiet = certify && !live && all_above;
+    if (memo->last_quiet && !ztest) { /* nothing between it and the light */
         ++memo->counts.lit;
         return 0.0f;
     }
