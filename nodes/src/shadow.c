@@ -236,6 +236,21 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     return front_depth(c, idx, bs) < mdi_min(ztest_upper(m, bs), up);
 }
 
+/* Does the tail settle every pixel of [x0, x1] x [y0, y1] inside the image (a receiver on the
+ * ground under a fence or a canopy's gap, the most of them)? Asked before the table is filled,
+ * which its answer makes unneeded; stops at the first pixel it does not settle. */
+static int tails_settle(const shade_ctx *c, const mdi_receiver *r, int64_t x0, int64_t y0,
+                        int64_t x1, int64_t y1, double lower) {
+    const mdi_image *m = c->mdi;
+    for (int64_t iy = y0; iy <= y1; ++iy)
+        for (int64_t ix = x0; ix <= x1; ++ix) {
+            if (ix < 0 || iy < 0 || ix >= m->width || iy >= m->height) continue; /* no depth */
+            double up = shade_plane_at(r, ix, iy) - c->prm->bias_min;
+            if (!tail_misses(c->tail[iy * m->width + ix], lower, up)) return 0;
+        }
+    return 1;
+}
+
 /* Fill the table; returns whether the z-test can hit for some sample (always 1 without a table):
  * a superset of every sample's own test, so a "no" skips them exactly. */
 static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, int64_t b_hi,
@@ -275,6 +290,11 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     /* Pixels where the receiver lies on the last surface are settled from their tails (an exact
      * shortcut: without certificates every pixel is searched). */
     double lower = b_lo >= 2 && c->prm->certificates ? boundary(m, b_lo - 1) : NAN; /* NAN: never */
+    if (tails_settle(c, r, x0, y0, x1, y1, lower)) {
+        /* Every pixel is settled by its tail: no sample can hit, and none reads the table. */
+        t->every = 0;
+        return 0;
+    }
     for (int64_t iy = y0; iy <= y1; ++iy)
         for (int64_t ix = x0; ix <= x1; ++ix) {
             int64_t e = (iy - y0) * t->w + (ix - x0);
