@@ -236,9 +236,9 @@ int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, do
     return front_depth(c, idx, bs) < mdi_min(ztest_upper(m, bs), up);
 }
 
-/* Does the tail settle every pixel of [x0, x1] x [y0, y1] inside the image (a receiver on the
- * ground under a fence or a canopy's gap, the most of them)? Asked before the table is filled,
- * which its answer makes unneeded; stops at the first pixel it does not settle. */
+/* Do the tails settle every pixel of [x0, x1] x [y0, y1] inside the image (as they do for most
+ * receivers on the ground under a fence or a canopy's gaps)? Asked before the table is filled,
+ * which a yes makes unneeded; stops at the first pixel they do not settle. */
 static int tails_settle(const shade_ctx *c, const mdi_receiver *r, int64_t x0, int64_t y0,
                         int64_t x1, int64_t y1, double lower) {
     const mdi_image *m = c->mdi;
@@ -541,10 +541,6 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
      * is then lit where its z-test cannot hit, and sampled by the z-test alone where it can. */
     int quiet = certify && all_above && memo->last_quiet && growth_bound(c, r, &bx, &by) &&
                 !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes);
-    if (quiet && !ztest) {
-        ++memo->counts.lit;
-        return 0.0f;
-    }
     uint64_t live = 0;
     if (!quiet) {
         if (p->perspective) {
