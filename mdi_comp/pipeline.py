@@ -156,9 +156,9 @@ def camera_bytes(w: int, h: int, opts: RenderOptions, triangles: int = 0) -> int
 def mdi_bytes_before_depths(n: int, buckets: int) -> int:
     """The MDI's fixed part (offset, count, bitmask and steep mask: 8 + 2R), the fill's cursor,
     the OR pyramid (8 bytes a pixel at level 0, then an OR and an AND level of a quarter each
-    time: 8 + 2 * 8/3) and the node's squares (six levels in the mask's width, built when the
-    culling searches deep: cull.h)."""
-    return n * n * (4 + 4 + 2 * (buckets // 8) + 4 + 14 + 6 * (buckets // 8))
+    time: 8 + 2 * 8/3), the node's depth tails (two floats a pixel: shade.h) and its squares
+    (six levels in the mask's width, built when the culling searches deep: cull.h)."""
+    return n * n * (4 + 4 + 2 * (buckets // 8) + 4 + 14 + 8 + 6 * (buckets // 8))
 
 
 def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
