@@ -290,11 +290,8 @@ static int ztest_build(const shade_ctx *c, const mdi_receiver *r, int64_t b_lo, 
     /* Pixels where the receiver lies on the last surface are settled from their tails (an exact
      * shortcut: without certificates every pixel is searched). */
     double lower = b_lo >= 2 && c->prm->certificates ? boundary(m, b_lo - 1) : NAN; /* NAN: never */
-    if (tails_settle(c, r, x0, y0, x1, y1, lower)) {
-        /* Every pixel is settled by its tail: no sample can hit, and none reads the table. */
-        t->every = 0;
-        return 0;
-    }
+    if (tails_settle(c, r, x0, y0, x1, y1, lower))
+        return 0; /* every pixel settled by its tail: no sample can hit, none reads the table */
     for (int64_t iy = y0; iy <= y1; ++iy)
         for (int64_t ix = x0; ix <= x1; ++ix) {
             int64_t e = (iy - y0) * t->w + (ix - x0);
