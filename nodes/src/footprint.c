@@ -66,6 +66,17 @@ typedef struct footprint_lanes {
     double cd[FOOTPRINT_LANES], pc2[FOOTPRINT_LANES], sx[FOOTPRINT_LANES], sy[FOOTPRINT_LANES];
 } footprint_lanes;
 
+/* image_plane in single precision, for the corners. */
+MDI_ALWAYS_INLINE static inline int image_plane_f(int lp, float q0, float q1, float q2, float *x,
+                                                  float *y) {
+    float w = -q2;
+    int front = !(lp & (w <= 1e-12f));
+    float inv = 1.0f / (lp & front ? w : 1.0f);
+    *x = lp ? q0 * inv : q0;
+    *y = lp ? q1 * inv : q1;
+    return front;
+}
+
 /* The footprint's half sizes on the MDI's image plane (view units), L->sx and L->sy: the camera
  * pixel's four corner rays met with the fragment's tangent plane (each corner at most `reach`
  * from p, world units), projected into the light, their largest offsets from the fragment's own
@@ -73,38 +84,55 @@ typedef struct footprint_lanes {
  * (world, and _l in the light's space); a corner adds a h_x + b h_y (a, b = +-1, half a camera
  * pixel) to the direction of a perspective camera's ray, to the origin of an orthographic one's
  * (so). Each step runs over all lanes without branches (so and lp, a perspective light, are
- * constants of each copy), so that it compiles to SIMD. */
+ * constants of each copy), so that it compiles to SIMD.
+ * The corners are met in single precision: they set only the half sizes of a box (within 5e-4
+ * of its size; the receiver's own place, depth and plane keep double precision), and float
+ * lanes are twice as many a vector (the footprints had been a third of the node on the tree;
+ * they are 20-25 % faster). The vectors from p are formed in double first (the eye less p, both
+ * far from the origin), then rounded. */
 MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f, footprint_lanes *L,
                                                      const int so, const int lp) {
     const mdi_view *camera = f->camera;
-    const double *h_x = f->half_x, *h_y = f->half_y, *h_x_l = f->half_x_l, *h_y_l = f->half_y_l;
     const double pix = MAX_CORNER_REACH * mdi_max(camera->pixel_x, camera->pixel_y);
     enum { N = FOOTPRINT_LANES };
-    double bo[3][N], bd[3][N], bo_l[3][N], bd_l[3][N], reach2[N], reach[N];
-    double bo_n[N], bd_n[N], hx_n[N], hy_n[N];
+    float h_x[3], h_y[3], h_x_l[3], h_y_l[3];
+    for (int c = 0; c < 3; ++c) {
+        h_x[c] = (float)f->half_x[c];
+        h_y[c] = (float)f->half_y[c];
+        h_x_l[c] = (float)f->half_x_l[c];
+        h_y_l[c] = (float)f->half_y_l[c];
+    }
+    float bo[3][N], bd[3][N], bo_l[3][N], bd_l[3][N], pl[3][N], reach2[N], reach[N];
+    float bo_n[N], bd_n[N], hx_n[N], hy_n[N], rx[N], ry[N], sx[N], sy[N];
     for (int i = 0; i < N; ++i) {
         double cd = L->cd[i];
-        reach[i] = so ? pix : pix * cd;
-        reach2[i] = reach[i] * reach[i];
+        double rc = so ? pix : pix * cd;
+        reach[i] = (float)rc;
+        reach2[i] = (float)(rc * rc);
         double inv_w = 1.0 / (so | (cd > 1e-12) ? cd : 1.0);
+        float n[3];
         for (int c = 0; c < 3; ++c) {
             /* perspective: from the eye, d = (p - eye) / w; parallel: from the camera's plane
              * z = 0, pc[2] behind p */
-            bo[c][i] = so ? L->pc2[i] * f->axis[c] : f->eye[c] - L->p[c][i];
-            bd[c][i] = so ? f->axis[c] : (L->p[c][i] - f->eye[c]) * inv_w;
-            bo_l[c][i] = so ? L->pc2[i] * f->axis_l[c] : f->eye_l[c] - L->pl[c][i];
-            bd_l[c][i] = so ? f->axis_l[c] : (L->pl[c][i] - f->eye_l[c]) * inv_w;
+            bo[c][i] = (float)(so ? L->pc2[i] * f->axis[c] : f->eye[c] - L->p[c][i]);
+            bd[c][i] = (float)(so ? f->axis[c] : (L->p[c][i] - f->eye[c]) * inv_w);
+            bo_l[c][i] = (float)(so ? L->pc2[i] * f->axis_l[c] : f->eye_l[c] - L->pl[c][i]);
+            bd_l[c][i] = (float)(so ? f->axis_l[c] : (L->pl[c][i] - f->eye_l[c]) * inv_w);
+            pl[c][i] = (float)L->pl[c][i];
+            n[c] = (float)L->n[c][i];
         }
-        bo_n[i] = bo[0][i] * L->n[0][i] + bo[1][i] * L->n[1][i] + bo[2][i] * L->n[2][i];
-        bd_n[i] = bd[0][i] * L->n[0][i] + bd[1][i] * L->n[1][i] + bd[2][i] * L->n[2][i];
-        hx_n[i] = h_x[0] * L->n[0][i] + h_x[1] * L->n[1][i] + h_x[2] * L->n[2][i];
-        hy_n[i] = h_y[0] * L->n[0][i] + h_y[1] * L->n[1][i] + h_y[2] * L->n[2][i];
-        L->sx[i] = L->sy[i] = 0.0;
+        rx[i] = (float)L->rx[i];
+        ry[i] = (float)L->ry[i];
+        bo_n[i] = bo[0][i] * n[0] + bo[1][i] * n[1] + bo[2][i] * n[2];
+        bd_n[i] = bd[0][i] * n[0] + bd[1][i] * n[1] + bd[2][i] * n[2];
+        hx_n[i] = h_x[0] * n[0] + h_x[1] * n[1] + h_x[2] * n[2];
+        hy_n[i] = h_y[0] * n[0] + h_y[1] * n[1] + h_y[2] * n[2];
+        sx[i] = sy[i] = 0.0f;
     }
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
-        const double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0;
-        double hx[3], hy[3], hx_l[3], hy_l[3];
+        const float a = (k & 1) ? 1.0f : -1.0f, b = (k & 2) ? -1.0f : 1.0f;
+        float hx[3], hy[3], hx_l[3], hy_l[3];
         for (int c = 0; c < 3; ++c) {
             hx[c] = a * h_x[c];
             hy[c] = b * h_y[c];
@@ -112,44 +140,44 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
             hy_l[c] = b * h_y_l[c];
         }
         for (int i = 0; i < N; ++i) {
-            double on = so ? bo_n[i] + a * hx_n[i] + b * hy_n[i] : bo_n[i];
-            double dn = so ? bd_n[i] : bd_n[i] + a * hx_n[i] + b * hy_n[i];
-            int along = !(fabs(dn) >= MDI_PARALLEL_EPS); /* the ray runs along the plane */
-            double t = -on / (along ? 1.0 : dn);
+            float on = so ? bo_n[i] + a * hx_n[i] + b * hy_n[i] : bo_n[i];
+            float dn = so ? bd_n[i] : bd_n[i] + a * hx_n[i] + b * hy_n[i];
+            int along = !(fabsf(dn) >= (float)MDI_PARALLEL_EPS); /* the ray runs along the plane */
+            float t = -on / (along ? 1.0f : dn);
             int ok = !along & (t > 0); /* else the plane is behind the camera there */
-            double e0, e1, e2, q0, q1, q2, el[3];
+            float e0, e1, e2, q0, q1, q2, el[3];
             {
-                double o[3], d[3];
+                float o[3], d[3];
                 for (int c = 0; c < 3; ++c) {
                     o[c] = so ? bo[c][i] + hx[c] + hy[c] : bo[c][i];
                     d[c] = so ? bd[c][i] : bd[c][i] + hx[c] + hy[c];
-                    double o_l = so ? bo_l[c][i] + hx_l[c] + hy_l[c] : bo_l[c][i];
-                    double d_l = so ? bd_l[c][i] : bd_l[c][i] + hx_l[c] + hy_l[c];
+                    float o_l = so ? bo_l[c][i] + hx_l[c] + hy_l[c] : bo_l[c][i];
+                    float d_l = so ? bd_l[c][i] : bd_l[c][i] + hx_l[c] + hy_l[c];
                     el[c] = o_l + t * d_l;
                 }
                 e0 = o[0] + t * d[0];
                 e1 = o[1] + t * d[1];
                 e2 = o[2] + t * d[2];
             }
-            double len2 = e0 * e0 + e1 * e1 + e2 * e2;
+            float len2 = e0 * e0 + e1 * e1 + e2 * e2;
             int grazing = ok & (len2 > reach2[i]); /* pulled back to the reach */
-            double s = reach[i] / sqrt(grazing ? len2 : 1.0);
-            q0 = L->pl[0][i] + (grazing ? el[0] * s : el[0]);
-            q1 = L->pl[1][i] + (grazing ? el[1] * s : el[1]);
-            q2 = L->pl[2][i] + (grazing ? el[2] * s : el[2]);
-            double qx, qy; /* its image-plane point; 1e30 behind a perspective light */
-            int front = image_plane(lp, q0, q1, q2, &qx, &qy);
-            qx = front ? qx : 1e30;
-            qy = front ? qy : 1e30;
-            double dx = fabs(qx - L->rx[i]), dy = fabs(qy - L->ry[i]);
-            L->sx[i] = ok & (dx > L->sx[i]) ? dx : L->sx[i];
-            L->sy[i] = ok & (dy > L->sy[i]) ? dy : L->sy[i];
+            float s = reach[i] / sqrtf(grazing ? len2 : 1.0f);
+            q0 = pl[0][i] + (grazing ? el[0] * s : el[0]);
+            q1 = pl[1][i] + (grazing ? el[1] * s : el[1]);
+            q2 = pl[2][i] + (grazing ? el[2] * s : el[2]);
+            float qx, qy; /* its image-plane point; 1e30 behind a perspective light */
+            int front = image_plane_f(lp, q0, q1, q2, &qx, &qy);
+            qx = front ? qx : 1e30f;
+            qy = front ? qy : 1e30f;
+            float dx = fabsf(qx - rx[i]), dy = fabsf(qy - ry[i]);
+            sx[i] = ok & (dx > sx[i]) ? dx : sx[i];
+            sy[i] = ok & (dy > sy[i]) ? dy : sy[i];
         }
     }
     for (int i = 0; i < N; ++i) {
         int seen = so | (L->cd[i] > 1e-12);
-        L->sx[i] = seen ? L->sx[i] : 0.0;
-        L->sy[i] = seen ? L->sy[i] : 0.0;
+        L->sx[i] = seen ? (double)sx[i] : 0.0;
+        L->sy[i] = seen ? (double)sy[i] : 0.0;
     }
 }
 

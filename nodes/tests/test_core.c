@@ -463,10 +463,59 @@ static void test_pose(double ax, double ay, double az, double angle, double tx, 
     m[15] = 1.0;
 }
 
+/* A footprint's half size (MDI pixels, x then y) worked out plainly in double precision: each
+ * corner ray of the fragment's camera pixel (the ray through p plus half a camera pixel, at unit
+ * depth for a perspective camera) met with its tangent plane in world space, pulled back to
+ * 4 camera pixels from p, transformed into the light and projected. */
+static void reference_half_size(const mdi_footprint_ctx *f, const float *pf, const float *nf,
+                                double out[2]) {
+    const mdi_view *cam = f->camera, *light = f->light;
+    double p[3] = {pf[0], pf[1], pf[2]}, n[3] = {nf[0], nf[1], nf[2]}, pc[3], pl[3];
+    mdi_xform_point(cam->world_to_view, p, pc);
+    mdi_xform_point(light->world_to_view, p, pl);
+    double w = -pc[2], reach = 4.0 * (cam->pixel_x > cam->pixel_y ? cam->pixel_x : cam->pixel_y);
+    out[0] = out[1] = 0.5;
+    if (cam->perspective && !(w > 1e-12)) return; /* behind the camera: the least footprint */
+    if (cam->perspective) reach *= w;
+    double rx = 0.0, ry = 0.0;
+    if (!light->perspective)
+        rx = pl[0], ry = pl[1];
+    else if (-pl[2] > 1e-12)
+        rx = pl[0] / -pl[2], ry = pl[1] / -pl[2];
+    double sx = 0.0, sy = 0.0;
+    for (int k = 0; k < 4; ++k) {
+        double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0, o[3], d[3];
+        for (int c = 0; c < 3; ++c) {
+            double h = a * f->half_x[c] + b * f->half_y[c];
+            o[c] = cam->perspective ? f->eye[c] : p[c] + pc[2] * f->axis[c] + h;
+            d[c] = cam->perspective ? (p[c] - f->eye[c]) / w + h : f->axis[c];
+        }
+        double dn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+        if (fabs(dn) < 1e-12) continue;
+        double t = ((p[0] - o[0]) * n[0] + (p[1] - o[1]) * n[1] + (p[2] - o[2]) * n[2]) / dn;
+        if (!(t > 0)) continue;
+        double x[3], len = 0.0;
+        for (int c = 0; c < 3; ++c) x[c] = o[c] + t * d[c] - p[c], len += x[c] * x[c];
+        len = sqrt(len);
+        for (int c = 0; c < 3; ++c) x[c] = p[c] + (len > reach ? x[c] * reach / len : x[c]);
+        double xl[3], qx = 1e30, qy = 1e30;
+        mdi_xform_point(light->world_to_view, x, xl);
+        if (!light->perspective)
+            qx = xl[0], qy = xl[1];
+        else if (-xl[2] > 1e-12)
+            qx = xl[0] / -xl[2], qy = xl[1] / -xl[2];
+        sx = fabs(qx - rx) > sx ? fabs(qx - rx) : sx;
+        sy = fabs(qy - ry) > sy ? fabs(qy - ry) : sy;
+    }
+    out[0] = sx / light->pixel_x > 0.5 ? sx / light->pixel_x : 0.5;
+    out[1] = sy / light->pixel_y > 0.5 ? sy / light->pixel_y : 0.5;
+}
+
 /* The footprints' two builds (AVX2 where the CPU has it, and the baseline) give the same
  * receivers bit for bit, and a batch the same as its fragments one at a time, for perspective
  * and orthographic cameras under perspective and parallel lights; among the fragments, some
- * behind the light, some seen edge-on by the camera, some facing away. */
+ * behind the light, some seen edge-on by the camera, some facing away; and their half sizes
+ * those of reference_half_size. */
 static void test_footprint_builds(void) {
     enum { N = 203 };
     static float pos[N * 3], nrm[N * 3];
@@ -486,7 +535,7 @@ static void test_footprint_builds(void) {
         for (int k = 0; k < 3; ++k) nrm[3 * i + k] = (float)(n[k] / len);
     }
     static mdi_receiver a[N], b[N], one[N];
-    int checked = 0;
+    int checked = 0, close_ = 0;
     for (int cam_persp = 0; cam_persp < 2; ++cam_persp)
         for (int light_persp = 0; light_persp < 2; ++light_persp) {
             mdi_view cam = test_view(cam_persp, -0.6, 0.4, 1.2 / 64, 0.8 / 48, 64, 48);
@@ -506,9 +555,22 @@ static void test_footprint_builds(void) {
             mdi_footprint_simd(was);
             CHECK(memcmp(a, b, sizeof a) == 0);
             CHECK(memcmp(a, one, sizeof a) == 0);
+            /* The corners are met in single precision: within 2e-3 of the plain double
+             * answer (5e-4 seen on the benchmark stages), where a corner is in front of the
+             * light (behind it, both say 1e30 / pixel). */
+            mdi_footprint_ctx fp;
+            CHECK(mdi_footprint_begin(&fp, &cam, &light));
+            for (int i = 0; i < N; ++i) {
+                double ref[2];
+                reference_half_size(&fp, pos + 3 * i, nrm + 3 * i, ref);
+                CHECK(fabs(a[i].fx - ref[0]) <= 2e-3 * ref[0]);
+                CHECK(fabs(a[i].fy - ref[1]) <= 2e-3 * ref[1]);
+                close_ += ref[0] < 1e20 && ref[1] < 1e20;
+            }
             for (int i = 0; i < N; ++i) checked += isfinite(a[i].x) && a[i].fx >= 0.5;
         }
     CHECK(checked > 3 * N); /* most fragments made ordinary receivers */
+    CHECK(close_ > 3 * N);  /* and their corners were compared */
 }
 
 int main(void) {
