@@ -401,9 +401,23 @@ def parse_args(argv, description: str, json_name: str, docs_help: str) -> argpar
     return ap.parse_args(argv)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo), else what ``platform`` knows: the speed-ups
+    are ratios of two programs on one machine, yet their balance moves with the CPU (division,
+    square root and 256-bit throughput differ between generations)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine_and_date() -> dict:
     """The machine and the day a benchmark document was measured on."""
-    return {"machine": f"{platform.node()} {platform.processor() or platform.machine()} "
+    return {"machine": f"{platform.node()} {platform.machine()} ({cpu_model()}) "
                        f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d")}
 
 
