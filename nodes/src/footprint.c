@@ -23,16 +23,18 @@ static int footprint_simd = 1; /* the AVX2 build where the CPU has it (mdi_footp
 /* A view-space point (q0, q1, q2) on the image plane of a perspective (lp) or parallel view,
  * before the window and the pixel size, in (x, y); returns 0 when it is behind a perspective
  * view (x and y are then meaningless). Branch-free, so that the batches' loops over it
- * vectorise. */
-MDI_ALWAYS_INLINE static inline int image_plane(int lp, double q0, double q1, double q2, double *x,
-                                                double *y) {
-    double w = -q2;
-    int front = !(lp & (w <= 1e-12));
-    double inv = 1.0 / (lp & front ? w : 1.0);
-    *x = lp ? q0 * inv : q0;
-    *y = lp ? q1 * inv : q1;
-    return front;
-}
+ * vectorise. Written once for double (image_plane) and float (image_plane_f, the corners). */
+#define IMAGE_PLANE(name, T, SUFFIX)                                                 \
+    MDI_ALWAYS_INLINE static inline int name(int lp, T q0, T q1, T q2, T *x, T *y) { \
+        T w = -q2;                                                                   \
+        int front = !(lp & (w <= 1e-12##SUFFIX));                                    \
+        T inv = 1.0##SUFFIX / (lp & front ? w : 1.0##SUFFIX);                        \
+        *x = lp ? q0 * inv : q0;                                                     \
+        *y = lp ? q1 * inv : q1;                                                     \
+        return front;                                                                \
+    }
+IMAGE_PLANE(image_plane, double, )
+IMAGE_PLANE(image_plane_f, float, f)
 
 int mdi_footprint_begin(mdi_footprint_ctx *f, const mdi_view *camera, const mdi_view *light) {
     double c2w[16];
@@ -65,17 +67,6 @@ typedef struct footprint_lanes {
     double nl[3][FOOTPRINT_LANES], rx[FOOTPRINT_LANES], ry[FOOTPRINT_LANES];
     double cd[FOOTPRINT_LANES], pc2[FOOTPRINT_LANES], sx[FOOTPRINT_LANES], sy[FOOTPRINT_LANES];
 } footprint_lanes;
-
-/* image_plane in single precision, for the corners. */
-MDI_ALWAYS_INLINE static inline int image_plane_f(int lp, float q0, float q1, float q2, float *x,
-                                                  float *y) {
-    float w = -q2;
-    int front = !(lp & (w <= 1e-12f));
-    float inv = 1.0f / (lp & front ? w : 1.0f);
-    *x = lp ? q0 * inv : q0;
-    *y = lp ? q1 * inv : q1;
-    return front;
-}
 
 /* The footprint's half sizes on the MDI's image plane (view units), L->sx and L->sy: the camera
  * pixel's four corner rays met with the fragment's tangent plane (each corner at most `reach`
