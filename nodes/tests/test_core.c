@@ -535,7 +535,7 @@ static void test_footprint_builds(void) {
         for (int k = 0; k < 3; ++k) nrm[3 * i + k] = (float)(n[k] / len);
     }
     static mdi_receiver a[N], b[N], one[N];
-    int checked = 0, close_ = 0;
+    int checked = 0, compared = 0;
     for (int cam_persp = 0; cam_persp < 2; ++cam_persp)
         for (int light_persp = 0; light_persp < 2; ++light_persp) {
             mdi_view cam = test_view(cam_persp, -0.6, 0.4, 1.2 / 64, 0.8 / 48, 64, 48);
@@ -565,12 +565,12 @@ static void test_footprint_builds(void) {
                 reference_half_size(&fp, pos + 3 * i, nrm + 3 * i, ref);
                 CHECK(fabs(a[i].fx - ref[0]) <= 2e-3 * ref[0]);
                 CHECK(fabs(a[i].fy - ref[1]) <= 2e-3 * ref[1]);
-                close_ += ref[0] < 1e20 && ref[1] < 1e20;
+                compared += ref[0] < 1e20 && ref[1] < 1e20;
             }
             for (int i = 0; i < N; ++i) checked += isfinite(a[i].x) && a[i].fx >= 0.5;
         }
-    CHECK(checked > 3 * N); /* most fragments made ordinary receivers */
-    CHECK(close_ > 3 * N);  /* and their corners were compared */
+    CHECK(checked > 3 * N);  /* most fragments made ordinary receivers */
+    CHECK(compared > 3 * N); /* and their corners were compared */
 }
 
 int main(void) {
