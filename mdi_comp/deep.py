@@ -51,7 +51,7 @@ import numpy as np
 
 from .camera import View
 from .errors import MdiCompError
-from .exr import atomic_path
+from .exr import Framing, atomic_path
 from .fragments import Fragments
 from .lights import LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
@@ -59,8 +59,8 @@ from .native import default_threads, make_view
 from .scene import Light, transform_points
 
 MAX_SAMPLES = 8
-"""Largest K :func:`read_camera_deep` keeps per pixel; farther samples give their coverage to
-the last one."""
+"""Largest K :func:`read_camera_deep` keeps per pixel: in a pixel of more samples the K most
+visible keep a slot and every other gives its coverage to the kept one nearest in depth."""
 
 _MAGIC = b"\x76\x2f\x31\x01"
 _FLAG_DEEP, _FLAG_MULTIPART = 0x800, 0x1000
@@ -82,7 +82,7 @@ class _Probe:
     size : int
         File size in bytes.
     deep : bool
-        A deep scanline or deep tiled part.
+        A deep scanline or deep tiled part (of a multi-part file: its first deep part).
     attrs : dict
         Attribute name -> (type name, raw value bytes).
     channels : dict
@@ -97,6 +97,7 @@ class _Probe:
     channels: dict
     table_at: int = 0  # where the headers end (the chunk table starts)
     multipart: bool = False
+    part: int = 0  # the part described: a multi-part file's first deep one
 
     def has(self, name: str) -> bool:
         return name in self.attrs
@@ -114,7 +115,7 @@ def _cstr(buf: bytes, pos: int) -> tuple[str, int]:
 
 
 def _parse_header(buf: bytes, multipart: bool):
-    """Attributes of the first part and the offset where the headers end."""
+    """Attributes of every part and the offset where the headers end."""
     pos, parts = 8, []
     while True:
         attrs = {}
@@ -141,7 +142,15 @@ def _parse_header(buf: bytes, multipart: bool):
         if buf[pos] == 0:
             pos += 1
             break
-    return parts[0], pos
+    return parts, pos
+
+
+def _deep_part(parts: list[dict]) -> int:
+    """The first deep part (else 0): a multi-part file's deep image need not come first."""
+    for i, attrs in enumerate(parts):
+        if attrs.get("type", ("", b""))[1].startswith(b"deep"):
+            return i
+    return 0
 
 
 def _parse_chlist(raw: bytes) -> dict[str, tuple[int, int, int]]:
@@ -172,7 +181,9 @@ def _probe(path: str) -> _Probe:
             version = struct.unpack_from("<I", buf, 4)[0]
             while True:
                 try:
-                    attrs, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
+                    parts, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
+                    part = _deep_part(parts)
+                    attrs = parts[part]
                     break
                 except _Short:
                     if len(buf) >= size:
@@ -185,8 +196,9 @@ def _probe(path: str) -> _Probe:
                 channels = _parse_chlist(attrs.get("channels", ("", b""))[1])
             except (_Short, ValueError, UnicodeDecodeError, struct.error) as exc:
                 raise MdiCompError(f"{path}: corrupt EXR header: channel list {exc}") from None
-            probe = _Probe(path, size, bool(version & _FLAG_DEEP) or kind.startswith("deep"),
-                           attrs, channels, end, bool(version & _FLAG_MULTIPART))
+            multipart = bool(version & _FLAG_MULTIPART)
+            probe = _Probe(path, size, kind.startswith("deep") or (not multipart and bool(
+                version & _FLAG_DEEP)), attrs, channels, end, multipart, part)
             if probe.deep and not version & _FLAG_MULTIPART:
                 _check_chunks(probe, f, end, kind == "deeptile")
     except OSError as exc:
@@ -316,6 +328,9 @@ def _read_deep(probe: _Probe) -> _DeepFile:
     if inp is None:
         raise MdiCompError(f"{probe.path}: cannot read EXR: {_one_line(oiio.geterror())}")
     try:
+        if probe.part and not inp.seek_subimage(probe.part, 0):
+            raise MdiCompError(f"{probe.path}: cannot read EXR part {probe.part}: "
+                               f"{_one_line(inp.geterror() or oiio.geterror())}")
         spec = inp.spec()
         if exr_deep.readable(probe.attrs, probe.multipart):
             inp.close()
@@ -327,7 +342,7 @@ def _read_deep(probe: _Probe) -> _DeepFile:
             except OSError as exc:
                 raise _open_error(probe.path, exc) from exc
             return _DeepFile(probe.path, spec, counts, channels, arrays=channels)
-        deep = inp.read_native_deep_image()
+        deep = inp.read_native_deep_image(probe.part, 0)
         if deep is None:
             raise MdiCompError(f"{probe.path}: truncated or corrupt EXR "
                                f"({_one_line(inp.geterror() or oiio.geterror())})")
@@ -375,23 +390,27 @@ class _Channel:
 
 def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
                 channels: list[_Channel], attributes: dict, extra: dict | None,
-                state: int, tables: list[bytes] | None = None) -> None:
+                state: int, tables: list[bytes] | None = None,
+                framing: Framing | None = None) -> None:
     """Write a deep scanline EXR through :func:`atomic_path`, in one pass
     (:mod:`mdi_comp.exr_deep`: one native layout pass, zlib streams in threads, the header
     encoded there): our ``attributes`` as they are, the caller's ``extra`` through
     :func:`_attr`, and a typed ``deepImageState``. ``tables``: the packed count tables, when
     another file of the same samples made them (see :func:`mdi_comp.exr_deep.count_tables`).
+    ``framing``: an input's windows and standard camera attributes, which then replace ours.
     """
     from .exr_deep import write_deep_scanline
 
     height, width = shape
     counts = np.asarray(counts, np.int64).reshape(-1)
-    header = {**attributes, **{k: _attr(v) for k, v in (extra or {}).items()}}
+    header = {**attributes, **(framing.attributes if framing else {}),
+              **{k: _attr(v) for k, v in (extra or {}).items()}}
+    place = {"origin": framing.origin, "display": framing.display_window} if framing else {}
     with atomic_path(path) as tmp:
         try:
             write_deep_scanline(tmp, width, height, counts,
                                 [(c.name, c.type, c.values) for c in channels], tables=tables,
-                                attributes=header, state=state)
+                                attributes=header, state=state, **place)
         except OSError as exc:
             raise MdiCompError(f"cannot write {path}: {_one_line(exc)}") from exc
         except (TypeError, ValueError) as exc:
@@ -711,6 +730,7 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     s = _read_deep(probe)
     header = s.header
     depth = s.get("Z")
+    _refuse_non_finite(s, "Z", depth)
     slope = None
     if s.has("mdi.steep"):
         slope = np.where(s.get("mdi.steep") > 0.5, np.float32(np.inf), np.float32(0.0))
@@ -903,10 +923,13 @@ def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragmen
     Parameters
     ----------
     path : str
-        A deep EXR with ``worldToCamera`` and ``worldToNDC``, a float or half ``Z``; ``ZBack``,
-        ``A``, ``R, G, B``, ``N.*`` and ``P.*`` are optional; samples may be unsorted.
+        A deep EXR (of a multi-part file, its first deep part) with ``worldToCamera`` and
+        ``worldToNDC``, a float or half ``Z``; ``ZBack``, ``A`` (else ``AR, AG, AB``, else
+        opaque), ``R, G, B``, ``N.*`` and ``P.*`` are optional; samples may be unsorted.
+        Samples of zero alpha are left out.
     max_samples : int
-        K at most: the farther samples of a pixel give their coverage to its last kept one.
+        K at most: in a pixel of more samples the K most visible are kept and every other
+        gives its coverage to the kept one nearest in depth.
 
     Returns
     -------
@@ -920,7 +943,8 @@ def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragmen
     Raises
     ------
     MdiCompError
-        Missing, flat, truncated or corrupt file, or one without ``worldToCamera``/``worldToNDC``.
+        Missing, flat, truncated or corrupt file, one without ``worldToCamera``/``worldToNDC``,
+        or one with a NaN or infinite ``Z`` or alpha, or ``Z <= 0`` under a perspective camera.
     """
     cam = read_camera_deep_file(path, max_samples)
     return cam.fragments, cam.view
@@ -936,37 +960,103 @@ def read_camera_deep_file(path: str, max_samples: int = MAX_SAMPLES) -> CameraDe
                                "samples is unknown")
     s = _read_deep(probe)
     header = s.header
-    z = s.get("Z")
-    order = _sort_order(z, s.counts)
-    take = (lambda v: v) if order is None else (lambda v: v[order])
-    z = take(z)
+    z, alpha = s.get("Z"), _alpha(s)
+    _refuse_non_finite(s, "Z", z)
+    _refuse_non_finite(s, "A" if s.has("A") else "AR, AG, AB", alpha)
+    sel, counts = _selection(z, alpha, s.counts)
+    take = (lambda v: v) if sel is None else (lambda v: v[sel])
+    z, alpha = take(z), take(alpha)
     view = _exact_view(header, s.width, s.height) or view_from_matrices(
         header["worldToCamera"], header["worldToNDC"], header["dataWindow"],
         header["displayWindow"], z)
-    alpha = take(s.get("A")) if s.has("A") else np.ones(z.size, np.float32)
-    frags = _fragments(s, view, header, z, alpha, take, max_samples)
+    if not view.orthographic and z.size and not z.min() > 0:
+        n = int(np.count_nonzero(~(z > 0)))
+        raise MdiCompError(f"{path}: {n} deep sample{'s' * (n > 1)} with Z <= 0 (at or behind "
+                           "the eye of a perspective camera)")
+    frags = _fragments(s, view, header, counts, z, alpha, take, max_samples)
     return CameraDeep(frags, view, {k: _py(v) for k, v in header.items()})
 
 
-def _fragments(s: _DeepFile, view: View, header: dict, z, alpha, take, max_samples) -> Fragments:
-    """Scatter sorted samples into (H, W, K) fragment slots."""
-    h, w = view.height, view.width
-    top = int(s.counts.max(initial=0))
-    k = max(1, min(top, int(max_samples)), int(header.get("mdi:fragmentSlots", 0)))
-    pix = _pixel_of_sample(s.counts)
-    rank = np.arange(z.size) - _starts(s.counts)[pix]
+def _alpha(s: _DeepFile) -> np.ndarray:
+    """(S,) sample opacities in file order: ``A``; else the mean of OpenEXR's per-colour
+    ``AR, AG, AB``; else opaque (a deep depth pass)."""
+    if s.has("A"):
+        return s.get("A")
+    if s.has("AR", "AG", "AB"):
+        total = s.get("AR", np.float64) + s.get("AG", np.float64) + s.get("AB", np.float64)
+        return (total / 3.0).astype(np.float32)
+    return np.ones(s.total, np.float32)
+
+
+def _refuse_non_finite(s: _DeepFile, name: str, values: np.ndarray) -> None:
+    """MdiCompError naming the file, how many samples and the first pixel, where a value of
+    channel ``name`` is NaN or infinite."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return
+    n = int(np.count_nonzero(bad))
+    pix = int(np.searchsorted(np.cumsum(s.counts), np.flatnonzero(bad)[0], side="right"))
+    (x0, y0), _ = s.header["dataWindow"]
+    raise MdiCompError(f"{s.path}: {n} deep sample{'s' * (n > 1)} with a non-finite {name} "
+                       f"(the first at pixel {x0 + pix % s.width}, {y0 + pix // s.width})")
+
+
+def _selection(z: np.ndarray, alpha: np.ndarray, counts: np.ndarray):
+    """The samples that are receivers, pixel by pixel nearest first, and their counts: indices
+    into file order (None: all, already in order). A sample of zero opacity (a holdout's, an
+    emitter's) covers nothing, so it receives no shadow and is no neighbour for the normals."""
+    used = alpha > 0
+    if used.all():
+        return _sort_order(z, counts), counts
+    idx = np.flatnonzero(used)
+    pix = _pixel_of_sample(counts)[idx]
+    idx = idx[np.lexsort((z[idx], pix))]
+    return idx, np.bincount(pix, minlength=counts.size).astype(np.int64)
+
+
+def _slots(z: np.ndarray, vis: np.ndarray, counts: np.ndarray, k: int):
+    """Which sorted samples keep a fragment slot (``keep``) and the slot, ``pixel * k + rank``,
+    that each sample's coverage goes to. A pixel of at most ``k`` samples keeps them all; in one
+    of more, the ``k`` most visible keep theirs (the nearer first on ties) and every other gives
+    its coverage to the kept sample nearest in depth (the nearer on ties): a veil of faint
+    volume samples in front of a surface leaves the surface its place."""
+    n = z.size
+    pix = _pixel_of_sample(counts)
+    start = _starts(counts)[pix]
+    rank = np.arange(n) - start
+    over = counts > k
+    if not over.any():
+        return np.ones(n, bool), pix * k + rank
     keep = rank < k
-    slot = pix * k + np.minimum(rank, k - 1)
-    cov = np.zeros(h * w * k, np.float64)
-    if top > k:  # the farther samples give their coverage to the last slot
-        np.add.at(cov, slot, _visible(alpha, s.counts))
-    else:
-        cov[slot] = _visible(alpha, s.counts)
+    idx = np.flatnonzero(over[pix])  # the samples of the full pixels, pixel by pixel
+    order = idx[np.lexsort((rank[idx], -vis[idx], pix[idx]))]
+    full = counts[over]
+    keep[order] = np.arange(idx.size) - np.repeat(_starts(full), full) < k
+    at = np.arange(n)
+    prev = np.maximum.accumulate(np.where(keep, at, -1))
+    nxt = np.minimum.accumulate(np.where(keep, at, n)[::-1])[::-1]
+    has_prev, has_next = prev >= start, nxt < start + counts[pix]
+    zd = z.astype(np.float64)
+    nearer_prev = zd - zd[np.maximum(prev, 0)] <= zd[np.minimum(nxt, n - 1)] - zd
+    target = np.where(keep, at, np.where(has_prev & (~has_next | nearer_prev), prev, nxt))
+    before = np.cumsum(keep) - keep  # kept samples before each one
+    return keep, pix * k + (before - before[start])[target]
+
+
+def _fragments(s: _DeepFile, view: View, header: dict, counts: np.ndarray, z, alpha, take,
+               max_samples) -> Fragments:
+    """Scatter sorted samples (``counts`` a pixel) into (H, W, K) fragment slots."""
+    h, w = view.height, view.width
+    top = int(counts.max(initial=0))
+    k = max(1, min(top, int(max_samples)), int(header.get("mdi:fragmentSlots", 0)))
+    vis = _visible(alpha, counts)
+    keep, slot = _slots(z, vis, counts, k)
+    cov = np.bincount(slot, weights=vis, minlength=h * w * k)
     out = Fragments(
         position=np.zeros((h * w * k, 3), np.float32), normal=np.zeros((h * w * k, 3), np.float32),
         depth=np.zeros(h * w * k, np.float32), coverage=np.minimum(cov, 1.0).astype(np.float32),
         color=np.zeros((h * w * k, 3), np.float32), prim=np.full(h * w * k, -1, np.int32),
-        nfrag=np.minimum(s.counts, k).astype(np.int32).reshape(h, w))
+        nfrag=np.minimum(counts, k).astype(np.int32).reshape(h, w))
     ks = slot[keep]
     out.depth[ks] = z[keep]
     out.prim[ks] = 0
@@ -975,7 +1065,7 @@ def _fragments(s: _DeepFile, view: View, header: dict, z, alpha, take, max_sampl
     inv_a = inv_a[:, None]
     if s.has("R", "G", "B"):
         out.color[ks] = _stack(s, "RGB", "", take, keep) * inv_a
-    pos = _positions(s, view, header, z, take, keep, inv_a)
+    pos = _positions(s, view, header, counts, z, take, keep, inv_a)
     out.position[ks] = pos
     has_n = s.has("N.X", "N.Y", "N.Z")
     if has_n:
@@ -997,10 +1087,10 @@ def _stack(s: _DeepFile, axes: str, prefix: str, take, keep) -> np.ndarray:
     return out
 
 
-def _positions(s, view, header, z, take, keep, inv_a) -> np.ndarray:
+def _positions(s, view, header, counts, z, take, keep, inv_a) -> np.ndarray:
     """World positions: ``P.*`` where present (and, if premultiplied, alpha > 0), else on the
     pixel centre's ray at depth ``Z``."""
-    pix = _pixel_of_sample(s.counts)[keep]
+    pix = _pixel_of_sample(counts)[keep]
     if not s.has("P.X", "P.Y", "P.Z"):
         return pixel_points(view, pix % view.width, pix // view.width, z[keep])
     p = _stack(s, "XYZ", "P.", take, keep)
@@ -1111,7 +1201,7 @@ def estimate_normals(position: np.ndarray, depth: np.ndarray, valid: np.ndarray,
 
 
 def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, np.ndarray],
-                   attributes: dict | None = None) -> None:
+                   attributes: dict | None = None, framing: Framing | None = None) -> None:
     """Write the deep shadow AOV: the camera samples with a ``shadow.<light>`` channel each.
 
     Parameters
@@ -1123,6 +1213,9 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
         Light name -> (H, W, K) occluded fraction of each fragment (``node.shadow_aov``'s
         ``per_fragment``), in ``frags``' slot order.
     attributes : dict, optional
+    framing : mdi_comp.exr.Framing, optional
+        The windows and standard camera attributes of the input deep EXR the fragments came
+        from (else the view's, at the origin).
 
     Notes
     -----
@@ -1142,4 +1235,4 @@ def write_deep_aov(path: str, frags: Fragments, view: View, shadows: dict[str, n
     attrs = {**_camera_attributes(view), "mdi:file": "shadow", "mdi:alpha": "over",
              "mdi:lights": list(shadows) or [""]}
     _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
-                cs.tables())
+                cs.tables(), framing)

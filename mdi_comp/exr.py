@@ -12,6 +12,7 @@ import functools
 import os
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -70,11 +71,51 @@ def _m44f(m: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
 
 
+@dataclass(frozen=True)
+class Framing:
+    """Where an image's pixels lie, as an input deep EXR said it, for the AOVs made from it:
+    OpenEXR's data and display windows (((x0, y0), (x1, y1)), inclusive) and the standard
+    attributes tying them to the camera, typed as OpenEXR defines them (``worldToCamera`` and
+    ``worldToNDC`` M44f, ``screenWindowCenter`` V2f, ``screenWindowWidth`` and
+    ``pixelAspectRatio`` float). A crop or overscan render's AOV then lines up with its plate."""
+
+    data_window: tuple
+    display_window: tuple
+    attributes: dict = field(default_factory=dict)
+
+    @property
+    def origin(self) -> tuple[int, int]:
+        return tuple(int(v) for v in self.data_window[0])
+
+
+def framing_of(header: dict) -> Framing:
+    """The :class:`Framing` of a header as :func:`mdi_comp.deep.read_camera_deep_file` gives it
+    (OpenImageIO's names: ``PixelAspectRatio``)."""
+    def box(key):
+        (x0, y0), (x1, y1) = header[key]
+        return (int(x0), int(y0)), (int(x1), int(y1))
+
+    attrs = {}
+    for key in ("worldToCamera", "worldToNDC"):
+        if key in header:
+            attrs[key] = _m44f(header[key])
+    if "screenWindowCenter" in header:
+        attrs["screenWindowCenter"] = np.asarray(header["screenWindowCenter"], np.float32)
+    for key, name in (("screenWindowWidth", "screenWindowWidth"),
+                      ("PixelAspectRatio", "pixelAspectRatio")):
+        if key in header:
+            attrs[name] = float(header[key])
+    return Framing(box("dataWindow"), box("displayWindow"), attrs)
+
+
 def write_flat_aov(path: str, channels: dict[str, np.ndarray], world_to_camera: np.ndarray,
-                   world_to_ndc: np.ndarray, attributes: dict | None = None) -> None:
+                   world_to_ndc: np.ndarray, attributes: dict | None = None,
+                   framing: Framing | None = None) -> None:
     """Write a scanline float EXR of ``channels`` ((H, W) arrays).
 
     ``worldToCamera`` and ``worldToNDC`` follow OpenEXR's standard attributes (M44f, row-vector).
+    With ``framing``, its windows and attributes (which then replace the two matrices); else
+    both windows are ``(0, 0) - (W-1, H-1)``.
     """
     import OpenEXR
 
@@ -84,6 +125,9 @@ def write_flat_aov(path: str, channels: dict[str, np.ndarray], world_to_camera: 
         "worldToCamera": _m44f(world_to_camera),
         "worldToNDC": _m44f(world_to_ndc),
     }
+    if framing is not None:
+        header.update(framing.attributes)
+        header["dataWindow"], header["displayWindow"] = framing.data_window, framing.display_window
     header.update(attributes or {})
     data = {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in channels.items()}
     with atomic_path(path) as tmp:

@@ -98,14 +98,16 @@ def _value(name: str, value) -> tuple[str, bytes]:
 
 
 def _header(width: int, height: int, channels, max_samples: int, attributes: dict | None = None,
-            state: int | None = None) -> bytes:
-    box = struct.pack("<4i", 0, 0, width - 1, height - 1)
+            state: int | None = None, origin=(0, 0), display=None) -> bytes:
+    ox, oy = (int(v) for v in origin)
+    box = struct.pack("<4i", ox, oy, ox + width - 1, oy + height - 1)
+    shown = box if display is None else struct.pack("<4i", *(int(v) for c in display for v in c))
     attrs = {
         "channels": ("chlist", _chlist(channels)),
         "chunkCount": ("int", struct.pack("<i", height)),
         "compression": ("compression", bytes([COMPRESSION_ZIPS])),
         "dataWindow": ("box2i", box),
-        "displayWindow": ("box2i", box),
+        "displayWindow": ("box2i", shown),
         "lineOrder": ("lineOrder", bytes([0])),
         "maxSamplesPerPixel": ("int", struct.pack("<i", max_samples)),
         "pixelAspectRatio": ("float", struct.pack("<f", 1.0)),
@@ -166,7 +168,8 @@ def count_tables(counts: np.ndarray, width: int, height: int,
 
 def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, channels,
                         threads: int | None = None, tables: list[bytes] | None = None,
-                        attributes: dict | None = None, state: int | None = None) -> None:
+                        attributes: dict | None = None, state: int | None = None,
+                        origin=(0, 0), display=None) -> None:
     """Write a deep scanline EXR.
 
     Parameters
@@ -174,7 +177,7 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     path : str
         The file to write (written in place: callers write to a temporary name).
     width, height : int
-        Image size; the data and display windows are ``(0, 0) - (width-1, height-1)``.
+        Image size: the data window is ``origin - origin + (width-1, height-1)``.
     counts : numpy.ndarray
         ``(height * width,)`` samples per pixel, row-major.
     channels : list of (name, kind, values)
@@ -190,11 +193,16 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
         layout fixes (``ValueError``). A value of another type raises ``TypeError``.
     state : int, optional
         ``deepImageState`` (0 messy, 1 sorted, 2 non-overlapping, 3 tidy); none when omitted.
+    origin : (int, int)
+        The data window's top-left pixel.
+    display : ((int, int), (int, int)), optional
+        The display window, inclusive; the data window when omitted.
     """
     counts = np.ascontiguousarray(counts, np.int64).reshape(height, width)
     channels = sorted(((n, k, np.ascontiguousarray(v, PIXEL_TYPES[k][1]).reshape(-1))
                        for n, k, v in channels), key=lambda c: c[0])
-    head = _header(width, height, channels, int(counts.max(initial=0)), attributes, state)
+    head = _header(width, height, channels, int(counts.max(initial=0)), attributes, state,
+                   origin, display)
     line_start = np.zeros(height + 1, np.int64)
     np.cumsum(counts.sum(axis=1), out=line_start[1:])
     workers = threads or default_threads()
@@ -205,7 +213,8 @@ def write_deep_scanline(path: str, width: int, height: int, counts: np.ndarray, 
     packed = _packed_lines([v for _, _, v in channels], line_start, workers)
     item = sum(v.itemsize for _, _, v in channels)
     data_off = line_start * item
-    chunks = [struct.pack("<iQQQ", y, len(tables[y]), len(packed[y]),
+    y0 = int(origin[1])
+    chunks = [struct.pack("<iQQQ", y0 + y, len(tables[y]), len(packed[y]),
                           int(data_off[y + 1] - data_off[y])) + tables[y] + packed[y]
               for y in range(height)]
     offsets = np.zeros(height, "<u8")

@@ -388,14 +388,144 @@ def test_another_renderers_deep_file(fence, tmp_path):
     assert np.all(facing[valid] >= 0)
 
 
-def test_samples_beyond_k_merge_into_the_last(fence, tmp_path):
+def test_samples_beyond_k_give_their_coverage_to_the_most_visible(fence, tmp_path):
     fr = fence.fragments
     path = tmp_path / "renderer.exr"
     write_foreign(path, fr, fence.view, reverse=False)
     back, _ = deep.read_camera_deep(str(path), max_samples=1)
     assert back.depth.shape[2] == 1
     assert np.abs(back.coverage[..., 0] - fr.alpha).max() < 2e-3
-    assert np.array_equal(back.depth[..., 0], fr.depth[..., 0])
+    # The kept sample is the pixel's most visible one, the nearer on (half-alpha) ties.
+    cov = np.where(fr.valid, fr.coverage, -1.0)
+    most = np.take_along_axis(fr.depth, np.argmax(cov, axis=2)[..., None], axis=2)[..., 0]
+    two = fr.nfrag > 1
+    assert two.any()
+    assert np.mean(back.depth[..., 0][two] == most[two]) > 0.9
+    assert np.array_equal(back.depth[..., 0][~two], fr.depth[..., 0][~two])
+
+
+# ----------------------------------------------------- samples as other renderers write them
+
+
+def fragment_samples(fr):
+    """The fixture's fragments as deep samples, nearest first: counts (H, W) and channels
+    Z, A and premultiplied R, G, B, (S,) each."""
+    cs = deep._camera_samples(fr)
+    rgb = cs.take(fr.color) * cs.alpha[:, None]
+    channels = {"Z": cs.z, "A": cs.alpha, **{c: rgb[:, i] for i, c in enumerate("RGB")}}
+    return cs.counts.reshape(fr.nfrag.shape), channels
+
+
+def write_samples(path, view, counts, channels, parts_before=(), **header):
+    """A deep scanline EXR (with the OpenEXR bindings) of per-sample channels (name -> (S,)
+    values, pixel by pixel) and the view's camera; ``header`` adds or replaces attributes;
+    ``parts_before``: flat parts written ahead of it (a multi-part file)."""
+    h, w = counts.shape
+    flat = counts.reshape(-1)
+    starts = np.concatenate([[0], np.cumsum(flat)])
+    data = {}
+    for name, values in channels.items():
+        arr = np.full((h, w), None, object)
+        for p in np.flatnonzero(flat):
+            arr[p // w, p % w] = np.ascontiguousarray(values[starts[p]:starts[p + 1]], np.float32)
+        data[name] = arr
+    hdr = {"type": OpenEXR.deepscanline, "compression": OpenEXR.ZIPS_COMPRESSION,
+           "worldToCamera": view.exr_world_to_camera().astype(np.float32),
+           "worldToNDC": view.exr_world_to_ndc().astype(np.float32), **header}
+    if not parts_before:
+        OpenEXR.File(hdr, data).write(str(path))
+        return
+    parts = [OpenEXR.Part({"type": OpenEXR.scanlineimage, "compression": OpenEXR.ZIP_COMPRESSION,
+                           "worldToCamera": hdr["worldToCamera"], "worldToNDC": hdr["worldToNDC"]},
+                          {c: np.full((h, w), 0.5, np.float32) for c in names}, f"flat{i}")
+             for i, names in enumerate(parts_before)]
+    OpenEXR.File(parts + [OpenEXR.Part(hdr, data, "deep")]).write(str(path))
+
+
+def prepend(counts, channels, values: dict, where: np.ndarray):
+    """One more sample ahead of the samples of each pixel ``where`` says, its channels from
+    ``values`` (name -> (P,) a pixel; 0 for the others)."""
+    flat = counts.reshape(-1)
+    pix = np.repeat(np.arange(flat.size), flat)
+    new = np.flatnonzero(where)
+    order = np.lexsort((np.r_[np.ones(pix.size), np.zeros(new.size)], np.r_[pix, new]))
+    out = {name: np.r_[v, values[name][new] if name in values else np.zeros(new.size)]
+           .astype(np.float32)[order] for name, v in channels.items()}
+    return counts + where.reshape(counts.shape), out
+
+
+def same_fragments(a, b):
+    for f in dataclasses.fields(a):
+        assert np.array_equal(getattr(a, f.name), getattr(b, f.name)), f.name
+
+
+def test_zero_alpha_samples_are_not_receivers(fence, tmp_path):
+    """A holdout's or emitter's samples (A = 0) cover nothing: the fragments, the normals
+    estimated from the neighbours included, are those of the file without them."""
+    counts, channels = fragment_samples(fence.fragments)
+    write_samples(tmp_path / "plain.exr", fence.view, counts, channels)
+    flat = counts.reshape(-1)
+    z = np.zeros(flat.size, np.float32)
+    z[flat > 0] = 0.9 * channels["Z"][deep._starts(flat)[flat > 0]]
+    c2, ch2 = prepend(counts, channels, {"Z": z, "A": np.zeros(flat.size, np.float32)}, flat > 0)
+    write_samples(tmp_path / "holdout.exr", fence.view, c2, ch2)
+    plain, _ = deep.read_camera_deep(str(tmp_path / "plain.exr"))
+    held, _ = deep.read_camera_deep(str(tmp_path / "holdout.exr"))
+    assert int(c2.sum()) == int(counts.sum()) + int(np.count_nonzero(flat))
+    same_fragments(plain, held)
+
+
+def test_per_colour_alpha_is_read_as_its_mean(fence, tmp_path):
+    counts, channels = fragment_samples(fence.fragments)
+    write_samples(tmp_path / "a.exr", fence.view, counts, channels)
+    a = channels.pop("A")
+    channels.update(AR=a, AG=np.clip(a * 0.5, 0, 1), AB=np.clip(a * 1.5, 0, 1))
+    write_samples(tmp_path / "rgb.exr", fence.view, counts, channels)
+    ref, _ = deep.read_camera_deep(str(tmp_path / "a.exr"))
+    per, _ = deep.read_camera_deep(str(tmp_path / "rgb.exr"))
+    mean = (a + np.clip(a * 0.5, 0, 1) + np.clip(a * 1.5, 0, 1)) / 3
+    assert np.abs(mean - a).max() > 0.1  # the channels differ: not a copy of A
+    expect = deep._visible(mean.astype(np.float32), counts.reshape(-1))
+    fr = per
+    assert np.allclose(fr.coverage[fr.valid], expect, atol=1e-6)
+    assert np.array_equal(per.depth, ref.depth)
+
+
+def test_a_veil_of_faint_samples_leaves_the_surfaces_their_slots(fence, tmp_path):
+    """Nine faint volume samples (A = 0.01) in front of every sample: the pixel's K = 8 slots
+    go to its most visible samples, so its surfaces keep theirs (they used to give their
+    coverage to the eighth nearest, a veil sample), and every sample's coverage is kept."""
+    fr = fence.fragments
+    counts, channels = fragment_samples(fr)
+    # Nine veil samples ahead of each pixel's, from 0.3 to 0.46 of its nearest sample's depth.
+    c, ch = counts, channels
+    first = deep._starts(counts.reshape(-1))
+    for i in range(9):
+        near = ch["Z"][first[counts.reshape(-1) > 0]]
+        z = np.zeros(c.size, np.float32)
+        z[counts.reshape(-1) > 0] = (0.3 + 0.02 * i) * near
+        c, ch = prepend(c, ch, {"Z": z, "A": np.full(c.size, 0.01, np.float32)},
+                        counts.reshape(-1) > 0)
+        first = deep._starts(c.reshape(-1))
+    write_samples(tmp_path / "veil.exr", fence.view, c, ch)
+    back, _ = deep.read_camera_deep(str(tmp_path / "veil.exr"))
+    assert back.depth.shape[2] == deep.MAX_SAMPLES and int(c.max()) > deep.MAX_SAMPLES
+    for y, x in zip(*np.nonzero(fr.nfrag), strict=True):
+        kept = set(back.depth[y, x][back.valid[y, x]].tolist())
+        assert set(fr.depth[y, x, :fr.nfrag[y, x]].tolist()) <= kept, (y, x)
+    total = deep._visible(ch["A"], c.reshape(-1))
+    pix = np.repeat(np.arange(c.size), c.reshape(-1))
+    assert np.allclose(back.coverage.sum(axis=2).reshape(-1),
+                       np.bincount(pix, weights=total, minlength=c.size), atol=1e-5)
+
+
+def test_a_multi_part_files_first_deep_part_is_read(fence, tmp_path):
+    counts, channels = fragment_samples(fence.fragments)
+    write_samples(tmp_path / "one.exr", fence.view, counts, channels)
+    write_samples(tmp_path / "parts.exr", fence.view, counts, channels,
+                  parts_before=(("R", "G", "B", "A"), ("Z",)))
+    same_fragments(deep.read_camera_deep(str(tmp_path / "one.exr"))[0],
+                   deep.read_camera_deep(str(tmp_path / "parts.exr"))[0])
 
 
 @pytest.mark.parametrize("compression", ["NO", "RLE", "ZIPS"])
@@ -499,6 +629,29 @@ def test_refusals(fence, tmp_path):
     missing = tmp_path / "missing.exr"
     assert one_line_error(deep.read_camera_deep, str(missing)) == f"{missing}: no such file"
     assert "not an MDI" in one_line_error(deep.read_mdi_exr, str(good))
+
+
+@pytest.mark.parametrize("channel, value, needle", [
+    ("Z", np.nan, "non-finite Z"), ("Z", np.inf, "non-finite Z"), ("A", np.nan, "non-finite A"),
+    ("Z", -1.0, "Z <= 0"), ("Z", 0.0, "Z <= 0")])
+def test_bad_sample_values_are_refused(fence, tmp_path, channel, value, needle):
+    counts, channels = fragment_samples(fence.fragments)
+    channels[channel] = channels[channel].copy()
+    channels[channel][100::400] = value
+    path = tmp_path / "bad.exr"
+    write_samples(path, fence.view, counts, channels)
+    msg = one_line_error(deep.read_camera_deep, str(path))
+    assert msg.startswith(f"{path}: ") and needle in msg
+
+
+def test_an_mdi_with_non_finite_depths_is_refused(fence, tmp_path):
+    lr = fence.lights[0]
+    depth = lr.mdi.depth.copy()
+    depth[len(depth) // 2] = np.nan
+    path = tmp_path / "mdi.exr"
+    deep.write_mdi_exr(str(path), dataclasses.replace(lr.mdi, depth=depth), lr.model)
+    msg = one_line_error(deep.read_mdi_exr, str(path))
+    assert msg.startswith(f"{path}: 1 deep sample with a non-finite Z")
 
 
 def test_corrupt_chunk_named(fence, tmp_path):

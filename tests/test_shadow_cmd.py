@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 import scenes
 from click.testing import CliRunner
-from test_deep import write_foreign
+from test_deep import fragment_samples, write_foreign, write_samples
 
 from mdi_comp import deep
 from mdi_comp.cli.shadow_cmd import shadow
@@ -116,6 +117,83 @@ def test_errors_write_nothing(runs, tmp_path):
     assert isinstance(res.exception, MdiCompError) and "same file" in str(res.exception)
     res = invoke("--deep", cam, "--output", out)  # no --mdi and no --light-from
     assert isinstance(res.exception, UsageError) and "--mdi" in str(res.exception)
+
+
+def test_a_crop_renders_aovs_that_line_up_with_its_plate(runs, tmp_path):
+    """A renderer's crop (a data window inside the display window, OpenEXR's camera matrices
+    of the full frame): both AOVs carry its windows and standard attributes, and their pixels
+    are the full frame's there."""
+    import OpenImageIO as oiio
+
+    result = runs["fence"]
+    mdis, _ = write_inputs(result, tmp_path)
+    counts, channels = fragment_samples(result.fragments)
+    h, w = counts.shape
+    x0, y0, x1, y1 = 20, 10, 99, 61
+    inside = np.zeros((h, w), bool)
+    inside[y0:y1 + 1, x0:x1 + 1] = True
+    keep = np.repeat(inside.reshape(-1), counts.reshape(-1))
+    crop = tmp_path / "crop.exr"
+    write_samples(crop, result.view, np.where(inside, counts, 0)[y0:y1 + 1, x0:x1 + 1],
+                  {k: v[keep] for k, v in channels.items()}, dataWindow=((x0, y0), (x1, y1)),
+                  displayWindow=((0, 0), (w - 1, h - 1)), pixelAspectRatio=1.0,
+                  screenWindowCenter=np.array([0.25, -0.5], np.float32))
+    out, dout = tmp_path / "shadow.exr", tmp_path / "deep_shadow.exr"
+    res = invoke("--mdi", mdis[0], "--deep", crop, "-o", out, "--deep-output", dout,
+                 "--samples", 16)
+    assert res.exit_code == 0, repr(res.exception)
+    name = f"shadow.{result.lights[0].light.name}"
+    flat = oiio.ImageBuf(str(out))
+    for buf in (flat, oiio.ImageBuf(str(dout))):
+        spec = buf.spec()
+        assert (spec.x, spec.y, spec.width, spec.height) == (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+        assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, w, h)
+        assert spec.getattribute("screenWindowCenter") == (0.25, -0.5)
+        assert np.allclose(np.asarray(spec.getattribute("worldToNDC")).reshape(4, 4),
+                           result.view.exr_world_to_ndc(), atol=1e-6)
+    flattened = oiio.ImageBufAlgo.flatten(oiio.ImageBuf(str(dout)))
+    assert (flattened.roi.xbegin, flattened.roi.ybegin) == (x0, y0)
+    chans = list(flat.spec().channelnames)
+    deep_chans = list(flattened.spec().channelnames)
+    assert np.abs(flattened.get_pixels(oiio.FLOAT)[..., deep_chans.index(name)]
+                  - flat.get_pixels(oiio.FLOAT)[..., chans.index(name)]).max() < 1e-5
+    # Against the whole frame's run of the same samples: the seed-to-seed noise, no more (a
+    # window one row off would be far more). The crop's edge estimates its normals alone.
+    whole = tmp_path / "whole.exr"
+    write_samples(whole, result.view, counts, channels)
+    runs_of = {}
+    for seed in (0, 1):
+        res = invoke("--mdi", mdis[0], "--deep", whole, "-o", tmp_path / f"full{seed}.exr",
+                     "--samples", 16, "--seed", seed)
+        assert res.exit_code == 0, repr(res.exception)
+        runs_of[seed] = deep.read_flat_exr(str(tmp_path / f"full{seed}.exr"))[0][name]
+    cropped = deep.read_flat_exr(str(out))[0][name][1:-1, 1:-1]
+    there = interior(result)[y0 + 1:y1, x0 + 1:x1]
+
+    def off(image, dy=0):
+        return np.abs(cropped - image[y0 + 1 + dy:y1 + dy, x0 + 1:x1])[there].mean()
+
+    noise = np.abs(runs_of[1] - runs_of[0])[y0 + 1:y1, x0 + 1:x1][there].mean()
+    assert off(runs_of[0]) < 1.2 * noise
+    assert off(runs_of[0], 1) > 1.5 * noise
+
+
+def test_light_from_an_empty_deep_file_is_refused(runs, tmp_path):
+    import usd_builders as ub
+
+    result = runs["fence"]
+    fr = result.fragments
+    empty = tmp_path / "empty.exr"
+    deep.write_camera_deep(str(empty), dataclasses.replace(fr, nfrag=np.zeros_like(fr.nfrag)),
+                           result.view)
+    lights = ub.new_stage()
+    ub.add_rect_light(lights, "/World/rect", center=(0.5, 5.0, 0.0), width=2.0, height=2.0)
+    out = tmp_path / "out" / "shadow.exr"
+    res = invoke("--deep", empty, "--light-from", ub.save(lights, tmp_path / "lights.usda"),
+                 "-o", out)
+    assert isinstance(res.exception, MdiCompError)
+    assert str(res.exception).startswith(f"{empty}: no deep samples")
+    assert not out.parent.exists() or not any(out.parent.iterdir())
 
 
 def test_light_from_usd_layer_warps_the_camera_samples(tmp_path):

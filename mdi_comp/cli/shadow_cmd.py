@@ -16,7 +16,7 @@ import click
 
 from ..deep import read_camera_deep_file, read_mdi_exr, write_deep_aov
 from ..errors import MdiCompError, UsageError
-from ..exr import atomic_path, header_int, write_flat_aov
+from ..exr import atomic_path, framing_of, header_int, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
 from ..pipeline import DEFAULT_BUCKETS, DEFAULT_MDI_RESOLUTION, DEFAULT_SAMPLES, image_weights_for
@@ -75,6 +75,9 @@ def load_inputs(mdi_paths: list[str], deep_path: str, light_from: str | None = N
         from ..warp import mdis_from_deep
 
         lights = _lights_from(light_from)
+        if not cam.fragments.valid.any():
+            raise MdiCompError(f"{deep_path}: no deep samples, nothing for --light-from to build "
+                               "the lights' MDIs from")
         entries += [(light_from, mdi, info) for mdi, info in mdis_from_deep(
             cam.fragments, cam.view, lights, mdi_resolution or DEFAULT_MDI_RESOLUTION,
             DEFAULT_BUCKETS, threads or default_threads())]
@@ -160,11 +163,13 @@ def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: 
     channels = {"A": inputs.fragments.alpha}
     channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
     view = inputs.view
-    write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs)
+    framing = framing_of(inputs.header)  # the input's windows: the AOVs line up with its plate
+    write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs,
+                   framing)
     if deep_output:
         try:
             write_deep_aov(deep_output, inputs.fragments, view,
-                           {r["name"]: r["per_fragment"] for r in results}, attrs)
+                           {r["name"]: r["per_fragment"] for r in results}, attrs, framing)
         except BaseException:
             os.unlink(output)  # all outputs or none
             raise
