@@ -1187,10 +1187,10 @@ def estimate_normals(position: np.ndarray, depth: np.ndarray, valid: np.ndarray,
         use_b = gap_b < gap_f
         tangents.append((np.where(use_b[..., None], back, fwd), np.minimum(gap_f, gap_b)))
     (tx, gx), (ty, gy) = tangents
-    n = np.cross(tx, -ty)  # x right, y down: right x up faces the camera
-    n = _unit(n)
+    with np.errstate(over="ignore", invalid="ignore"):  # steps between far-off samples
+        n = _unit(np.cross(tx, -ty))  # x right, y down: right x up faces the camera
+        bad = ~np.isfinite(gx) | ~np.isfinite(gy) | ~(np.linalg.norm(n, axis=-1) >= 0.5)
     toward = _toward_camera(pos, view)
-    bad = ~np.isfinite(gx) | ~np.isfinite(gy) | (np.linalg.norm(n, axis=-1) < 0.5)
     n = np.where(bad[..., None], toward, n)
     n = np.where(np.einsum("...i,...i->...", n, toward)[..., None] < 0, -n, n)
     return np.where(valid[..., None], n, 0.0).astype(np.float32)
