@@ -1,63 +1,20 @@
 """EXR output: the flat shadow AOV with OpenEXR's standard camera attributes, written atomically.
 
 The only module that imports OpenEXR (and, for deep files, OpenImageIO). Every file is written
-under a temporary name in its own folder (same extension, so any tool picks the right writer) and
-renamed into place when complete: a killed run leaves no half-written EXR.
+through :func:`mdi_comp.atomic.atomic_path`: under a temporary name in its own folder, renamed into
+place when complete, so a killed run leaves no half-written EXR.
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import os
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .atomic import atomic_path
 from .errors import MdiCompError
 
-
-@contextlib.contextmanager
-def atomic_path(path: str) -> Iterator[str]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
-
-    The temporary name is hidden and ends in ``.tmp`` (not ``.exr``), so a run killed mid-write
-    leaves nothing that a glob for EXRs picks up. Writers given this path must not choose their
-    format by extension.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as exc:
-        raise MdiCompError(f"cannot create output folder {folder}: {exc.strerror}") from exc
-    base, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}{ext}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; outputs are not
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-@functools.lru_cache(maxsize=1)
-def _umask() -> int:
-    """The process umask (read once: setting it to read it is not thread-safe)."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except OSError:
-        pass
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+__all__ = ["Framing", "atomic_path", "framing_of", "header_int", "read_flat", "write_flat_aov"]
 
 
 def header_int(value: int) -> int | str:

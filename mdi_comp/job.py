@@ -12,6 +12,7 @@ import os
 import time
 from dataclasses import dataclass, field, replace
 
+from .atomic import committed_together
 from .errors import MdiCompError
 from .exr import header_int
 from .frames import check_pattern, expand
@@ -115,7 +116,9 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
 
 def write_outputs(job: Job, result, frame) -> list[str]:
     """Write every requested file of one rendered frame, side by side (the deep writers spend
-    their time in zlib, outside the GIL); returns their paths."""
+    their time in zlib, outside the GIL), renamed into place together once all are written (a
+    failure or an interrupt in any leaves none); returns their paths."""
+    import contextvars
     from concurrent.futures import ThreadPoolExecutor
 
     writers = _writers(job, result, frame)
@@ -124,12 +127,14 @@ def write_outputs(job: Job, result, frame) -> list[str]:
     # The longest first (the camera deep, then the MDIs), the flat AOV last: a shorter frame.
     deep = expand(job.outputs.deep, frame) if job.outputs.deep else None
     order = sorted(writers[1:], key=lambda pw: pw[0] != deep) + writers[:1]
-    with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
-        for fut in [pool.submit(write) for _, write in order]:
-            fut.result()  # the first error, after every writer has finished or failed
-    paths = [p for p, _ in writers]
-    if job.outputs.beauty or job.outputs.preview:
-        paths += _previews(job, result, frame)
+    with committed_together():
+        with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
+            futures = [pool.submit(contextvars.copy_context().run, write) for _, write in order]
+            for fut in futures:
+                fut.result()  # the first error, after every writer has finished or failed
+        paths = [p for p, _ in writers]
+        if job.outputs.beauty or job.outputs.preview:
+            paths += _previews(job, result, frame)
     return paths
 
 
@@ -204,6 +209,8 @@ def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) ->
     job = job.absolute()
     if not os.path.exists(job.stage):  # once for the job, not once a frame
         raise MdiCompError(f"stage not found: {job.stage}")
+    if not os.path.isfile(job.stage):  # a FIFO would hang USD's read, a folder fail in it
+        raise MdiCompError(f"{job.stage}: not a regular file")
     if scheduler:
         from .farm import run_frames_on_dask
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 
 import click
 
@@ -42,18 +45,56 @@ cli.add_command(schema_cmd.schema_path)
 cli.add_command(shadow_cmd.shadow)
 
 
-def main(argv=None) -> int:
-    """Console entry point: one error line and a non-zero status for bad input."""
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP (a farm's kill, a timeout, a closed terminal): unwinds like an
+    interrupt, so that every output being written is unlinked, none half-written or renamed into
+    place."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _terminate_unwinds():
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread for the block (where a
+    signal can be handled: not when main() runs in another thread); one ignored (``nohup``)
+    stays ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(signum)
+
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, handler)
     try:
-        rv = cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def main(argv=None) -> int:
+    """Console entry point: one error line and a non-zero status for bad input; 128 + the
+    signal after an interrupt, SIGTERM or SIGHUP, the outputs being written unlinked."""
+    try:
+        with _terminate_unwinds():
+            rv = cli.main(args=argv, prog_name="mdi-comp", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except click.ClickException as exc:  # usage errors: one line, like every other error
         click.echo(f"mdi-comp: error: {exc.format_message()}", err=True)
         return 2
     except click.exceptions.Abort:
-        click.echo("mdi-comp: aborted", err=True)
-        return 1
+        click.echo("mdi-comp: interrupted", err=True)
+        return 128 + signal.SIGINT
+    except Terminated as exc:
+        click.echo(f"mdi-comp: terminated ({signal.Signals(exc.signum).name})", err=True)
+        return 128 + exc.signum
     except MdiCompError as exc:
         click.echo(f"mdi-comp: error: {exc}", err=True)
         return exc.exit_code

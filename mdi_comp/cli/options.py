@@ -19,6 +19,11 @@ def parse_resolution(value: str | None) -> tuple[int, int] | None:
     return int(m.group(1)), int(m.group(2))
 
 
+# More threads than any machine's cores only costs memory, and OpenMP's runtime fails (or
+# crashes) creating tens of thousands.
+MAX_THREADS = 1024
+
+
 def node_options(f):
     """The node's knobs: shared by ``mdi-comp STAGE`` and ``mdi-comp shadow``."""
     for opt in reversed([
@@ -30,7 +35,7 @@ def node_options(f):
                      help="Every camera fragment gets all --samples rays (by default one of "
                      "coverage c gets about c x --samples: a pixel's fragments share one "
                      "surface's rays)."),
-        click.option("--threads", type=click.IntRange(min=1), default=None,
+        click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None,
                      help="Threads [all cores]; the output does not depend on it."),
         click.option("--stats", "stats_path", type=click.Path(dir_okay=False), default=None,
                      help="Write timings and per-light MDI figures as JSON."),

@@ -8,10 +8,10 @@ from dataclasses import replace
 
 import click
 
+from ..atomic import atomic_path, check_distinct, check_output
 from ..errors import UsageError
 from ..examples import example_path
-from ..exr import atomic_path
-from ..frames import parse_frames
+from ..frames import expand, parse_frames
 from ..job import Job, Outputs, run_job
 from ..pipeline import RenderOptions
 from ..progress import Reporter
@@ -44,6 +44,20 @@ def choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output
                        else output)
     return Outputs(base.aov, mdi=write_mdi or base.mdi, deep=write_deep or base.deep,
                    deep_aov=deep_output or base.deep_aov)
+
+
+def check_outputs(stage: str, outputs: Outputs, frames: list, stats_path: str | None,
+                  contact_sheet: str | None) -> None:
+    """Refuse, before the stage is read, outputs that could not be written (each flag's path at
+    the first frame) and two outputs, or an output and the stage, that are one file."""
+    named = [("--output", outputs.aov), ("--write-mdi", outputs.mdi),
+             ("--write-deep", outputs.deep), ("--deep-output", outputs.deep_aov),
+             ("--beauty", outputs.beauty), ("--preview", outputs.preview),
+             ("--stats", stats_path), ("--contact-sheet", contact_sheet)]
+    for flag, pattern in named:
+        if pattern is not None:
+            check_output(flag, expand(pattern, frames[0], light="light"))
+    check_distinct([(f, p) for f, p in named if p is not None], [("STAGE", stage)])
 
 
 def write_contact_sheet(path: str, preview_pattern: str, frames: list) -> None:
@@ -112,6 +126,8 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     EXR, the deep shadow AOV and each light's MDI; --no-deep leaves the deep files out.
     """
     if example:
+        if stage:
+            raise UsageError(f"STAGE {stage} and --example {example}: give one of them")
         stage = example_path(example)
     if not stage:
         raise UsageError("missing STAGE (or --example NAME)")
@@ -128,6 +144,7 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
     outputs = choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output,
                              no_deep, frame_list)
     outputs = replace(outputs, beauty=beauty, preview=preview)
+    check_outputs(stage, outputs, frame_list, stats_path, contact_sheet)
     job = Job(stage, tuple(frame_list), outputs, opts, skip_existing)
     reporter = Reporter(len(frame_list), log_format, -1 if quiet else (1 if verbose else 0))
     try:

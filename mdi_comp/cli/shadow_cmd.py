@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 
 import click
 
+from ..atomic import atomic_path, check_distinct, check_output, committed_together
 from ..deep import read_camera_deep_file, read_mdi_exr, write_deep_aov
 from ..errors import MdiCompError, UsageError
-from ..exr import atomic_path, framing_of, header_int, write_flat_aov
+from ..exr import framing_of, header_int, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
 from ..pipeline import DEFAULT_BUCKETS, DEFAULT_MDI_RESOLUTION, DEFAULT_SAMPLES, image_weights_for
@@ -35,21 +36,6 @@ class ShadowInputs:
     view: object
     header: dict
     lights: list = field(default_factory=list)
-
-
-def _check_output(flag: str, path: str) -> str:
-    """Refuse an output that could not be written, before any work is done."""
-    full = os.path.abspath(path)
-    if os.path.isdir(full):
-        raise UsageError(f"{flag} {path}: is a folder")
-    parent = os.path.dirname(full)
-    while not os.path.isdir(parent):
-        if os.path.exists(parent):
-            raise UsageError(f"{flag} {path}: {parent} is not a folder")
-        parent = os.path.dirname(parent)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"{flag} {path}: cannot write into {parent}")
-    return full
 
 
 def _lights_from(path: str):
@@ -135,11 +121,12 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
     Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
     the camera's ``worldToCamera``/``worldToNDC``) and, if given, the deep AOV ``deep_output``.
     """
-    outputs = [_check_output("--output", output)]
+    check_output("--output", output)
     if deep_output:
-        outputs.append(_check_output("--deep-output", deep_output))
-        if outputs[0] == outputs[1]:
-            raise UsageError(f"--deep-output {deep_output}: same file as --output")
+        check_output("--deep-output", deep_output)
+    check_distinct([("--output", output), ("--deep-output", deep_output)],
+                   [("--deep", deep_path), *(("--mdi", p) for p in mdi_paths),
+                    ("--light-from", light_from)])
     t0 = time.perf_counter()
     inputs = load_inputs(list(mdi_paths), deep_path, light_from, mdi_resolution, threads)
     t1 = time.perf_counter()
@@ -164,15 +151,12 @@ def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: 
     channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
     view = inputs.view
     framing = framing_of(inputs.header)  # the input's windows: the AOVs line up with its plate
-    write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs,
-                   framing)
-    if deep_output:
-        try:
+    with committed_together():  # both outputs or neither
+        write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(),
+                       attrs, framing)
+        if deep_output:
             write_deep_aov(deep_output, inputs.fragments, view,
                            {r["name"]: r["per_fragment"] for r in results}, attrs, framing)
-        except BaseException:
-            os.unlink(output)  # all outputs or none
-            raise
 
 
 def _write_stats(path: str, doc: dict) -> None:
@@ -202,7 +186,9 @@ def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, sam
       mdi-comp shadow --deep cam.exr --light-from lights.usda -o shadow.exr
     """
     if stats_path:
-        _check_output("--stats", stats_path)
+        check_output("--stats", stats_path)
+        check_distinct([("--stats", stats_path), ("--output", output),
+                        ("--deep-output", deep_output)], [("--deep", deep_path)])
     doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads,
                        light_from, mdi_resolution, not full_fragment_samples)
     if stats_path:

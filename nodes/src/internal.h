@@ -15,7 +15,11 @@
 #define MDI_ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
 #define MDI_ATOMIC_OR(p, v) __atomic_fetch_or((p), (v), __ATOMIC_RELAXED)
 
-static inline int mdi_threads(int nthreads) { return nthreads < 1 ? 1 : nthreads; }
+/* A kernel's thread count, 1 to MDI_MAX_THREADS (OpenMP's runtime fails, or crashes,
+ * creating tens of thousands). */
+static inline int mdi_threads(int nthreads) {
+    return nthreads < 1 ? 1 : nthreads > MDI_MAX_THREADS ? MDI_MAX_THREADS : nthreads;
+}
 
 /* camera.c: mdi_camera_pass with its hierarchical z forced on (1) or off (0), or chosen by the
  * triangle count (-1, what mdi_camera_pass does). The output is the same either way. */

@@ -3,7 +3,8 @@
  *
  * Keating & Max 1999, "Shadow Penumbras for Complex Objects by Depth-Dependent Filtering of
  * Multi-Layer Depth Images". The core knows nothing of USD, EXR or Python: arrays in, arrays out,
- * a status code back. Every kernel takes a thread count; results do not depend on it.
+ * a status code back. Every kernel takes a thread count (below 1 read as 1, above
+ * MDI_MAX_THREADS as MDI_MAX_THREADS); results do not depend on it.
  *
  * Conventions
  *   - Matrices are 4x4 doubles, row-major, row-vector convention (p' = p * M, translation in the
@@ -27,6 +28,9 @@
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+/* The most threads a kernel runs (a larger count runs this many). */
+#define MDI_MAX_THREADS 1024
 
 /* Status codes: every entry point returns one; none aborts. */
 typedef enum mdi_status {

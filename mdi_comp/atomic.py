@@ -1,0 +1,206 @@
+"""Output files: checked before any work, written under temporary names, renamed when complete.
+
+Every writer writes through :func:`atomic_path`: a hidden temporary file beside the output,
+renamed onto it when the writer is done, so a killed run leaves no half-written file. Inside
+:func:`committed_together` (a frame's files, the ``shadow`` command's AOVs) the renames wait
+until every file of the set is written, and a failure, or an interrupt, in any of them unlinks
+them all: a run leaves all its outputs or none of them, and files of an earlier run that it
+would have replaced stay as they were.
+
+:func:`check_output` and :func:`check_distinct` refuse, before any work, an output that could not
+be written (a folder, a path under a file, a name too long, a device) and two outputs, or an
+output and an input, that are one file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import functools
+import os
+import stat
+import tempfile
+import threading
+from collections.abc import Iterator
+
+from .errors import MdiCompError, UsageError
+
+# The temporary name adds a dot, a random part and ".tmp" to the output's name.
+_TMP_EXTRA = len(".") + 8 + len(".tmp") + 4
+
+_pending: contextvars.ContextVar[_Commit | None] = contextvars.ContextVar("mdi_commit",
+                                                                         default=None)
+
+
+class _Commit:
+    """Temporary files of one set, renamed onto their outputs together (thread-safe: the
+    writers of a frame run side by side)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.files: list[tuple[str, str]] = []
+
+    def add(self, tmp: str, path: str) -> None:
+        with self.lock:
+            self.files.append((tmp, path))
+
+    def discard(self) -> None:
+        with self.lock:
+            files, self.files = self.files, []
+        for tmp, _ in files:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+    def rename(self) -> None:
+        with self.lock:
+            files, self.files = self.files, []
+        for i, (tmp, path) in enumerate(files):
+            try:
+                _replace(tmp, path)
+            except BaseException:
+                for rest, _ in files[i + 1:]:
+                    with contextlib.suppress(OSError):
+                        os.unlink(rest)
+                raise
+
+
+@contextlib.contextmanager
+def committed_together() -> Iterator[None]:
+    """Within the block, :func:`atomic_path` outputs are renamed into place only when the block
+    succeeds, all of them; an exception (KeyboardInterrupt, SystemExit included) unlinks them.
+    Writers run in other threads join the set when submitted with
+    ``contextvars.copy_context().run``."""
+    commit = _Commit()
+    token = _pending.set(commit)
+    try:
+        yield
+    except BaseException:
+        commit.discard()
+        raise
+    finally:
+        _pending.reset(token)
+    commit.rename()
+
+
+def _replace(tmp: str, path: str) -> None:
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; outputs are not
+        _refuse_special(path)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _refuse_special(path: str) -> None:
+    """A device, FIFO or socket at an output's path is not replaced (a rename would)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if stat.S_ISDIR(mode):
+        raise MdiCompError(f"cannot write {path}: is a folder")
+    if not stat.S_ISREG(mode):
+        raise MdiCompError(f"cannot write {path}: exists and is not a regular file")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str) -> Iterator[str]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds
+    (inside :func:`committed_together`, when the whole set does).
+
+    The temporary name is hidden and ends in ``.tmp`` (not ``.exr``), so a run killed mid-write
+    leaves nothing that a glob for EXRs picks up. Writers given this path must not choose their
+    format by extension.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise MdiCompError(f"cannot create output folder {folder}: {exc.strerror}") from exc
+    _refuse_special(path)
+    base, ext = os.path.splitext(os.path.basename(path))
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}{ext}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    os.close(fd)
+    try:
+        yield tmp
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    commit = _pending.get()
+    if commit is None:
+        _replace(tmp, path)
+    else:
+        commit.add(tmp, path)
+
+
+@functools.lru_cache(maxsize=1)
+def _umask() -> int:
+    """The process umask (read once: setting it to read it is not thread-safe)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _name_max(folder: str) -> int:
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def check_output(flag: str, path: str) -> str:
+    """Refuse, before any work, an output that could not be written: an empty path, a folder, a
+    path under a file, a name too long for its folder (with the temporary name's extra), an
+    existing device or FIFO, a folder that cannot be written. Returns the absolute path."""
+    if not path:
+        raise UsageError(f"{flag}: empty path")
+    full = os.path.abspath(path)
+    if os.path.isdir(full):
+        raise UsageError(f"{flag} {path}: is a folder")
+    if os.path.exists(full) and not os.path.isfile(full):
+        raise UsageError(f"{flag} {path}: exists and is not a regular file")
+    parent = os.path.dirname(full)
+    while not os.path.isdir(parent):
+        if os.path.exists(parent):
+            raise UsageError(f"{flag} {path}: {parent} is not a folder")
+        parent = os.path.dirname(parent)
+    for part in full[len(parent):].split(os.sep):
+        if len(os.fsencode(part)) + (_TMP_EXTRA if part == os.path.basename(full) else 0) > \
+                _name_max(parent):
+            raise UsageError(f"{flag} {path}: file name too long")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: cannot write into {parent}")
+    return full
+
+
+def check_distinct(outputs: list[tuple[str, str]], inputs: list[tuple[str, str]] = ()) -> None:
+    """Refuse two outputs, or an output and an input, that are one file: ``(flag, path)``
+    pairs (output paths as patterns or files; inputs as files)."""
+    seen: dict[str, str] = {}
+    for flag, path in inputs:
+        if path:
+            seen[os.path.realpath(path)] = f"input {flag} {path}"
+    for flag, path in outputs:
+        if not path:
+            continue
+        key = os.path.realpath(path)
+        if key in seen:
+            raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
+        seen[key] = f"{flag} {path}"

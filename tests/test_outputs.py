@@ -1,0 +1,161 @@
+"""Outputs all or none: checked before any work, a frame's files renamed together, nothing left
+behind by a failed, interrupted or terminated run, and files of an earlier run kept."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import usd_builders as ub
+from test_cli import run_cli
+
+from mdi_comp.atomic import atomic_path, check_distinct, check_output, committed_together
+from mdi_comp.errors import MdiCompError, UsageError
+
+
+@pytest.fixture
+def stage(tmp_path):
+    return ub.plane_box_distant(tmp_path / "scene.usda", angle=3.0, resolution=(48, 32))
+
+
+def files_in(folder) -> list[str]:
+    """Every file below ``folder``, hidden ones (temporary names) included."""
+    return sorted(os.path.relpath(os.path.join(d, f), folder)
+                  for d, _, fs in os.walk(folder) for f in fs)
+
+
+def one_error_line(r) -> str:
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode != 0 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------------- the module on its own
+
+
+def test_a_set_is_renamed_together_or_not_at_all(tmp_path):
+    old = tmp_path / "a.exr"
+    old.write_text("earlier run")
+    with pytest.raises(RuntimeError), committed_together():
+        for name in ("a.exr", "b.exr"):
+            with atomic_path(str(tmp_path / name)) as tmp, open(tmp, "w") as f:
+                f.write("new")
+            assert not (tmp_path / name).exists() or name == "a.exr"  # not renamed yet
+        raise RuntimeError("the third writer failed")
+    assert files_in(tmp_path) == ["a.exr"] and old.read_text() == "earlier run"
+    with committed_together():
+        for name in ("a.exr", "b.exr"):
+            with atomic_path(str(tmp_path / name)) as tmp, open(tmp, "w") as f:
+                f.write("new")
+    assert files_in(tmp_path) == ["a.exr", "b.exr"] and old.read_text() == "new"
+
+
+def test_an_interrupt_leaves_no_file(tmp_path):
+    with pytest.raises(KeyboardInterrupt), committed_together():
+        with atomic_path(str(tmp_path / "a.exr")) as tmp, open(tmp, "w") as f:
+            f.write("done")
+        with atomic_path(str(tmp_path / "b.exr")) as tmp:
+            raise KeyboardInterrupt
+    assert files_in(tmp_path) == []
+
+
+@pytest.mark.parametrize("make, path, needle", [
+    (lambda t: None, "", "empty path"),
+    (lambda t: (t / "dir").mkdir(), "dir", "is a folder"),
+    (lambda t: (t / "file").write_text(""), "file/x.exr", "is not a folder"),
+    (lambda t: None, "x" * 250 + ".exr", "file name too long"),
+    (lambda t: None, "/dev/null", "not a regular file"),
+])
+def test_check_output_refusals(tmp_path, make, path, needle):
+    make(tmp_path)
+    full = path if os.path.isabs(path) or not path else str(tmp_path / path)
+    with pytest.raises(UsageError, match=needle):
+        check_output("--output", full)
+
+
+def test_check_distinct(tmp_path):
+    a = str(tmp_path / "a.exr")
+    check_distinct([("--output", a), ("--stats", str(tmp_path / "a.json"))])
+    with pytest.raises(UsageError, match="the same file as --output"):
+        check_distinct([("--output", a), ("--stats", os.path.join(str(tmp_path), ".", "a.exr"))])
+    with pytest.raises(UsageError, match="the same file as input --deep"):
+        check_distinct([("--output", a)], [("--deep", a)])
+
+
+def test_a_device_is_never_replaced(tmp_path):
+    with pytest.raises(MdiCompError, match="not a regular file"), atomic_path("/dev/null"):
+        pass
+    assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")
+
+
+# ---------------------------------------------------------------------------- the commands
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["-o", "out/x.exr", "--write-deep", "afile/d.exr"], "--write-deep afile/d.exr"),
+    (["-o", "out/x.exr", "--write-mdi", "afile/{light}.exr"], "--write-mdi"),
+    (["-o", "out/x.exr", "--stats", "afile/s.json"], "--stats afile/s.json"),
+    (["-o", "out/x.exr", "--stats", "out/x.exr"], "the same file as --output"),
+    (["-o", "out/x.exr", "--write-deep", "out/x.exr"], "the same file as --output"),
+    (["-o", "scene.usda"], "the same file as input STAGE"),
+    (["-o", "/dev/null"], "not a regular file"),
+    (["-o", ""], "empty path"),
+    (["-o", "out/" + "m" * 250 + ".exr"], "file name too long"),
+    (["-o", "out/x.exr", "--threads", "100000"], "--threads"),
+    (["-o", "out/x.exr", "--example", "poles_and_bush"], "give one of them"),
+])
+def test_render_refuses_unwritable_outputs_before_work(tmp_path, stage, flags, needle):
+    (tmp_path / "afile").write_text("")
+    r = run_cli(stage, *flags, cwd=tmp_path)
+    assert needle in one_error_line(r)
+    assert files_in(tmp_path) == ["afile", "scene.usda"]
+
+
+def test_one_failing_output_leaves_none_and_keeps_the_last_runs(tmp_path, stage):
+    """An MDI whose path is a folder (found only when it is written): the frame's other files,
+    written beside it, are not renamed into place, and the AOV of an earlier run stays."""
+    (tmp_path / "out").mkdir()
+    earlier = tmp_path / "out" / "x.exr"
+    earlier.write_text("earlier run")
+    (tmp_path / "out" / "sun.exr").mkdir()  # the light's MDI path
+    r = run_cli(stage, "-o", "out/x.exr", "--write-deep", "out/cam.exr",
+                "--write-mdi", "out/{light}.exr", "--deep-output", "out/deep.exr", cwd=tmp_path)
+    assert "sun.exr: is a folder" in one_error_line(r)
+    assert files_in(tmp_path / "out") == ["x.exr"] and earlier.read_text() == "earlier run"
+
+
+def test_a_fifo_stage_is_refused_not_read(tmp_path):
+    fifo = tmp_path / "stage.usda"
+    os.mkfifo(fifo)
+    r = run_cli(fifo, "-o", "x.exr", cwd=tmp_path)
+    assert "not a regular file" in one_error_line(r)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_while_writing_leaves_no_file(tmp_path, sig):
+    """Sent once the first temporary file appears: the run unwinds (128 + the signal) and
+    unlinks every output it was writing."""
+    import mdi_comp
+
+    stage = ub.plane_box_distant(tmp_path / "s.usda", angle=3.0, resolution=(640, 480))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": os.path.dirname(os.path.dirname(mdi_comp.__file__))}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mdi_comp", str(stage), "--output-dir", str(out),
+         "--mdi-resolution", "2048", "--samples", "4", "-q"],
+        cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_dir() and any(f.endswith(".tmp") for f in os.listdir(out)):
+            break
+        time.sleep(0.002)
+    assert proc.poll() is None, "the run ended before it wrote a file"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 128 + sig, err
+    assert files_in(out) == [], err
