@@ -34,6 +34,9 @@ def connect(address: str):
         return Client(address, timeout="10s")
     except (OSError, TimeoutError) as exc:
         raise MdiCompError(f"--scheduler {address}: cannot connect ({exc})") from exc
+    except ValueError as exc:  # distributed's parse of the address
+        raise MdiCompError(f"--scheduler {address}: not a scheduler address ({exc}); "
+                           "expected tcp://host:port") from exc
 
 
 def tile_rows(height: int, tiles: int) -> list[tuple[int, int]]:

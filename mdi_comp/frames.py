@@ -14,10 +14,13 @@ from .errors import UsageError
 _RANGE = re.compile(r"^(-?\d+(?:\.\d+)?)(?:-(-?\d+(?:\.\d+)?)(?:x(\d+(?:\.\d+)?))?)?$")
 _TOKEN = re.compile(r"#+|%0?(\d*)d|\$F(\d?)")
 MAX_FRAMES = 1_000_000
+MAX_FRAME = 1e15
 
 
 def _number(text: str) -> float | int:
     v = float(text)
+    if not abs(v) < MAX_FRAME:  # a double's integers are exact below 2^53; USD times are doubles
+        raise UsageError(f"--frames: {text} is past the largest frame, {MAX_FRAME:.0e}")
     return int(v) if v.is_integer() else v
 
 

@@ -211,6 +211,10 @@ def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) ->
         raise MdiCompError(f"stage not found: {job.stage}")
     if not os.path.isfile(job.stage):  # a FIFO would hang USD's read, a folder fail in it
         raise MdiCompError(f"{job.stage}: not a regular file")
+    try:  # USD takes paths as UTF-8
+        job.stage.encode("utf-8")
+    except UnicodeEncodeError:
+        raise MdiCompError(f"{job.stage!r}: USD reads only UTF-8 file names") from None
     if scheduler:
         from .farm import run_frames_on_dask
 

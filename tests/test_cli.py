@@ -179,6 +179,9 @@ def test_bad_stage_one_line_no_output(tmp_path, make, needle):
     (["--frames", "one"], "--frames"),
     (["--frames", "1-10x0"], "--frames"),
     (["--light", "nolight"], "--light"),
+    (["--frames", "1" * 400], "--frames"),
+    (["--frames", "1-" + "9" * 20], "--frames"),
+    (["--scheduler", "not a url"], "--scheduler"),
 ])
 def test_bad_flags_one_line_no_output(tmp_path, stage, flags, needle):
     out = tmp_path / "out.exr"
