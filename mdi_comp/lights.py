@@ -70,11 +70,15 @@ class LightModel:
         return m
 
 
-def _orthonormal(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit axes from a transform's first three rows (Gram-Schmidt, z kept), and their scales."""
+def _orthonormal(rows: np.ndarray, where: str = "light") -> tuple[np.ndarray, np.ndarray]:
+    """Unit axes from a transform's first three rows (Gram-Schmidt, z kept), and their scales.
+
+    ``where`` (the light's prim path) names the light when an axis is scaled to zero; lights
+    read by :mod:`mdi_comp.stage` were checked there already, with their file.
+    """
     scale = np.linalg.norm(rows, axis=1)
     if np.any(scale < 1e-12):
-        raise MdiCompError("light transform is singular")
+        raise MdiCompError(f"{where}: light transform is singular (an axis is scaled to 0)")
     z = rows[2] / scale[2]
     x = rows[0] - (rows[0] @ z) * z
     x /= np.linalg.norm(x)
@@ -94,7 +98,7 @@ def _look_frame(forward: np.ndarray) -> np.ndarray:
 def light_model(light: Light, scene_center: np.ndarray) -> LightModel:
     """The model of ``light``; ``scene_center`` aims SphereLight MDIs."""
     m = np.asarray(light.light_to_world, np.float64)
-    frame, scale = _orthonormal(m[:3, :3])
+    frame, scale = _orthonormal(m[:3, :3], light.path)
     origin = m[3, :3].copy()
     if light.kind == "distant":
         half = np.radians(max(light.angle, 0.0)) / 2.0

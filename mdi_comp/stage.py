@@ -19,6 +19,7 @@ Matrices follow Gf's row-vector convention (``p_world = [p, 1] @ M``), as in :mo
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 from collections import Counter
@@ -38,6 +39,9 @@ DEFAULT_COLOR = (0.18, 0.18, 0.18)
 SPHERE_SEGMENTS = (48, 24)  # around the axis, pole to pole
 ROUND_SIDES = 64  # sides of cylinders, cones and capsules
 RENDERED_PURPOSES = ("default", "render")
+# Triangles with a world coordinate beyond this are skipped (and reported), as non-finite ones
+# are: squared distances to them overflow float32 (the MDIs' depths, the EXR headers' matrices).
+MAX_COORDINATE = 1.0e15
 
 _LIGHT_SCHEMAS = (
     ("distant", UsdLux.DistantLight),
@@ -231,6 +235,176 @@ def _time_code(time) -> Usd.TimeCode:
 
 
 # --------------------------------------------------------------------------------------------
+# Validation of authored values. A bad value becomes one MdiCompError line naming the file that
+# authors it, the prim and the attribute, raised while the stage is read (before any output).
+
+
+def _file_of(prim: Usd.Prim, attr: Usd.Attribute | None = None, tc=None) -> str:
+    """The file to name for a bad value of ``attr`` on ``prim``.
+
+    Parameters
+    ----------
+    prim : Usd.Prim
+    attr : Usd.Attribute, optional
+        The attribute whose value is bad; None for composed values (transforms).
+    tc : Usd.TimeCode, optional
+
+    Returns
+    -------
+    str
+        The strongest layer that authors ``attr`` (a sublayer or a reference, where the TD must
+        look), else the stage's root layer; its real path, or its identifier when in memory.
+    """
+    layers = []
+    if attr is not None:
+        stack = attr.GetPropertyStack(tc if tc is not None else Usd.TimeCode.Default())
+        layers = [spec.layer for spec in stack]
+    layer = layers[0] if layers else prim.GetStage().GetRootLayer()
+    return layer.realPath or layer.identifier
+
+
+def _show(value) -> str:
+    """A short, readable rendering of an authored value for an error line."""
+    value = _to_python(value)
+    if isinstance(value, float):
+        text = f"{value:g}"
+    elif isinstance(value, (tuple, list)) and all(isinstance(v, float) for v in value):
+        inner = ", ".join(f"{v:g}" for v in value)
+        text = f"({inner})" if isinstance(value, tuple) else f"[{inner}]"  # a vector, an array
+    else:
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _bad_value(prim: Usd.Prim, attr: Usd.Attribute, value, why: str, tc=None) -> MdiCompError:
+    """``FILE: PRIM: ATTR VALUE: WHY`` (with the time code when the attribute is animated)."""
+    when = ""
+    if tc is not None and not tc.IsDefault() and attr.ValueMightBeTimeVarying():
+        when = f" (at time {tc.GetValue():g})"
+    return MdiCompError(f"{_file_of(prim, attr, tc)}: {prim.GetPath()}: {attr.GetName()} "
+                        f"{_show(value)}{when}: {why}")
+
+
+def _authored_type(attr: Usd.Attribute) -> str:
+    """The type the strongest opinion authors (``string focalLength``), which can differ from
+    the schema's type that ``attr.GetTypeName()`` reports."""
+    for spec in attr.GetPropertyStack(Usd.TimeCode.Default()):
+        name = str(getattr(spec, "typeName", "") or "")
+        if name:
+            return name
+    return str(attr.GetTypeName()) or "no type"
+
+
+def _real(value) -> float | None:
+    """``value`` as a float when it is one real number (bools and arrays are not), else None."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        return None
+    return float(value)
+
+
+def _reals(value, n: int) -> list[float] | None:
+    """``value`` as ``n`` real numbers when it is a vector of ``n`` (a Gf.Vec2f), else None."""
+    if value is None or isinstance(value, (str, bytes)):
+        return None
+    try:
+        items = [_real(v) for v in value]
+    except TypeError:  # a scalar
+        return None
+    return items if len(items) == n and None not in items else None
+
+
+def _integral(value) -> int | None:
+    """``value`` as an int when it is an integer, or a real number with an integral value (an
+    ``mdi:samples`` authored as float or double by a DCC without the schema), else None."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        return int(value)
+    x = _real(value)
+    return int(x) if x is not None and math.isfinite(x) and x.is_integer() else None
+
+
+def _check_real(prim: Usd.Prim, attr: Usd.Attribute, value, tc=None, minimum: float | None = None,
+                strict: bool = False, maximum: float | None = None) -> float:
+    """A finite real number within bounds, or the error naming the prim and attribute.
+
+    Parameters
+    ----------
+    prim, attr : the prim and the attribute the value was read from.
+    value : the value as USD returns it.
+    tc : Usd.TimeCode, optional
+    minimum : float, optional
+        Lower bound; excluded when ``strict``.
+    maximum : float, optional
+        Inclusive upper bound.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    MdiCompError
+        Not one number (a string, an array: "expected a number, authored as string"), NaN or
+        infinite, or out of bounds.
+    """
+    x = _real(value)
+    if x is None:
+        raise _bad_value(prim, attr, value, f"expected a number, authored as "
+                         f"{_authored_type(attr)}", tc)
+    if not math.isfinite(x):
+        raise _bad_value(prim, attr, value, "must be finite", tc)
+    if minimum is not None and (x <= minimum if strict else x < minimum):
+        raise _bad_value(prim, attr, value, f"must be {'>' if strict else '>='} {minimum:g}", tc)
+    if maximum is not None and x > maximum:
+        raise _bad_value(prim, attr, value, f"must be <= {maximum:g}", tc)
+    return x
+
+
+def _check_bool(prim: Usd.Prim, attr: Usd.Attribute, value, tc=None) -> bool:
+    """A bool, or the error: ``bool("no")`` is True, so a string must not pass as one."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise _bad_value(prim, attr, value, f"expected a bool, authored as "
+                         f"{_authored_type(attr)}", tc)
+    return bool(value)
+
+
+def _world_transform(prim: Usd.Prim, xforms: UsdGeom.XformCache, what: str) -> np.ndarray:
+    """``prim``'s local-to-world matrix, refused when it cannot place a camera or a light.
+
+    Parameters
+    ----------
+    prim : Usd.Prim
+    xforms : UsdGeom.XformCache
+    what : str
+        ``"camera"`` or ``"light"``, for the message.
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 4) float64, row-vector convention.
+
+    Raises
+    ------
+    MdiCompError
+        NaN or infinite entries (a NaN rotate or translate: every pixel would come out empty or
+        shadowed), a projective part (the last column is not (0, 0, 0, 1)), or an axis scaled to
+        zero (the light's or camera's frame cannot be built).
+    """
+    m = _matrix(xforms.GetLocalToWorldTransform(prim))
+    where = f"{_file_of(prim)}: {prim.GetPath()}: {what} transform (its xformOps and its parents')"
+    if not np.isfinite(m).all():
+        raise MdiCompError(f"{where} has NaN or infinite entries")
+    if np.abs(m[:, 3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-9:
+        raise MdiCompError(f"{where} is projective: its last column is {_show(tuple(m[:, 3]))}, "
+                           "not (0, 0, 0, 1)")
+    scale = np.linalg.norm(m[:3, :3], axis=1)
+    # The same test as lights._orthonormal, plus a degenerate (flat) frame for the camera,
+    # whose view matrix is the inverse.
+    if scale.min() < 1e-12 or abs(np.linalg.det(m[:3, :3])) < 1e-9 * float(np.prod(scale)):
+        raise MdiCompError(f"{where} is singular: an axis is scaled to 0 or two axes coincide")
+    return m
+
+
+# --------------------------------------------------------------------------------------------
 # Traversal
 
 
@@ -375,10 +549,30 @@ def tessellate_plane(width: float = 2.0, length: float = 2.0, axis: str = "Z"):
     return corners, tris
 
 
+class _BadShape(Exception):
+    """An implicit gprim's size or axis is not what its schema says: the prim is skipped."""
+
+
 def _implicit_geometry(prim: Usd.Prim, tc: Usd.TimeCode):
-    """Tessellate a Cube/Sphere/Cylinder(_1)/Cone/Capsule(_1)/Plane; None for other types."""
+    """Tessellate a Cube/Sphere/Cylinder(_1)/Cone/Capsule(_1)/Plane; None for other types.
+
+    Raises
+    ------
+    _BadShape
+        A size that is not a number (``string radius``) or an axis that is not X, Y or Z.
+    """
     def get(name):
-        return prim.GetAttribute(name).Get(tc)
+        attr = prim.GetAttribute(name)
+        value = attr.Get(tc)
+        if name == "axis":
+            ok = isinstance(value, str) and value in ("X", "Y", "Z")
+        else:
+            ok = _real(value) is not None
+        if not ok:  # NaN sizes pass: their triangles are skipped as non-finite
+            raise _BadShape(f"{prim.GetPath()}: {name} {_show(value)} is "
+                            f"{_authored_type(attr)}, expected "
+                            f"{'X, Y or Z' if name == 'axis' else 'a number'}; prim skipped")
+        return value
 
     if prim.IsA(UsdGeom.Cube):
         return tessellate_cube(get("size"))
@@ -649,12 +843,22 @@ def fan_triangulate(counts, holes=None) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([base, base + j, base + j + 1], axis=1), faces
 
 
-def _display_color(prim: Usd.Prim, tc: Usd.TimeCode):
-    """(values (N, 3) float32, interpolation) of displayColor, inherited if constant; or None."""
+def _display_color(prim: Usd.Prim, tc: Usd.TimeCode, warn=None):
+    """(values (N, 3) float32, interpolation) of displayColor, inherited if constant; or None
+    (grey), warned when it is not numbers in threes (``string primvars:displayColor``)."""
     primvar = UsdGeom.PrimvarsAPI(prim).FindPrimvarWithInheritance("displayColor")
     if not primvar or not primvar.HasValue():
         return None
-    values = _array(primvar.ComputeFlattened(tc), np.float32, 3)
+    flat = primvar.ComputeFlattened(tc)
+    if flat is None:  # bad indices: USD posts its own warning
+        return None
+    raw = np.asarray(flat)
+    if raw.dtype.kind not in "iuf" or raw.size % 3:
+        if warn is not None:
+            warn(f"{prim.GetPath()}: displayColor is {_authored_type(primvar.GetAttr())}, "
+                 "expected color3f[]; using grey")
+        return None
+    values = _array(raw, np.float32, 3)
     return (values, str(primvar.GetInterpolation())) if len(values) else None
 
 
@@ -671,7 +875,7 @@ def _color_count_ok(prim, values, interp, sizes: dict, warn) -> bool:
 def _mesh_colors(prim, tc, n_points, n_faces, n_corners, corners, tri, faces, warn):
     """Per-triangle displayColor of a mesh (mean of the corners for vertex/faceVarying)."""
     grey = np.broadcast_to(np.float32(DEFAULT_COLOR), (len(tri), 3))
-    found = _display_color(prim, tc)
+    found = _display_color(prim, tc, warn)
     if found is None:
         return grey
     values, interp = found
@@ -692,7 +896,7 @@ def _face_colors(prim, tc, n_points: int, counts: np.ndarray, indices: np.ndarra
     """(F, 3) displayColor per cage face (the mean of its corners for vertex/faceVarying)."""
     n_faces = len(counts)
     grey = np.broadcast_to(np.float32(DEFAULT_COLOR), (n_faces, 3))
-    found = _display_color(prim, tc)
+    found = _display_color(prim, tc, warn)
     if found is None:
         return grey
     values, interp = found
@@ -710,14 +914,46 @@ def _face_colors(prim, tc, n_points: int, counts: np.ndarray, indices: np.ndarra
     return (sums / np.maximum(counts, 1)[:, None]).astype(np.float32)
 
 
+def _mesh_array(prim: Usd.Prim, attr: Usd.Attribute, tc, width: int | None, warn):
+    """A mesh attribute as a numpy array, or None (warned) when it has the wrong type.
+
+    ``width`` 3 asks for (N, 3) real points, None for a 1-D integer array (counts, indices):
+    a ``string points``, ``float2[] points`` or ``float[] faceVertexCounts`` cannot be read as
+    the mesh it was meant to be, so the mesh is skipped as one with broken topology is.
+    """
+    value = attr.Get(tc)
+    if value is None:
+        return np.zeros((0, width) if width else 0, np.float64 if width else np.int64)
+    arr = np.asarray(value)
+    if width:
+        expected = "point3f[]"
+        ok = arr.dtype.kind in "iuf" and arr.ndim == 2 and arr.shape[1] == width
+    else:
+        expected = "int[]"
+        ok = arr.dtype.kind in "iu" and arr.ndim == 1
+    if not ok:
+        warn(f"{prim.GetPath()}: {attr.GetName()} is {_authored_type(attr)}, expected "
+             f"{expected}; mesh skipped")
+        return None
+    return _array(arr, np.float64 if width else np.int64, width)
+
+
 def _mesh_cage(prim: Usd.Prim, mesh: UsdGeom.Mesh, tc: Usd.TimeCode, warn):
     """(points, counts, indices) of a mesh with consistent counts, or None (warned)."""
-    points = _array(mesh.GetPointsAttr().Get(tc), np.float64, 3)
-    counts = _array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int64)
-    indices = _array(mesh.GetFaceVertexIndicesAttr().Get(tc), np.int64)
+    points = _mesh_array(prim, mesh.GetPointsAttr(), tc, 3, warn)
+    counts = _mesh_array(prim, mesh.GetFaceVertexCountsAttr(), tc, None, warn)
+    indices = _mesh_array(prim, mesh.GetFaceVertexIndicesAttr(), tc, None, warn)
+    holes = _mesh_array(prim, mesh.GetHoleIndicesAttr(), tc, None, warn)  # read again later
+    if points is None or counts is None or indices is None or holes is None:
+        return None
     if not len(points) or not len(counts):
         return None
-    if (counts < 0).any() or counts.sum() != len(indices):
+    negative = int((counts < 0).sum())
+    if negative:
+        warn(f"{prim.GetPath()}: faceVertexCounts has {negative} negative "
+             f"count{'s' if negative > 1 else ''}; mesh skipped")
+        return None
+    if counts.sum() != len(indices):
         warn(f"{prim.GetPath()}: faceVertexCounts sum to {counts.sum()} but there are "
              f"{len(indices)} faceVertexIndices; mesh skipped")
         return None
@@ -791,10 +1027,14 @@ def _gprim_geometry(prim: Usd.Prim, tc: Usd.TimeCode, warn, refine: int = 0):
     if prim.IsA(UsdGeom.Mesh):
         geo = _mesh_geometry(prim, tc, warn, refine)
     else:
-        shape = _implicit_geometry(prim, tc)
+        try:
+            shape = _implicit_geometry(prim, tc)
+        except _BadShape as exc:
+            warn(str(exc))
+            return None
         if shape is None:
             return None
-        found = _display_color(prim, tc)
+        found = _display_color(prim, tc, warn)
         color = found[0][0] if found else np.float32(DEFAULT_COLOR)
         geo = (*shape, np.broadcast_to(color, (len(shape[1]), 3)))
     if geo is None:
@@ -826,6 +1066,7 @@ class _Geometry:
         self.ids: list[np.ndarray] = []
         self.paths: dict[str, int] = {}
         self.non_finite: Counter = Counter()
+        self.out_of_range: Counter = Counter()
         self.unsupported: Counter = Counter()
 
     def _relative(self, prim: Usd.Prim, root: Usd.Prim | None) -> np.ndarray:
@@ -842,7 +1083,9 @@ class _Geometry:
         elif _is_tessellated(prim):
             geo = _gprim_geometry(prim, self.tc, self.warn, self.refine)
             if geo is not None:
-                self._emit(str(prim.GetPath()), geo, self._relative(prim, root) @ base)
+                with np.errstate(invalid="ignore", over="ignore"):  # inf scales: NaN corners,
+                    mats = self._relative(prim, root) @ base  # which _emit skips and reports
+                self._emit(str(prim.GetPath()), geo, mats)
         elif prim.IsA(UsdGeom.Gprim):
             self.unsupported[prim.GetTypeName()] += 1
 
@@ -853,15 +1096,24 @@ class _Geometry:
         k = len(mats)
         # Placed natively: corners moved in double, stored as float32, mirrored instances'
         # corners reversed, each triangle marked finite (numpy's (V, 3) broadcasts cost 10x).
-        flip = ((np.linalg.det(mats[:, :3, :3]) < 0) != left).astype(np.uint8)
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN transforms: marked below
+            flip = ((np.linalg.det(mats[:, :3, :3]) < 0) != left).astype(np.uint8)
         tris = np.empty((k * len(tri), 3, 3), np.float32)
         finite = np.empty(k * len(tri), np.uint8)
         self._place(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(tri, np.int64),
                     np.ascontiguousarray(mats, np.float64), flip, tris, finite, self.nthreads)
         cols = np.broadcast_to(colors, (k, *colors.shape)).reshape(-1, 3)
+        keep = finite.view(bool)
         if not finite.all():
-            keep = finite.view(bool)
             self.non_finite[path] += int((~keep).sum())
+        # Two reductions, no copy, for the usual all-in-range case (NaN corners fail it too).
+        if len(tris) and not -MAX_COORDINATE <= tris.min() <= tris.max() <= MAX_COORDINATE:
+            near = (np.abs(tris) <= MAX_COORDINATE).all(axis=(1, 2))
+            far = int((keep & ~near).sum())
+            if far:
+                self.out_of_range[path] += far
+            keep = keep & near
+        if not keep.all():
             tris, cols = tris[keep], cols[keep]
         if not len(tris):
             return
@@ -903,7 +1155,8 @@ class _Geometry:
         if found is None:
             return
         xforms, indices = found
-        inst_base = self._relative(prim, root) @ base  # (K, 4, 4)
+        with np.errstate(invalid="ignore", over="ignore"):  # non-finite: skipped in _emit
+            inst_base = self._relative(prim, root) @ base  # (K, 4, 4)
         for j, target in enumerate(instancer.GetPrototypesRel().GetForwardedTargets()):
             sel = xforms[indices == j]
             proto = self.stage.GetPrimAtPath(target)
@@ -912,7 +1165,8 @@ class _Geometry:
             if not proto:
                 self.warn(f"{path}: prototype {target} does not exist")
                 continue
-            mats = (sel[None, :] @ inst_base[:, None]).reshape(-1, 4, 4)
+            with np.errstate(invalid="ignore", over="ignore"):
+                mats = (sel[None, :] @ inst_base[:, None]).reshape(-1, 4, 4)
             # The instancer is visible and rendered: start the prototype's state from there.
             for p, visible, purp in _walk(proto, self.tc, _PROTOTYPE_PREDICATE):
                 if visible and purp in RENDERED_PURPOSES:
@@ -921,6 +1175,9 @@ class _Geometry:
     def warn_skipped(self) -> None:
         for path, n in self.non_finite.items():
             self.warn(f"{path}: {n} triangles with non-finite points skipped")
+        for path, n in self.out_of_range.items():
+            self.warn(f"{path}: {n} triangles with points beyond {MAX_COORDINATE:g} scene units "
+                      "skipped")
         for type_name, n in self.unsupported.items():
             self.warn(f"{n} {type_name} prim(s) skipped: only meshes and implicit surfaces cast "
                       "shadows")
@@ -964,15 +1221,22 @@ def _settings_layers(stage: Usd.Stage, settings) -> list:
     return [product, settings] if product is not None else [settings]
 
 
-def _authored(schemas, getter: str, tc):
-    """The first authored value of attribute ``getter`` over ``schemas``, or None."""
+def _authored_attr(schemas, getter: str, tc):
+    """(schema, attribute, value) of the first authored value of ``getter`` over ``schemas``,
+    or None."""
     for schema in schemas:
         attr = getattr(schema, getter)()
         if attr and attr.HasAuthoredValue():
             value = attr.Get(tc)
             if value is not None:
-                return value
+                return schema, attr, value
     return None
+
+
+def _authored(schemas, getter: str, tc):
+    """The first authored value of attribute ``getter`` over ``schemas``, or None."""
+    found = _authored_attr(schemas, getter, tc)
+    return None if found is None else found[2]
 
 
 def _settings_camera(stage: Usd.Stage, settings) -> Sdf.Path | None:
@@ -985,9 +1249,30 @@ def _settings_camera(stage: Usd.Stage, settings) -> Sdf.Path | None:
 
 
 def _resolution(stage: Usd.Stage, settings, tc) -> tuple[int, int] | None:
-    """Authored ``resolution`` of the first product, else of the settings."""
-    value = _authored(_settings_layers(stage, settings), "GetResolutionAttr", tc)
-    return None if value is None else (int(value[0]), int(value[1]))
+    """Authored ``resolution`` of the first product, else of the settings.
+
+    Raises
+    ------
+    MdiCompError
+        Not two integers (a ``string "64x36"`` would be read as 6 x 4), or an image of less than
+        1 x 1 or more pixels than the renderer takes, named with its file, prim and attribute.
+    """
+    from .pipeline import MAX_PIXELS  # the renderer's limit, as for --resolution
+
+    found = _authored_attr(_settings_layers(stage, settings), "GetResolutionAttr", tc)
+    if found is None:
+        return None
+    schema, attr, value = found
+    prim = schema.GetPrim()
+    size = _reals(value, 2)
+    if size is None or not all(math.isfinite(v) and v.is_integer() for v in size):
+        raise _bad_value(prim, attr, value, f"expected two integers (an int2), authored as "
+                         f"{_authored_type(attr)}", tc)
+    width, height = int(size[0]), int(size[1])
+    if width < 1 or height < 1 or width * height > MAX_PIXELS:
+        raise _bad_value(prim, attr, value, f"must be at least 1x1 and at most {MAX_PIXELS} "
+                         "pixels", tc)
+    return width, height
 
 
 def _settings_dict(stage: Usd.Stage, settings, tc, warn) -> dict:
@@ -1002,7 +1287,7 @@ def _settings_dict(stage: Usd.Stage, settings, tc, warn) -> dict:
         out["resolution"] = resolution
     aspect = _authored(layers, "GetPixelAspectRatioAttr", tc)
     if aspect is not None:
-        if aspect > 0 and np.isfinite(aspect):
+        if _real(aspect) is not None and aspect > 0 and np.isfinite(aspect):
             out["pixelAspectRatio"] = float(aspect)
         else:
             warn(f"{where}: pixelAspectRatio {aspect} ignored: must be positive")
@@ -1040,25 +1325,79 @@ def read_render_settings(stage: Usd.Stage, time: float | None = None) -> dict:
         :data:`mdi_comp.camera.CONFORM_POLICIES`) and ``camera`` (the prim path the
         relationship targets). Empty when the stage has no UsdRender.Settings: the stage's
         ``renderSettingsPrimPath`` metadata, else the first one in traversal order.
+
+    Raises
+    ------
+    MdiCompError
+        The authored ``resolution`` is not two integers of at least 1x1 (and at most the
+        renderer's pixel limit), named with its file, prim and attribute.
     """
     prims = [p for p in stage.Traverse() if p.IsA(UsdRender.Settings)]
     settings = _find_render_settings(stage, prims)
     return _settings_dict(stage, settings, _time_code(time), lambda line: None)
 
 
+PROJECTIONS = ("perspective", "orthographic")
+
+
+def _camera_projection(prim: Usd.Prim, cam: UsdGeom.Camera, tc) -> str:
+    """``projection``: perspective or orthographic (anything else would be read as perspective)."""
+    attr = cam.GetProjectionAttr()
+    value = attr.Get(tc)
+    if not isinstance(value, str) or value not in PROJECTIONS:
+        raise _bad_value(prim, attr, value, f"expected {' or '.join(PROJECTIONS)}", tc)
+    return value
+
+
+def _clipping_range(prim: Usd.Prim, cam: UsdGeom.Camera, tc) -> tuple[float, float]:
+    """``clippingRange`` as finite (near, far) with 0 < near < far.
+
+    A reversed or NaN range clips everything away (an empty image); a zero or negative near, or
+    an infinite far, has no perspective projection (and no ``worldToNDC`` for the EXR header).
+    """
+    attr = cam.GetClippingRangeAttr()
+    value = attr.Get(tc)
+    pair = _reals(value, 2)
+    if pair is None:
+        raise _bad_value(prim, attr, value, "expected (near, far), authored as "
+                         f"{_authored_type(attr)}", tc)
+    near, far = pair
+    if not (math.isfinite(near) and math.isfinite(far)):
+        raise _bad_value(prim, attr, value, "near and far must be finite", tc)
+    if not 0.0 < near < far:
+        raise _bad_value(prim, attr, value, "must satisfy 0 < near < far", tc)
+    return near, far
+
+
 def _read_camera(prim: Usd.Prim, tc: Usd.TimeCode, xforms: UsdGeom.XformCache) -> Camera:
+    """The camera at ``tc``, every value it is projected with checked.
+
+    Raises
+    ------
+    MdiCompError
+        A wrong-typed, NaN or infinite value, a focal length (perspective) or aperture that is
+        not positive, a bad clipping range or a transform that cannot be inverted, named with
+        its file, prim and attribute.
+    """
     cam = UsdGeom.Camera(prim)
-    near, far = cam.GetClippingRangeAttr().Get(tc)
+    projection = _camera_projection(prim, cam, tc)
+
+    def value(attr, **bounds) -> float:
+        return _check_real(prim, attr, attr.Get(tc), tc, **bounds)
+
+    positive = {"minimum": 0.0, "strict": True}
+    focal = cam.GetFocalLengthAttr()
     return Camera(
         path=str(prim.GetPath()),
-        camera_to_world=_matrix(xforms.GetLocalToWorldTransform(prim)),
-        projection=str(cam.GetProjectionAttr().Get(tc)),
-        focal_length=float(cam.GetFocalLengthAttr().Get(tc)),
-        horizontal_aperture=float(cam.GetHorizontalApertureAttr().Get(tc)),
-        vertical_aperture=float(cam.GetVerticalApertureAttr().Get(tc)),
-        horizontal_aperture_offset=float(cam.GetHorizontalApertureOffsetAttr().Get(tc)),
-        vertical_aperture_offset=float(cam.GetVerticalApertureOffsetAttr().Get(tc)),
-        clipping_range=(float(near), float(far)),
+        camera_to_world=_world_transform(prim, xforms, "camera"),
+        projection=projection,
+        # Orthographic cameras do not use the focal length: it only has to be a number.
+        focal_length=value(focal, **positive) if projection == "perspective" else value(focal),
+        horizontal_aperture=value(cam.GetHorizontalApertureAttr(), **positive),
+        vertical_aperture=value(cam.GetVerticalApertureAttr(), **positive),
+        horizontal_aperture_offset=value(cam.GetHorizontalApertureOffsetAttr()),
+        vertical_aperture_offset=value(cam.GetVerticalApertureOffsetAttr()),
+        clipping_range=_clipping_range(prim, cam, tc),
     )
 
 
@@ -1091,16 +1430,51 @@ def _light_kind(prim: Usd.Prim) -> str | None:
     return None
 
 
-def _light_input(prim: Usd.Prim, name: str, tc: Usd.TimeCode, default):
-    """``inputs:NAME`` if authored, else the pre-21.05 ``NAME``, else the schema fallback."""
+def _light_source(prim: Usd.Prim, name: str, tc: Usd.TimeCode):
+    """(attribute, value) of ``inputs:NAME`` if authored, else of the pre-21.05 ``NAME``, else
+    of the schema fallback; (None, None) when neither exists."""
     new, old = prim.GetAttribute(f"inputs:{name}"), prim.GetAttribute(name)
     for attr in (new, old):
         if attr and attr.HasAuthoredValue():
             value = attr.Get(tc)
             if value is not None:
-                return value
-    value = new.Get(tc) if new else None
+                return attr, value
+    return (new, new.Get(tc)) if new else (None, None)
+
+
+def _light_input(prim: Usd.Prim, name: str, tc: Usd.TimeCode, default):
+    """``inputs:NAME`` if authored, else the pre-21.05 ``NAME``, else the schema fallback."""
+    value = _light_source(prim, name, tc)[1]
     return default if value is None else value
+
+
+def _light_size(prim: Usd.Prim, name: str, tc, default: float, maximum: float | None = None):
+    """A light's ``inputs:angle``, ``width``, ``height`` or ``radius``: finite and >= 0.
+
+    Zero is a light of no extent, which the node shades as a hard shadow (a point light, a
+    parallel sun); negative, NaN or infinite sizes are errors (a NaN size shadows everything).
+    """
+    attr, value = _light_source(prim, name, tc)
+    if attr is None:
+        return default
+    return _check_real(prim, attr, value, tc, minimum=0.0, maximum=maximum)
+
+
+def _light_flag(prim: Usd.Prim, name: str, tc, default: bool) -> bool:
+    """A bool light input (``shadow:enable``, ``treatAsPoint``), refused when not a bool."""
+    attr, value = _light_source(prim, name, tc)
+    return default if attr is None else _check_bool(prim, attr, value, tc)
+
+
+def _shadow_color(prim: Usd.Prim, tc, default) -> tuple[float, float, float]:
+    """``inputs:shadow:color`` as three finite floats."""
+    attr, value = _light_source(prim, "shadow:color", tc)
+    if attr is None:
+        return tuple(default)
+    rgb = _reals(value, 3)
+    if rgb is None or not all(map(math.isfinite, rgb)):
+        raise _bad_value(prim, attr, value, "expected three finite numbers (a color3f)", tc)
+    return tuple(rgb)
 
 
 def _asset_path(attr: Usd.Attribute, value: Sdf.AssetPath, tc) -> str | None:
@@ -1118,33 +1492,130 @@ def _asset_path(attr: Usd.Attribute, value: Sdf.AssetPath, tc) -> str | None:
     return os.path.abspath(value.path)
 
 
-def _mdi_settings(prim: Usd.Prim, tc: Usd.TimeCode) -> dict:
-    """Authored ``mdi:*`` attributes, keyed without the ``mdi:`` prefix.
+# Bounds of the MdiShadowAPI settings, as pipeline.shade_light and node.samples_per_axis
+# check the flags (checked here too, so an attribute's error names its prim, not a flag).
+MDI_RESOLUTION_RANGE = (8, 65536)
+MDI_BUCKETS = (32, 64)
+MAX_SAMPLES_PER_AXIS = 64
+
+
+def _setting_int(prim, attr, value, tc) -> int:
+    """An integer setting (an integral float is accepted: DCCs author untyped spares as float)."""
+    n = _integral(value)
+    if n is None:
+        raise _bad_value(prim, attr, value, f"must be an integer (authored as "
+                         f"{_authored_type(attr)})", tc)
+    return n
+
+
+def _check_mdi_resolution(prim, attr, value, tc) -> int:
+    n = _setting_int(prim, attr, value, tc)
+    lo, hi = MDI_RESOLUTION_RANGE
+    if not lo <= n <= hi:
+        raise _bad_value(prim, attr, value, f"must be in [{lo}, {hi}]", tc)
+    return n
+
+
+def _check_mdi_buckets(prim, attr, value, tc) -> int:
+    n = _setting_int(prim, attr, value, tc)
+    if n not in MDI_BUCKETS:
+        raise _bad_value(prim, attr, value, "must be 32 or 64", tc)
+    return n
+
+
+def _check_mdi_samples(prim, attr, value, tc) -> int:
+    """Rays per receiver: a positive square, at most 64 x 64 (the node's n x n grid)."""
+    n = _setting_int(prim, attr, value, tc)
+    root = math.isqrt(max(n, 0))
+    if n < 1 or root * root != n:
+        raise _bad_value(prim, attr, value, "must be a positive square number (36 = 6x6)", tc)
+    if root > MAX_SAMPLES_PER_AXIS:
+        raise _bad_value(prim, attr, value, f"at most {MAX_SAMPLES_PER_AXIS ** 2} "
+                         f"({MAX_SAMPLES_PER_AXIS}x{MAX_SAMPLES_PER_AXIS})", tc)
+    return n
+
+
+def _check_mdi_bias(prim, attr, value, tc) -> float:
+    """A depth bias in scene units: finite and >= 0 (inf would leave everything lit)."""
+    return _check_real(prim, attr, value, tc, minimum=0.0)
+
+
+def _check_mdi_filter(prim, attr, value, tc) -> str | None:
+    """One of :data:`mdi_comp.schema.FILTERS`; an empty token is unset (the light's shape)."""
+    if not isinstance(value, str) or value not in (*_schema.FILTERS, ""):
+        raise _bad_value(prim, attr, value, f"expected one of {', '.join(_schema.FILTERS)}", tc)
+    return value or None
+
+
+def _check_mdi_filter_image(prim, attr, value, tc) -> str | None:
+    """An asset path, made absolute (a plain string would not be resolved by USD)."""
+    if not isinstance(value, Sdf.AssetPath):
+        raise _bad_value(prim, attr, value, f"expected an asset (@path@), authored as "
+                         f"{_authored_type(attr)}", tc)
+    return _asset_path(attr, value, tc)
+
+
+_MDI_CHECKS = {
+    "enable": _check_bool,
+    "resolution": _check_mdi_resolution,
+    "buckets": _check_mdi_buckets,
+    "samples": _check_mdi_samples,
+    "biasMin": _check_mdi_bias,
+    "biasMax": _check_mdi_bias,
+    "filter": _check_mdi_filter,
+    "filterImage": _check_mdi_filter_image,
+}
+
+
+def _mdi_settings(prim: Usd.Prim, tc: Usd.TimeCode, warn=None) -> dict:
+    """Authored ``mdi:*`` attributes, keyed without the ``mdi:`` prefix, each checked.
 
     Read through the attributes, so the result is the same whether or not ``MdiShadowAPI`` is
     applied or even registered. Schema fallbacks are left out (the renderer's defaults decide);
-    asset values (``mdi:filterImage``) become absolute paths.
+    asset values (``mdi:filterImage``) become absolute paths. An ``mdi:`` attribute the schema
+    does not define (a typo: ``mdi:sample``) gets one warning through ``warn``.
+
+    Raises
+    ------
+    MdiCompError
+        A value of the wrong type or out of range (see ``docs/schema.md``), or
+        ``mdi:biasMin`` > ``mdi:biasMax``, named with its file, prim and attribute.
     """
     out = {}
     for attr in prim.GetAuthoredAttributes():
         name = attr.GetName()
         if not name.startswith("mdi:") or not attr.HasAuthoredValue():
             continue
-        value = attr.Get(tc)
-        if isinstance(value, Sdf.AssetPath):
-            value = _asset_path(attr, value, tc)
+        key, value = name[len("mdi:"):], attr.Get(tc)
+        if value is None:
+            continue
+        check = _MDI_CHECKS.get(key)
+        if check is None:
+            if warn is not None:
+                warn(f"{prim.GetPath()}: {name} is not an {_schema.SCHEMA_NAME} attribute "
+                     f"(those are mdi:{', mdi:'.join(_schema.ATTRIBUTES)}); ignored")
+            out[key] = _to_python(value)
+            continue
+        value = check(prim, attr, value, tc)
         if value is not None:
-            out[name[len("mdi:"):]] = _to_python(value)
+            out[key] = value
+    if out.get("biasMin", 0.0) > out.get("biasMax", math.inf):
+        attr = prim.GetAttribute("mdi:biasMin")
+        raise _bad_value(prim, attr, out["biasMin"], f"must be <= mdi:biasMax "
+                         f"{out['biasMax']:g}", tc)
     return out
 
 
 def _warn_shadow_limits(prim: Usd.Prim, tc, warn) -> None:
     """One warning when ShadowAPI's distance or falloff is set (>= 0; -1 is UsdLux's "none")."""
-    distance = _light_input(prim, "shadow:distance", tc, -1.0)
-    falloff = _light_input(prim, "shadow:falloff", tc, -1.0)
-    if float(distance) >= 0.0 or float(falloff) >= 0.0:
+    distance = _real(_light_input(prim, "shadow:distance", tc, -1.0))
+    falloff = _real(_light_input(prim, "shadow:falloff", tc, -1.0))
+    # Not honoured either way: a value that is not a number is reported as set, not refused.
+    distance = math.nan if distance is None else distance
+    falloff = math.nan if falloff is None else falloff
+    if not (distance < 0.0 and falloff < 0.0):
         warn(f"{prim.GetPath()}: inputs:shadow:distance/falloff are not honoured by the MDI node "
-             f"(distance {float(distance):g}, falloff {float(falloff):g}); shadows are cast at "
+             f"(distance {distance:g}, falloff {falloff:g}); shadows are cast at "
              "any distance")
 
 
@@ -1161,41 +1632,49 @@ def _shadow_excluded(prim: Usd.Prim, paths: list[str]) -> tuple[int, ...]:
     return tuple(i for i, path in enumerate(paths) if not query.IsPathIncluded(Sdf.Path(path)))
 
 
-def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache) -> Light:
+def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache, warn=None) -> Light:
+    """The light at ``tc``, its transform, sizes, ShadowAPI inputs and ``mdi:*`` settings checked
+    (see :func:`_light_size`, :func:`_world_transform`, :func:`_mdi_settings`)."""
     light = Light(path=str(prim.GetPath()), name=prim.GetName(), kind=kind,
-                  light_to_world=_matrix(xforms.GetLocalToWorldTransform(prim)))
+                  light_to_world=_world_transform(prim, xforms, "light"))
     if kind == "distant":
-        light.angle = float(_light_input(prim, "angle", tc, light.angle))
+        # An angular diameter: 180 degrees is already the whole sky.
+        light.angle = _light_size(prim, "angle", tc, light.angle, maximum=180.0)
     elif kind == "rect":
-        light.width = float(_light_input(prim, "width", tc, light.width))
-        light.height = float(_light_input(prim, "height", tc, light.height))
+        light.width = _light_size(prim, "width", tc, light.width)
+        light.height = _light_size(prim, "height", tc, light.height)
     else:
-        light.radius = float(_light_input(prim, "radius", tc, light.radius))
+        light.radius = _light_size(prim, "radius", tc, light.radius)
     if kind == "sphere":
         attr = prim.GetAttribute("treatAsPoint")
-        light.treat_as_point = bool(attr.Get(tc)) if attr else False
-    light.shadow_enable = bool(_light_input(prim, "shadow:enable", tc, light.shadow_enable))
-    color = _light_input(prim, "shadow:color", tc, light.shadow_color)
-    light.shadow_color = tuple(float(c) for c in color)
-    light.settings = _mdi_settings(prim, tc)
+        light.treat_as_point = _check_bool(prim, attr, attr.Get(tc), tc) if attr else False
+    light.shadow_enable = _light_flag(prim, "shadow:enable", tc, light.shadow_enable)
+    light.shadow_color = _shadow_color(prim, tc, light.shadow_color)
+    light.settings = _mdi_settings(prim, tc, warn)
     return light
 
 
-def _select_lights(lights: list[Light], hidden: list[Light], wanted, warn) -> list[Light]:
-    """Lights whose path or name is in ``wanted`` (stage order); all when ``wanted`` is None."""
+def _select_lights(prims: list, hidden: list, wanted, warn) -> list:
+    """Light prims whose path or name is in ``wanted`` (stage order); all when ``wanted`` is None.
+
+    Done on the prims, before their values are read: a light left out is not checked.
+    """
+    def named(prim, entry) -> bool:
+        return entry in (str(prim.GetPath()), prim.GetName())
+
     if wanted is not None:
         for entry in wanted:
-            if any(entry in (x.path, x.name) for x in lights):
+            if any(named(p, entry) for p in prims):
                 continue
-            if any(entry in (x.path, x.name) for x in hidden):
+            if any(named(p, entry) for p in hidden):
                 raise MdiCompError(f"--light {entry}: that light is invisible at this time")
             raise MdiCompError(f"--light {entry}: no UsdLux light with that path or name")
-        lights = [x for x in lights if x.path in wanted or x.name in wanted]
-    names = Counter(x.name for x in lights)
+        prims = [p for p in prims if any(named(p, entry) for entry in wanted)]
+    names = Counter(p.GetName() for p in prims)
     for name, n in names.items():
         if n > 1:
             warn(f"{n} lights are named {name!r}: their shadow.{name} AOVs collide")
-    return lights
+    return prims
 
 
 # --------------------------------------------------------------------------------------------
@@ -1235,8 +1714,10 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     Raises
     ------
     MdiCompError
-        The stage cannot be opened, ``camera`` is not a camera, or a ``lights`` entry matches no
-        visible light.
+        The stage cannot be opened, ``camera`` is not a camera, a ``lights`` entry matches no
+        visible light, or a value the camera, a kept light or the render settings are read with
+        is bad (wrong type, NaN or infinite, out of range: one line naming the file that
+        authors it, the prim and the attribute). Broken meshes are skipped with one warning.
     """
     if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
         raise MdiCompError(f"--refine {refine}: must be a non-negative integer")
@@ -1310,25 +1791,23 @@ def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
           refine: int = 0, nthreads: int = 1) -> Scene:
     found = _collect(stage, tc, warn)
     geometry = _Geometry(stage, tc, warn, refine, nthreads)
+    xforms = geometry.xforms
+    # The camera, the render settings and the lights first: a bad value there fails the frame
+    # before the (possibly long) read of the geometry.
+    settings = _find_render_settings(stage, found["settings"])
+    cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
+    cam = _read_camera(cam_prim, tc, xforms) if cam_prim is not None else None
+    render_settings = _settings_dict(stage, settings, tc, warn)
+    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights, warn)
+    lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
+
     for prim in found["drawn"] + found["instancers"]:
         geometry.add(prim)
     geometry.warn_skipped()
     triangles, colors, ids, paths = geometry.arrays()
-
-    settings = _find_render_settings(stage, found["settings"])
-    cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
-    xforms = geometry.xforms
-
-    def read_lights(prims):
-        return [_read_light(p, _light_kind(p), tc, xforms) for p in prims]
-
-    lights = _select_lights(read_lights(found["lights"]), read_lights(found["hidden_lights"]),
-                            wanted_lights, warn)
     _finish_lights(stage, lights, paths, tc, wanted_lights is not None, warn)
-    render_settings = _settings_dict(stage, settings, tc, warn)
     return Scene(
-        triangles=triangles, colors=colors, prim_ids=ids, prim_paths=paths,
-        camera=_read_camera(cam_prim, tc, xforms) if cam_prim is not None else None,
+        triangles=triangles, colors=colors, prim_ids=ids, prim_paths=paths, camera=cam,
         lights=lights, stage_path=stage.GetRootLayer().realPath,
         resolution=render_settings.get("resolution"), render_settings=render_settings,
     )
