@@ -109,6 +109,12 @@ def _setting(flag, light: Light, key: str, default):
     return default if value is None else value
 
 
+def _origin(flag: str, value, light: Light, key: str) -> str:
+    """What to name for a setting's value: the flag when given, else the light's attribute."""
+    return flag if value is not None or light.settings.get(key) is None else \
+        f"{light.path}: mdi:{key}"
+
+
 def _check_int(value, name: str, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
         raise MdiCompError(f"{name} {value}: must be an integer in [{lo}, {hi}]")
@@ -175,12 +181,13 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                 seconds: dict, rows=None, node: bool = True) -> LightResult:
     """Build one light's MDI and run the node over the camera fragments (of ``rows`` only when
     given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer)."""
+    res_from = _origin("--mdi-resolution", opts.mdi_resolution, light, "resolution")
     res = _check_int(_setting(opts.mdi_resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
-                     "--mdi-resolution", 8, 65536)
+                     res_from, 8, 65536)
     buckets = _setting(opts.buckets, light, "buckets", DEFAULT_BUCKETS)
     if buckets not in (32, 64):
         raise MdiCompError(f"--buckets {buckets}: must be 32 or 64 ({light.path})")
-    check_memory("--mdi-resolution", str(res), mdi_bytes_before_depths(res, buckets))
+    check_memory(res_from, str(res), mdi_bytes_before_depths(res, buckets))
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
     samples_per_axis(samples)
     lo, hi = scene.bounds
@@ -203,8 +210,11 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             slab_sides=opts.slab_sides, coverage_samples=opts.coverage_samples)
     counts: dict = {}
     if node:
-        flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads, rows,
-                                        counts)
+        try:
+            flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads,
+                                            rows, counts)
+        except MdiCompError as exc:  # a setting of this light's (its bias, its filter)
+            raise MdiCompError(f"{light.path}: {exc}") from exc
     else:
         per_fragment = np.zeros(frags.depth.shape, np.float32)
         flat = np.zeros(frags.depth.shape[:2], np.float32)

@@ -431,3 +431,19 @@ def test_cli_bad_camera_is_one_line_and_no_output(tmp_path):
     assert lines == [f"mdi-comp: error: {path}: /World/camera: clippingRange (0, 0): must "
                      "satisfy 0 < near < far"], proc.stderr
     assert not out.exists() or not any(out.rglob("*.exr"))
+
+
+@pytest.mark.parametrize("line, needle", [
+    ("int mdi:resolution = 65536", "/World/square: mdi:resolution 65536: needs about"),
+    ("float mdi:biasMin = 100", "/World/square: bias range [100.0,"),
+])
+def test_a_light_setting_refused_at_render_names_the_light(tmp_path, line, needle):
+    """Refused once the MDI is sized (the memory left; the default biasMax, a bucket size):
+    still the light and its attribute, never a flag that was not given."""
+    from mdi_comp.pipeline import RenderOptions, render_scene
+
+    scene = read_scene(_write(tmp_path, [_add("square", line)]), lights=["square"])
+    with pytest.raises(MdiCompError) as info:
+        render_scene(scene, RenderOptions(resolution=(32, 18), mdi_resolution=None,
+                                          samples=4, threads=2))
+    assert needle in str(info.value) and "--" not in str(info.value)
