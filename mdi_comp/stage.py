@@ -1654,7 +1654,7 @@ def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache, warn=
     return light
 
 
-def _select_lights(prims: list, hidden: list, wanted, warn) -> list:
+def _select_lights(prims: list, hidden: list, wanted) -> list:
     """Light prims whose path or name is in ``wanted`` (stage order); all when ``wanted`` is None.
 
     Done on the prims, before their values are read: a light left out is not checked.
@@ -1672,8 +1672,11 @@ def _select_lights(prims: list, hidden: list, wanted, warn) -> list:
         prims = [p for p in prims if any(named(p, entry) for entry in wanted)]
     names = Counter(p.GetName() for p in prims)
     for name, n in names.items():
-        if n > 1:
-            warn(f"{n} lights are named {name!r}: their shadow.{name} AOVs collide")
+        if n > 1:  # one shadow.<name> channel and one MDI file each: the last would win
+            paths = ", ".join(str(p.GetPath()) for p in prims if p.GetName() == name)
+            raise MdiCompError(f"lights {paths} share the name {name!r} (a shadow.{name} "
+                               "channel and an MDI each): rename one, or pick one with --light "
+                               "PATH")
     return prims
 
 
@@ -1798,7 +1801,7 @@ def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
     cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
     cam = _read_camera(cam_prim, tc, xforms) if cam_prim is not None else None
     render_settings = _settings_dict(stage, settings, tc, warn)
-    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights, warn)
+    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights)
     lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
 
     for prim in found["drawn"] + found["instancers"]:
