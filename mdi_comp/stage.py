@@ -1670,14 +1670,28 @@ def _select_lights(prims: list, hidden: list, wanted) -> list:
                 raise MdiCompError(f"--light {entry}: that light is invisible at this time")
             raise MdiCompError(f"--light {entry}: no UsdLux light with that path or name")
         prims = [p for p in prims if any(named(p, entry) for entry in wanted)]
-    names = Counter(p.GetName() for p in prims)
-    for name, n in names.items():
-        if n > 1:  # one shadow.<name> channel and one MDI file each: the last would win
-            paths = ", ".join(str(p.GetPath()) for p in prims if p.GetName() == name)
-            raise MdiCompError(f"lights {paths} share the name {name!r} (a shadow.{name} "
-                               "channel and an MDI each): rename one, or pick one with --light "
-                               "PATH")
     return prims
+
+
+def _channel_names(prims: list) -> list[str]:
+    """Each light's name in its ``shadow.<name>`` channel and MDI file: the prim's name, or,
+    where lights share one (a lamp asset instanced down a street), the fewest trailing path
+    components that tell them apart, joined by ``_`` (``lamp0_bulb``, ``lamp1_bulb``)."""
+    parts = [str(p.GetPath()).strip("/").split("/") for p in prims]
+    names = [p[-1] for p in parts]
+    for name, n in Counter(names).items():
+        if n < 2:
+            continue
+        twins = [i for i, x in enumerate(names) if x == name]
+        for depth in range(2, max(len(parts[i]) for i in twins) + 1):
+            tails = ["_".join(parts[i][-depth:]) for i in twins]
+            if len(set(tails)) == len(tails):
+                break
+        for i, tail in zip(twins, tails, strict=True):
+            names[i] = tail
+    if len(set(names)) < len(names):  # a tail that is another light's name: the whole path
+        names = ["_".join(p) for p in parts]
+    return names
 
 
 # --------------------------------------------------------------------------------------------
@@ -1803,6 +1817,8 @@ def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
     render_settings = _settings_dict(stage, settings, tc, warn)
     kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights)
     lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
+    for light, name in zip(lights, _channel_names(kept), strict=True):
+        light.name = name
 
     for prim in found["drawn"] + found["instancers"]:
         geometry.add(prim)

@@ -520,7 +520,11 @@ def test_lights_in_native_instances(tmp_path):
 
     scene = _scene(tmp_path, build)
     assert [x.path for x in scene.lights] == ["/World/lamp0/lamp", "/World/lamp1/lamp"]
-    assert any("named 'lamp'" in w for w in scene.warnings)
+    # One channel and MDI file each: the names that tell them apart.
+    assert [x.name for x in scene.lights] == ["lamp0_lamp", "lamp1_lamp"]
+    assert [x.name for x in _scene(tmp_path, build, "one.usda",
+                                   lights=["/World/lamp1/lamp"]).lights] == \
+        ["lamp"]
 
 
 # ------------------------------------------------------------------------------------------

@@ -449,13 +449,13 @@ def test_a_light_setting_refused_at_render_names_the_light(tmp_path, line, needl
     assert needle in str(info.value) and "--" not in str(info.value)
 
 
-def test_two_lights_of_one_name_are_refused_unless_one_is_picked(tmp_path):
-    """Each light is a shadow.<name> channel and an MDI file: two of one name would overwrite
-    each other, so the stage is refused, naming both, unless --light picks one by path."""
+def test_lights_of_one_name_get_channels_that_tell_them_apart(tmp_path):
+    """Each light is a shadow.<name> channel and an MDI file: two of one name get the trailing
+    path components that differ, one picked alone keeps its own."""
     text = _stage_text().replace('def Xform "World"\n{\n', 'def Xform "World"\n{\n'
                                  '    def Xform "fill"\n    {\n' + SUN + "    }\n", 1)
     path = ub.write_usda(tmp_path / "twins.usda", text)
-    with pytest.raises(MdiCompError) as info:
-        read_scene(path)
-    assert "/World/fill/sun, /World/sun share the name 'sun'" in str(info.value)
-    assert [x.path for x in read_scene(path, lights=["/World/sun"]).lights] == ["/World/sun"]
+    scene = read_scene(path)
+    named = {x.path: x.name for x in scene.lights}
+    assert named["/World/fill/sun"] == "fill_sun" and named["/World/sun"] == "World_sun"
+    assert [x.name for x in read_scene(path, lights=["/World/sun"]).lights] == ["sun"]
