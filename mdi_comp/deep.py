@@ -36,7 +36,9 @@ OpenImageIO either way. The OpenEXR bindings' reader refuses a typed ``deepImage
 
 Every file is probed first (:func:`_probe`, our own header parser): not an EXR, a flat file
 where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table give one
-MdiCompError line naming the file before any pixel is read.
+MdiCompError line naming the file before any pixel is read. The header values a reader builds on
+are then checked (:func:`_check_camera_header`, :func:`_check_mdi_header`: typed, finite, in
+range, matrices invertible), one line naming the file and the attribute.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ from .camera import View
 from .errors import MdiCompError
 from .exr import Framing, atomic_path
 from .fragments import Fragments
-from .lights import LightModel
+from .lights import DEFAULT_FILTERS, LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
 from .native import default_threads, make_view
 from .scene import Light, transform_points
@@ -211,9 +213,13 @@ def _check_chunks(probe: _Probe, f, table_at: int, tiled: bool) -> None:
     typ, raw = probe.attrs.get("chunkCount", ("", b""))
     if typ != "int":
         return
-    n = struct.unpack("<i", raw)[0]
+    n = struct.unpack("<i", raw)[0] if len(raw) == 4 else -1
+    if n < 0:
+        raise MdiCompError(f"{probe.path}: corrupt EXR header: chunkCount is "
+                           f"{n if len(raw) == 4 else 'not a 4-byte int'}")
     f.seek(table_at)
-    table = np.frombuffer(f.read(8 * n), "<u8")
+    data = f.read(8 * n)
+    table = np.frombuffer(data[:len(data) // 8 * 8], "<u8")  # a truncated table: short
     if table.size != n or (n and (table.min() < table_at + 8 * n or table.max() >= probe.size)):
         raise MdiCompError(f"{probe.path}: truncated or corrupt EXR (chunk table points past "
                            "the end of the file)")
@@ -231,6 +237,234 @@ def _require_deep(probe: _Probe) -> None:
         raise MdiCompError(f"{probe.path}: not a deep EXR")
     if "Z" not in probe.channels:
         raise MdiCompError(f"{probe.path}: deep EXR without a Z channel")
+
+
+# ---------------------------------------------------------------------------------------------
+# Header checks: each attribute a reader builds on is typed, finite and in range, and each matrix
+# invertible, else one MdiCompError line naming the file and the attribute (before an MDI, a view
+# or a light is made of it). Values are OpenImageIO's (:func:`_header_of`).
+
+_PROJECTIONS = {"perspective": "euclidean", "parallel": "planar"}  # -> the MDI's mdi:depth
+_MDI_BUCKETS = (32, 64)
+_MAX_FRAGMENT_SLOTS = 64  # the camera pass's limit (max_frags in camera.c)
+# MdiShadowAPI settings an MDI header carries (mdi:settings:*) and the Python type each is read
+# as (schema.ATTRIBUTES: bool as an int attribute, token and asset as strings).
+_SETTING_TYPES = {"enable": int, "resolution": int, "buckets": int, "samples": int,
+                  "biasMin": float, "biasMax": float, "filter": str, "filterImage": str}
+
+
+class _Unreadable:
+    """An attribute of the file that OpenImageIO left out of the header (of a size its type
+    cannot have, say): its OpenEXR type and size, as an error line shows it."""
+
+    def __init__(self, typ: str, size: int):
+        self.typ, self.size = typ, size
+
+    def __repr__(self) -> str:
+        return f"an unreadable {self.typ} of {self.size} bytes"
+
+
+def _as_read(probe: _Probe, header: dict) -> dict:
+    """``header`` with the ``mdi:*`` and camera attributes the file has but OpenImageIO left
+    out: an empty string as ``""`` (which OpenImageIO drops), anything else as
+    :class:`_Unreadable`, so that the checks refuse them rather than take a default."""
+    out = dict(header)
+    for key, (typ, raw) in probe.attrs.items():
+        if key in out or not (key.startswith("mdi:") or key in ("worldToCamera", "worldToNDC")):
+            continue
+        out[key] = "" if typ == "string" and not raw else _Unreadable(typ, len(raw))
+    return out
+
+
+def _bad_attr(path: str, key: str, why: str) -> MdiCompError:
+    return MdiCompError(f"{path}: header attribute {key} {why}")
+
+
+def _shown(value) -> str:
+    """A header value as an error line shows it: one short line."""
+    if isinstance(value, np.ndarray):
+        text = np.array2string(value.reshape(-1), precision=6, separator=", ", threshold=8)
+    else:
+        text = repr(value)
+    text = _one_line(text)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_number(value) -> bool:
+    return (isinstance(value, int | float | np.integer | np.floating)
+            and not isinstance(value, bool | np.bool_))
+
+
+def _attr_value(path: str, header: dict, key: str, default):
+    """``header[key]`` (one-element arrays as scalars); when absent ``default``, which is
+    checked like a value, except None (optional: the check gives None) and ``...`` (required).
+    """
+    if key in header:
+        return _py(header[key])
+    if default is ...:
+        raise _bad_attr(path, key, "is missing or unreadable")
+    return default
+
+
+def _number_attr(path: str, header: dict, key: str, default=..., positive: bool = False,
+                 non_negative: bool = False) -> float | None:
+    """A finite number (an int, float or double attribute)."""
+    value = _attr_value(path, header, key, default)
+    if value is None:
+        return None
+    if not _is_number(value):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected a number")
+    value = float(value)
+    if not np.isfinite(value):
+        raise _bad_attr(path, key, f"is {value}: expected a finite number")
+    if positive and not value > 0:
+        raise _bad_attr(path, key, f"is {value}: expected a number > 0")
+    if non_negative and not value >= 0:
+        raise _bad_attr(path, key, f"is {value}: expected a number >= 0")
+    return value
+
+
+def _int_attr(path: str, header: dict, key: str, default=..., choices=None,
+              low: int | None = None, high: int | None = None) -> int | None:
+    """An int attribute, one of ``choices`` or within [low, high] when given."""
+    value = _attr_value(path, header, key, default)
+    if value is None:
+        return None
+    if not isinstance(value, int | np.integer) or isinstance(value, bool | np.bool_):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected an int")
+    value = int(value)
+    if choices is not None and value not in choices:
+        raise _bad_attr(path, key, f"is {value}: expected {' or '.join(map(str, choices))}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise _bad_attr(path, key, f"is {value}: expected an int in [{low}, {high}]")
+    return value
+
+
+def _str_attr(path: str, header: dict, key: str, default=..., choices=None) -> str | None:
+    """A string attribute, one of ``choices`` when given."""
+    value = _attr_value(path, header, key, default)
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected a string")
+    if choices is not None and value not in choices:
+        raise _bad_attr(path, key, f"is {value!r}: expected "
+                        f"{' or '.join(repr(c) for c in choices)}")
+    return value
+
+
+def _vector_attr(path: str, header: dict, key: str, n: int, default=..., positive: bool = False,
+                 non_negative: bool = False) -> np.ndarray | None:
+    """(n,) float64 of a finite v2f/v2d/v3f/v3d (or float vector) attribute."""
+    value = header.get(key, default)
+    if value is ...:
+        raise _bad_attr(path, key, "is missing or unreadable")
+    if value is None:
+        return None
+    if (not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf"
+            or value.shape != (n,)):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected {n} numbers")
+    value = value.astype(np.float64)
+    if not np.all(np.isfinite(value)):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected finite numbers")
+    if positive and not np.all(value > 0):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected numbers > 0")
+    if non_negative and not np.all(value >= 0):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected numbers >= 0")
+    return value
+
+
+def _invertible(m: np.ndarray) -> bool:
+    """Whether a finite (4, 4) row-vector matrix has a usable inverse: an affine one's (last
+    column 0, 0, 0, w != 0) 3x3 part, whatever its translation, else the whole matrix, has
+    singular values within 1e12 of each other."""
+    part = m[:3, :3] if not m[:3, 3].any() and m[3, 3] != 0 else m
+    s = np.linalg.svd(part, compute_uv=False)
+    return bool(s[-1] > 1e-12 * s[0])
+
+
+def _matrix_attr(path: str, header: dict, key: str, invertible: bool = True) -> np.ndarray:
+    """(4, 4) float64 of a finite (and, when asked, invertible) m44f/m44d attribute."""
+    if key not in header:
+        raise _bad_attr(path, key, "is missing or unreadable (expected a 4x4 matrix)")
+    value = header[key]
+    if (not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf"
+            or value.shape != (4, 4)):
+        raise _bad_attr(path, key, f"is {_shown(value)}: expected a 4x4 matrix")
+    value = value.astype(np.float64)
+    if not np.all(np.isfinite(value)):
+        raise _bad_attr(path, key, "has NaN or infinite entries")
+    if invertible and not _invertible(value):
+        raise _bad_attr(path, key, "is a singular matrix (no inverse)")
+    return value
+
+
+def _check_camera_header(path: str, header: dict) -> None:
+    """Refuse a camera deep EXR whose camera is unusable: ``worldToCamera`` and ``worldToNDC``
+    finite, the first invertible, the two a projection with a screen window (what
+    :func:`view_from_matrices` solves); our exact ``mdi:*`` camera, when present, finite with a
+    window of some size and near < far; its alpha ``over``, its flags 0 or 1, its fragment
+    slots 1 to 64; the standard framing attributes finite."""
+    w2c = _matrix_attr(path, header, "worldToCamera")
+    w2ndc = _matrix_attr(path, header, "worldToNDC", invertible=False)
+    _, _, (left, right, top, bottom) = _ndc_frame(w2c, w2ndc)
+    if not (np.all(np.isfinite((left, right, top, bottom))) and left != right and top != bottom):
+        raise _bad_attr(path, "worldToNDC", "is no camera projection (with worldToCamera: no "
+                        "finite screen window)")
+    if all(k in header for k in _EXACT_CAMERA):
+        _matrix_attr(path, header, "mdi:cameraToWorld")
+        lo = _vector_attr(path, header, "mdi:windowMin", 2)
+        hi = _vector_attr(path, header, "mdi:windowMax", 2)
+        if not np.all(lo < hi):
+            raise _bad_attr(path, "mdi:windowMax", f"is {_shown(hi)}: expected more than "
+                            f"mdi:windowMin {_shown(lo)}")
+        orthographic = _int_attr(path, header, "mdi:orthographic", 0, choices=(0, 1))
+        near = _number_attr(path, header, "mdi:near", non_negative=not orthographic)
+        far = _number_attr(path, header, "mdi:far")
+        if not near < far:
+            raise _bad_attr(path, "mdi:far", f"is {far}: expected more than mdi:near {near}")
+    _str_attr(path, header, "mdi:alpha", None, choices=("over",))
+    _int_attr(path, header, "mdi:fragmentSlots", None, low=1, high=_MAX_FRAGMENT_SLOTS)
+    for key in ("mdi:normalsPremultiplied", "mdi:positionsPremultiplied"):
+        _int_attr(path, header, key, None, choices=(0, 1))
+    _vector_attr(path, header, "screenWindowCenter", 2, None)
+    for key in ("screenWindowWidth", "PixelAspectRatio"):
+        _number_attr(path, header, key, None, positive=True)
+
+
+def _check_mdi_header(path: str, header: dict) -> None:
+    """Refuse an MDI header that would not rebuild its MDI and its light: a known
+    ``mdi:projection`` (and the ``mdi:depth`` it implies), an invertible ``mdi:worldToLight``,
+    a window origin and positive pixel size, finite bucket base, positive bucket size and 32 or
+    64 buckets whose range is finite, a known ``mdi:lightKind``, a light path naming the light,
+    the light's shape finite (its angle >= 0) and settings of their schema types."""
+    projection = _str_attr(path, header, "mdi:projection", choices=tuple(_PROJECTIONS))
+    _str_attr(path, header, "mdi:depth", _PROJECTIONS[projection],
+              choices=(_PROJECTIONS[projection],))
+    _matrix_attr(path, header, "mdi:worldToLight")
+    _vector_attr(path, header, "mdi:windowOrigin", 2)
+    _vector_attr(path, header, "mdi:pixelSize", 2, positive=True)
+    _number_attr(path, header, "mdi:nearClip", None)
+    base = _number_attr(path, header, "mdi:bucketBase")
+    size = _number_attr(path, header, "mdi:bucketSize", positive=True)
+    buckets = _int_attr(path, header, "mdi:buckets", choices=_MDI_BUCKETS)
+    if not np.isfinite(base + buckets * size):
+        raise _bad_attr(path, "mdi:bucketSize", f"is {size}: the buckets end past the largest "
+                        "double")
+    _str_attr(path, header, "mdi:lightKind", None, choices=tuple(DEFAULT_FILTERS))
+    lpath = _str_attr(path, header, "mdi:lightPath", None)
+    if lpath is not None and not lpath.rsplit("/", 1)[-1]:
+        raise _bad_attr(path, "mdi:lightPath", f"is {lpath!r}: expected a prim path ending in "
+                        "the light's name")
+    _str_attr(path, header, "mdi:lightName", None)
+    _vector_attr(path, header, "mdi:lightOrigin", 3, None)
+    _vector_attr(path, header, "mdi:lightHalfSize", 2, None)
+    _number_attr(path, header, "mdi:lightAngle", None, non_negative=True)
+    for key in ("mdi:spherical", "mdi:planar"):
+        _int_attr(path, header, key, None, choices=(0, 1))
+    check = {int: _int_attr, float: _number_attr, str: _str_attr}
+    for key, kind in _SETTING_TYPES.items():
+        check[kind](path, header, f"mdi:settings:{key}", None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -531,12 +765,7 @@ def view_from_matrices(world_to_camera, world_to_ndc, data_window, display_windo
         Orthographic when the NDC's w does not depend on depth.
     """
     w2c_exr = np.asarray(world_to_camera, np.float64).reshape(4, 4)
-    m = np.linalg.inv(w2c_exr) @ np.asarray(world_to_ndc, np.float64).reshape(4, 4)
-    ortho = abs(m[2, 3]) <= 1e-6 * abs(m[3, 3])
-    m /= m[3, 3] if ortho else m[2, 3]
-    z0 = 0.0 if ortho else 1.0
-    left, right = _solve_axis(m, 0, z0, 0.0), _solve_axis(m, 0, z0, 1.0)
-    top, bottom = _solve_axis(m, 1, z0, 0.0), _solve_axis(m, 1, z0, 1.0)
+    m, ortho, (left, right, top, bottom) = _ndc_frame(w2c_exr, world_to_ndc)
     (dx0, dy0), (dx1, dy1) = (np.asarray(v, np.int64) for v in data_window)
     (x0, y0), (x1, y1) = (np.asarray(v, np.int64) for v in display_window)
     wd, hd = float(x1 - x0 + 1), float(y1 - y0 + 1)
@@ -546,6 +775,20 @@ def view_from_matrices(world_to_camera, world_to_ndc, data_window, display_windo
     w2c = w2c_exr @ _FLIP_Z
     return View(np.linalg.inv(w2c), w2c, bool(ortho), tuple(float(v) for v in window),
                 int(dx1 - dx0 + 1), int(dy1 - dy0 + 1), near, far)
+
+
+def _ndc_frame(w2c_exr: np.ndarray, world_to_ndc):
+    """Camera space to NDC (``m``, normalised so that NDC = p @ m / w), whether it is
+    orthographic, and the screen window (left, right, top, bottom) on the plane z = 1 (z = 0
+    when orthographic); NaN or infinite where the matrices make no projection."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        m = np.linalg.inv(w2c_exr) @ np.asarray(world_to_ndc, np.float64).reshape(4, 4)
+        ortho = bool(abs(m[2, 3]) <= 1e-6 * abs(m[3, 3]))
+        m /= m[3, 3] if ortho else m[2, 3]
+        z0 = 0.0 if ortho else 1.0
+        left, right = _solve_axis(m, 0, z0, 0.0), _solve_axis(m, 0, z0, 1.0)
+        top, bottom = _solve_axis(m, 1, z0, 0.0), _solve_axis(m, 1, z0, 1.0)
+    return m, ortho, (left, right, top, bottom)
 
 
 def _near_far(m: np.ndarray, ortho: bool, depths: np.ndarray | None) -> tuple[float, float]:
@@ -561,10 +804,12 @@ def _near_far(m: np.ndarray, ortho: bool, depths: np.ndarray | None) -> tuple[fl
     return float(near), float(max(far, hi))
 
 
+_EXACT_CAMERA = ("mdi:cameraToWorld", "mdi:windowMin", "mdi:windowMax", "mdi:near", "mdi:far")
+
+
 def _exact_view(header: dict, width: int, height: int) -> View | None:
     """The exact camera of our own files (``mdi:cameraToWorld`` and friends), if present."""
-    keys = ("mdi:cameraToWorld", "mdi:windowMin", "mdi:windowMax", "mdi:near", "mdi:far")
-    if not all(k in header for k in keys):
+    if not all(k in header for k in _EXACT_CAMERA):
         return None
     c2w = np.asarray(header["mdi:cameraToWorld"], np.float64)
     (left, bottom), (right, top) = header["mdi:windowMin"], header["mdi:windowMax"]
@@ -720,6 +965,12 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
         ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name: the last
         component of ``mdi:lightPath``), ``path`` (the light's prim path), ``settings`` (its
         MdiShadowAPI settings) and ``attributes`` (every ``mdi:*`` header attribute).
+
+    Raises
+    ------
+    MdiCompError
+        Missing, flat, truncated or corrupt file, one without the MDI attributes or with one
+        of the wrong type or out of range (:func:`_check_mdi_header`), or NaN or infinite depths.
     """
     probe = _probe(path)
     _require_deep(probe)
@@ -729,6 +980,7 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
             raise MdiCompError(f"{path}: not an MDI deep EXR (no {key} attribute)")
     s = _read_deep(probe)
     header = s.header
+    _check_mdi_header(path, _as_read(probe, header))
     depth = s.get("Z")
     _refuse_non_finite(s, "Z", depth)
     slope = None
@@ -943,8 +1195,10 @@ def read_camera_deep(path: str, max_samples: int = MAX_SAMPLES) -> tuple[Fragmen
     Raises
     ------
     MdiCompError
-        Missing, flat, truncated or corrupt file, one without ``worldToCamera``/``worldToNDC``,
-        or one with a NaN or infinite ``Z`` or alpha, or ``Z <= 0`` under a perspective camera.
+        Missing, flat, truncated or corrupt file, one without ``worldToCamera``/``worldToNDC``
+        or whose camera attributes are unusable (:func:`_check_camera_header`: NaN, singular or
+        no projection), or one with a NaN or infinite ``Z``, alpha, ``P.*`` or ``N.*``, or
+        ``Z <= 0`` under a perspective camera.
     """
     cam = read_camera_deep_file(path, max_samples)
     return cam.fragments, cam.view
@@ -960,9 +1214,13 @@ def read_camera_deep_file(path: str, max_samples: int = MAX_SAMPLES) -> CameraDe
                                "samples is unknown")
     s = _read_deep(probe)
     header = s.header
+    _check_camera_header(path, _as_read(probe, header))
     z, alpha = s.get("Z"), _alpha(s)
     _refuse_non_finite(s, "Z", z)
     _refuse_non_finite(s, "A" if s.has("A") else "AR, AG, AB", alpha)
+    for name in ("P.X", "P.Y", "P.Z", "N.X", "N.Y", "N.Z"):
+        if s.has(name):
+            _refuse_non_finite(s, name, s.get(name))
     sel, counts = _selection(z, alpha, s.counts)
     take = (lambda v: v) if sel is None else (lambda v: v[sel])
     z, alpha = take(z), take(alpha)

@@ -177,17 +177,29 @@ def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
     return int(w), int(h)
 
 
+def mdi_size(light: Light, resolution: int | None = None,
+             buckets: int | None = None) -> tuple[int, int]:
+    """(resolution, buckets) of ``light``'s MDI: the flag (None: not given) > its MdiShadowAPI
+    attribute > the default; an integer resolution in [8, 65536], 32 or 64 buckets, and the
+    MDI's buffers within the memory left: one MdiCompError line naming the flag or the light's
+    attribute, before anything is allocated."""
+    res_from = _origin("--mdi-resolution", resolution, light, "resolution")
+    res = _check_int(_setting(resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
+                     res_from, 8, 65536)
+    nb = _setting(buckets, light, "buckets", DEFAULT_BUCKETS)
+    if nb not in (32, 64):
+        nb_from = _origin("--buckets", buckets, light, "buckets")
+        raise MdiCompError(f"{nb_from} {nb}: must be 32 or 64"
+                           + (f" ({light.path})" if nb_from == "--buckets" else ""))
+    check_memory(res_from, str(res), mdi_bytes_before_depths(res, nb))
+    return res, int(nb)
+
+
 def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                 seconds: dict, rows=None, node: bool = True) -> LightResult:
     """Build one light's MDI and run the node over the camera fragments (of ``rows`` only when
     given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer)."""
-    res_from = _origin("--mdi-resolution", opts.mdi_resolution, light, "resolution")
-    res = _check_int(_setting(opts.mdi_resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
-                     res_from, 8, 65536)
-    buckets = _setting(opts.buckets, light, "buckets", DEFAULT_BUCKETS)
-    if buckets not in (32, 64):
-        raise MdiCompError(f"--buckets {buckets}: must be 32 or 64 ({light.path})")
-    check_memory(res_from, str(res), mdi_bytes_before_depths(res, buckets))
+    res, buckets = mdi_size(light, opts.mdi_resolution, opts.buckets)
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
     samples_per_axis(samples)
     lo, hi = scene.bounds

@@ -18,6 +18,7 @@ from .camera import View
 from .fragments import Fragments
 from .lights import light_model
 from .mdi import MDI, build_mdi, fit_view, view_depths
+from .pipeline import mdi_size
 from .scene import Light
 
 # A surfel corner reaches at most this many camera pixel widths from its sample (edge-on
@@ -54,18 +55,21 @@ def surfel_triangles(frags: Fragments, view: View) -> np.ndarray:
     return tris.astype(np.float32)
 
 
-def mdis_from_deep(frags: Fragments, view: View, lights: list[Light], resolution: int = 1024,
-                   buckets: int = 32, nthreads: int = 1) -> list[tuple[MDI, dict]]:
+def mdis_from_deep(frags: Fragments, view: View, lights: list[Light],
+                   resolution: int | None = None, buckets: int | None = None,
+                   nthreads: int = 1) -> list[tuple[MDI, dict]]:
     """One (MDI, info) per light, built from the camera's samples; ``info`` as
-    :func:`mdi_comp.deep.read_mdi_exr` gives it (name, path, model, light, settings)."""
+    :func:`mdi_comp.deep.read_mdi_exr` gives it (name, path, model, light, settings).
+
+    ``resolution`` and ``buckets`` are the command-line flags (None: not given); every light's
+    are checked (:func:`mdi_comp.pipeline.mdi_size`) before any MDI is built."""
+    sizes = [mdi_size(light, resolution, buckets) for light in lights]
     tris = surfel_triangles(frags, view)
     center = 0.5 * (tris.reshape(-1, 3).min(axis=0) + tris.reshape(-1, 3).max(axis=0))
     receivers = frags.position[frags.valid]
     out = []
-    for light in lights:
+    for light, (res, nb) in zip(lights, sizes, strict=True):
         model = light_model(light, center.astype(np.float64))
-        res = int(light.settings.get("resolution") or resolution)
-        nb = int(light.settings.get("buckets") or buckets)
         mview = fit_view(model, tris, res, nthreads)
         mdi = build_mdi(tris, mview, nb, nthreads=nthreads,
                         receiver_depths=view_depths(mview, receivers))

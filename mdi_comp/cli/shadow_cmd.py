@@ -20,7 +20,7 @@ from ..errors import MdiCompError, UsageError
 from ..exr import framing_of, header_int, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
-from ..pipeline import DEFAULT_BUCKETS, DEFAULT_MDI_RESOLUTION, DEFAULT_SAMPLES, image_weights_for
+from ..pipeline import DEFAULT_SAMPLES, image_weights_for
 from .options import node_options
 
 # Header attributes of the camera deep EXR that the AOV keeps (what shot and frame it is).
@@ -64,9 +64,12 @@ def load_inputs(mdi_paths: list[str], deep_path: str, light_from: str | None = N
         if not cam.fragments.valid.any():
             raise MdiCompError(f"{deep_path}: no deep samples, nothing for --light-from to build "
                                "the lights' MDIs from")
-        entries += [(light_from, mdi, info) for mdi, info in mdis_from_deep(
-            cam.fragments, cam.view, lights, mdi_resolution or DEFAULT_MDI_RESOLUTION,
-            DEFAULT_BUCKETS, threads or default_threads())]
+        try:  # the flag, else each light's MdiShadowAPI settings, checked as a stage render's
+            warped = mdis_from_deep(cam.fragments, cam.view, lights, mdi_resolution, None,
+                                    threads or default_threads())
+        except MdiCompError as exc:
+            raise type(exc)(f"--light-from {light_from}: {exc}") from None
+        entries += [(light_from, mdi, info) for mdi, info in warped]
     seen: dict[str, str] = {}
     for path, mdi, info in entries:
         name = info["name"]
