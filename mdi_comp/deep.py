@@ -962,9 +962,10 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
         when the file has ``mdi.steep`` (an MDI deep EXR without it, from another writer, gets
         none: the node then treats every surface as steep).
     info : dict
-        ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name: the last
-        component of ``mdi:lightPath``), ``path`` (the light's prim path), ``settings`` (its
-        MdiShadowAPI settings) and ``attributes`` (every ``mdi:*`` header attribute).
+        ``model`` (LightModel), ``light`` (scene.Light), ``name`` (the channel name:
+        ``mdi:lightName``, else the last component of ``mdi:lightPath``), ``path`` (the light's
+        prim path), ``settings`` (its MdiShadowAPI settings) and ``attributes`` (every ``mdi:*``
+        header attribute).
 
     Raises
     ------
@@ -1008,7 +1009,7 @@ def read_mdi_exr(path: str) -> tuple[MDI, dict]:
     mdi = MDI(view, nbuckets, base, size, offset, count, mask, depth, slope, steep)
     model, light = _light_of(header, path)
     attrs = {k: _py(v) for k, v in header.items() if k.startswith("mdi:")}
-    return mdi, {"model": model, "light": light, "name": light.path.rsplit("/", 1)[-1],
+    return mdi, {"model": model, "light": light, "name": light.name,
                  "path": light.path, "settings": dict(light.settings), "attributes": attrs}
 
 

@@ -182,6 +182,16 @@ def test_mdi_settings_travel(fence, tmp_path):
     assert info["settings"] == {"samples": 16, "filter": "disk", "biasMin": 0.0125, "enable": 1}
 
 
+def test_an_mdi_keeps_its_lights_channel_name(fence, tmp_path):
+    """Lights that share a prim name render as lamp0_lamp, lamp1_lamp: their MDIs give
+    ``mdi-comp shadow`` the same channels."""
+    lr = fence.lights[0]
+    light = dataclasses.replace(lr.light, path="/World/lamp1/lamp", name="lamp1_lamp")
+    deep.write_mdi_exr(str(tmp_path / "l.exr"), lr.mdi, dataclasses.replace(lr.model, light=light))
+    _, info = deep.read_mdi_exr(str(tmp_path / "l.exr"))
+    assert (info["name"], info["path"]) == ("lamp1_lamp", "/World/lamp1/lamp")
+
+
 def test_mdi_header_is_a_camera(fence, tmp_path):
     """worldToNDC maps the MDI window to [0, 1]^2 from the top-left, as OpenEXR wants."""
     lr = fence.lights[0]
