@@ -1119,7 +1119,7 @@ def _sorted_samples(frags: Fragments) -> _CameraSamples:
 
 
 def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict | None = None,
-                      positions: bool = True) -> None:
+                      positions: bool = True, framing: Framing | None = None) -> None:
     """Write camera fragments as a deep scanline EXR, nearest sample first.
 
     Parameters
@@ -1135,6 +1135,8 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
         Also store world positions ``P.X, P.Y, P.Z`` (premultiplied), so that a read gives the
         fragments' own points; without them they are rebuilt from the pixel centre and ``Z``
         (up to half a pixel off).
+    framing : mdi_comp.exr.Framing, optional
+        Windows and standard attributes (the render's ``pixelAspectRatio``) in place of ours.
 
     Notes
     -----
@@ -1158,7 +1160,7 @@ def write_camera_deep(path: str, frags: Fragments, view: View, attributes: dict 
     if positions:
         attrs["mdi:positionsPremultiplied"] = 1
     _write_deep(path, frags.nfrag.shape, cs.counts, channels, attrs, attributes, cs.state,
-                cs.tables())
+                cs.tables(), framing)
 
 
 @dataclass

@@ -84,15 +84,26 @@ def _attributes(job: Job, result, frame) -> dict:
             "mdi:frame": "default" if frame is None else float(frame)}
 
 
+def _framing(result):
+    """The camera images' windows (the whole frame) and the render's pixel aspect ratio, which
+    a compositor's reader takes the plate's format from (an anamorphic 2.0 shot)."""
+    from .exr import Framing
+
+    h, w = result.fragments.nfrag.shape
+    par = float((result.scene.render_settings or {}).get("pixelAspectRatio") or 1.0)
+    return Framing(((0, 0), (w - 1, h - 1)), ((0, 0), (w - 1, h - 1)), {"pixelAspectRatio": par})
+
+
 def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
     """(path, write) for every requested file of one rendered frame, the flat AOV first."""
     from . import exr
 
     attrs = _attributes(job, result, frame)
     view, o = result.view, job.outputs
+    framing = _framing(result)
     aov = expand(o.aov, frame)
     out = [(aov, lambda: exr.write_flat_aov(aov, result.channels(), view.exr_world_to_camera(),
-                                            view.exr_world_to_ndc(), attrs))]
+                                            view.exr_world_to_ndc(), attrs, framing))]
     if not (o.mdi or o.deep or o.deep_aov):
         return out
     from . import deep
@@ -105,12 +116,12 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
     if o.deep:
         path = expand(o.deep, frame)
         out.append((path, lambda p=path: deep.write_camera_deep(p, result.fragments, view,
-                                                                 attrs)))
+                                                                 attrs, framing=framing)))
     if o.deep_aov:
         path = expand(o.deep_aov, frame)
         shadows = {lr.light.name: lr.per_fragment for lr in result.lights}
         out.append((path, lambda p=path: deep.write_deep_aov(p, result.fragments, view,
-                                                              shadows, attrs)))
+                                                              shadows, attrs, framing)))
     return out
 
 

@@ -159,3 +159,22 @@ def test_a_signal_while_writing_leaves_no_file(tmp_path, sig):
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 128 + sig, err
     assert files_in(out) == [], err
+
+
+def test_the_renders_pixel_aspect_ratio_reaches_every_camera_image(tmp_path):
+    """An anamorphic shot (RenderSettings pixelAspectRatio 2): the flat AOV, the camera deep
+    and the deep AOV say so, as a compositor's reader takes the plate's format from it."""
+    import OpenImageIO as oiio
+    from pxr import Usd, UsdRender
+
+    path = ub.plane_box_distant(tmp_path / "ana.usda", angle=3.0, resolution=(48, 32))
+    stage = Usd.Stage.Open(path)
+    UsdRender.Settings(stage.GetPrimAtPath("/Render/Settings")).CreatePixelAspectRatioAttr(2.0)
+    stage.GetRootLayer().Save()
+    r = run_cli(path, "--output-dir", "out", "--samples", "4", "--mdi-resolution", "64",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for kind in ("shadow", "camera_deep", "deep_shadow"):
+        spec = oiio.ImageInput.open(str(tmp_path / "out" / f"ana.{kind}.exr")).spec()
+        assert spec.getattribute("PixelAspectRatio") == 2.0, kind
+        assert (spec.x, spec.y, spec.full_width, spec.full_height) == (0, 0, 48, 32), kind
