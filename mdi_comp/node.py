@@ -86,13 +86,13 @@ class NodeSettings:
     squares: str = "auto"
 
 
-def samples_per_axis(samples: int) -> int:
-    """n for n*n samples; refuses counts that are not positive squares."""
+def samples_per_axis(samples: int, what: str = "--samples") -> int:
+    """n for n*n samples; refuses counts that are not positive squares (naming ``what``)."""
     n = math.isqrt(max(int(samples), 0))
     if samples < 1 or n * n != samples:
-        raise MdiCompError(f"--samples {samples}: must be a positive square number (36 = 6x6)")
+        raise MdiCompError(f"{what} {samples}: must be a positive square number (36 = 6x6)")
     if n > 64:
-        raise MdiCompError(f"--samples {samples}: at most 4096 (64x64)")
+        raise MdiCompError(f"{what} {samples}: at most 4096 (64x64)")
     return n
 
 

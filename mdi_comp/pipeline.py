@@ -201,7 +201,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer)."""
     res, buckets = mdi_size(light, opts.mdi_resolution, opts.buckets)
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
-    samples_per_axis(samples)
+    samples_per_axis(samples, _origin("--samples", opts.samples, light, "samples"))
     lo, hi = scene.bounds
     center = 0.5 * (lo + hi)
     model = light_model(light, center)

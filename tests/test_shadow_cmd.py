@@ -178,6 +178,23 @@ def test_a_crop_renders_aovs_that_line_up_with_its_plate(runs, tmp_path):
     assert off(runs_of[0], 1) > 1.5 * noise
 
 
+@pytest.mark.parametrize("settings, needle", [
+    ({"samples": 5}, "mdi:settings:samples 5: must be a positive square"),
+    ({"biasMin": 100.0}, "bias range [100.0,"),
+])
+def test_an_mdis_own_bad_setting_names_the_file_and_light(runs, tmp_path, settings, needle):
+    result = runs["fence"]
+    lr = result.lights[0]
+    mdi = tmp_path / "mdi.exr"
+    light = dataclasses.replace(lr.light, settings=settings)
+    deep.write_mdi_exr(str(mdi), lr.mdi, dataclasses.replace(lr.model, light=light))
+    _, cam = write_inputs(result, tmp_path)
+    res = invoke("--mdi", mdi, "--deep", cam, "-o", tmp_path / "out.exr")
+    assert isinstance(res.exception, MdiCompError)
+    assert str(res.exception).startswith(f"{mdi}: {lr.light.path}: ")
+    assert needle in str(res.exception) and "--" not in str(res.exception)
+
+
 def test_light_from_an_empty_deep_file_is_refused(runs, tmp_path):
     import usd_builders as ub
 

@@ -7,6 +7,7 @@ and checked before anything is written, so a bad input leaves no output file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -77,8 +78,18 @@ def load_inputs(mdi_paths: list[str], deep_path: str, light_from: str | None = N
             raise MdiCompError(f"{path}: light {name!r} already given by {seen[name]} (one "
                                f"channel shadow.{name} per light)")
         seen[name] = path
-        inputs.lights.append((mdi, info))
+        inputs.lights.append((mdi, {**info, "file": path}))
     return inputs
+
+
+@contextlib.contextmanager
+def _named(info: dict):
+    """An error from a light's own settings (its MDI header's, its layer's) names the file and
+    the light, not a flag that was not given."""
+    try:
+        yield
+    except MdiCompError as exc:
+        raise type(exc)(f"{info.get('file', '?')}: {info['path']}: {exc}") from exc
 
 
 def node_settings(info: dict, samples: int | None, seed: int,
@@ -88,7 +99,11 @@ def node_settings(info: dict, samples: int | None, seed: int,
     light = info["light"]
     st = info["settings"]
     n = int(samples if samples is not None else st.get("samples") or DEFAULT_SAMPLES)
-    samples_per_axis(n)
+    if samples is not None:
+        samples_per_axis(n)
+    else:
+        with _named(info):
+            samples_per_axis(n, "mdi:settings:samples")
     return NodeSettings(samples=n, filter=st.get("filter"), bias_min=st.get("biasMin"),
                         bias_max=st.get("biasMax"), seed=int(seed),
                         weights=image_weights_for(light, n), coverage_samples=coverage_samples)
@@ -103,8 +118,9 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
     for (mdi, info), st in zip(inputs.lights, settings, strict=True):
         t0 = time.perf_counter()
         counts: dict = {}
-        flat, per_fragment = shadow_aov(mdi, info["model"], inputs.fragments, inputs.view, st,
-                                        nthreads, counts=counts)
+        with _named(info):  # its bias, its filter
+            flat, per_fragment = shadow_aov(mdi, info["model"], inputs.fragments, inputs.view,
+                                            st, nthreads, counts=counts)
         out.append({"name": info["name"], "path": info["path"], "flat": flat,
                     "per_fragment": per_fragment,
                     "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,
