@@ -5,16 +5,14 @@ warped MDIs of ``mdi-comp shadow --light-from`` are sized and checked as a stage
 from __future__ import annotations
 
 import dataclasses
-import os
 import struct
-import subprocess
-import sys
 import warnings
 
 import numpy as np
 import pytest
 import scenes
 from click.testing import CliRunner
+from test_cli import run_cli
 from test_deep import fragment_samples, write_samples
 
 from mdi_comp import deep, memory, schema, warp
@@ -233,14 +231,12 @@ def test_the_cli_prints_one_line_and_writes_nothing(shot, tmp_path):
     deep.write_mdi_exr(str(good_mdi), lr.mdi, lr.model)
     good_cam = tmp_path / "good_cam.exr"
     deep.write_camera_deep(str(good_cam), shot.fragments, shot.view)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = {**os.environ, "PYTHONPATH": root}
     for args, bad, key in (((good_mdi, cam), cam, "worldToNDC"),
                            ((mdi, good_cam), mdi, "mdi:bucketSize")):
         out = tmp_path / "out" / "shadow.exr"
-        proc = subprocess.run([sys.executable, "-m", "mdi_comp", "shadow", "--mdi", str(args[0]),
-                               "--deep", str(args[1]), "-o", str(out), "--samples", "4"],
-                              capture_output=True, text=True, env=env, timeout=120)
+        # The package this test imported (installed, or built in place), as a user runs it.
+        proc = run_cli("shadow", "--mdi", args[0], "--deep", args[1], "-o", out, "--samples", 4,
+                       cwd=tmp_path)
         assert proc.returncode == 1
         lines = proc.stderr.splitlines()
         assert len(lines) == 1, proc.stderr
