@@ -69,7 +69,10 @@ def committed_together() -> Iterator[None]:
     """Within the block, :func:`atomic_path` outputs are renamed into place only when the block
     succeeds, all of them; an exception (KeyboardInterrupt, SystemExit included) unlinks them.
     Writers run in other threads join the set when submitted with
-    ``contextvars.copy_context().run``."""
+    ``contextvars.copy_context().run``; a block inside another joins the outer set."""
+    if _pending.get() is not None:
+        yield
+        return
     commit = _Commit()
     token = _pending.set(commit)
     try:
@@ -132,6 +135,10 @@ def atomic_path(path: str) -> Iterator[str]:
     os.close(fd)
     try:
         yield tmp
+    except OSError as exc:  # a full disk, a quota: one line naming the output
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -458,7 +458,7 @@ def _check_mdi_header(path: str, header: dict) -> None:
                         "the light's name")
     _str_attr(path, header, "mdi:lightName", None)
     _vector_attr(path, header, "mdi:lightOrigin", 3, None)
-    _vector_attr(path, header, "mdi:lightHalfSize", 2, None)
+    _vector_attr(path, header, "mdi:lightHalfSize", 2, None, non_negative=True)
     _number_attr(path, header, "mdi:lightAngle", None, non_negative=True)
     for key in ("mdi:spherical", "mdi:planar"):
         _int_attr(path, header, key, None, choices=(0, 1))
@@ -1211,6 +1211,9 @@ def read_camera_deep_file(path: str, max_samples: int = MAX_SAMPLES) -> CameraDe
     """:func:`read_camera_deep`, with the file's header."""
     probe = _probe(path)
     _require_deep(probe)
+    if probe.has("mdi:worldToLight") or probe.attrs.get("mdi:file", ("", b""))[1] == b"mdi":
+        raise MdiCompError(f"{path}: a light's MDI, not a camera deep EXR (an MDI is given with "
+                           "--mdi)")
     for key in ("worldToCamera", "worldToNDC"):
         if not probe.has(key):
             raise MdiCompError(f"{path}: deep EXR has no {key} attribute: the camera of its "

@@ -125,6 +125,19 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
     return out
 
 
+def _check_frame_paths(job: Job, frame, paths: list[str]) -> None:
+    """No two of a frame's files, once its lights have named theirs (``{light}``), are one file,
+    nor one the stage: a light called ``sun`` and ``-o sun.exr --write-mdi {light}.exr`` would
+    overwrite one with the other."""
+    from .atomic import check_distinct
+
+    extra = [expand(p, frame) for p in (job.outputs.beauty, job.outputs.preview) if p]
+    try:
+        check_distinct([("output", p) for p in paths + extra], [("STAGE", job.stage)])
+    except MdiCompError as exc:
+        raise MdiCompError(f"frame {frame if frame is not None else 'default'}: {exc}") from None
+
+
 def write_outputs(job: Job, result, frame) -> list[str]:
     """Write every requested file of one rendered frame, side by side (the deep writers spend
     their time in zlib, outside the GIL), renamed into place together once all are written (a
@@ -133,6 +146,7 @@ def write_outputs(job: Job, result, frame) -> list[str]:
     from concurrent.futures import ThreadPoolExecutor
 
     writers = _writers(job, result, frame)
+    _check_frame_paths(job, frame, [p for p, _ in writers])
     # As many files at once as cores: each also compresses its scanlines on every core.
     cores = job.options.threads or default_threads()
     # The longest first (the camera deep, then the MDIs), the flat AOV last: a shorter frame.

@@ -1676,22 +1676,34 @@ def _select_lights(prims: list, hidden: list, wanted) -> list:
 def _channel_names(prims: list) -> list[str]:
     """Each light's name in its ``shadow.<name>`` channel and MDI file: the prim's name, or,
     where lights share one (a lamp asset instanced down a street), the fewest trailing path
-    components that tell them apart, joined by ``_`` (``lamp0_bulb``, ``lamp1_bulb``)."""
+    components that tell them apart, joined by ``_`` (``lamp0_bulb``, ``lamp1_bulb``); lights
+    whose whole paths still read alike (``/a/b_c``, ``/a_b/c``) are numbered in stage order."""
     parts = [str(p.GetPath()).strip("/").split("/") for p in prims]
-    names = [p[-1] for p in parts]
-    for name, n in Counter(names).items():
-        if n < 2:
-            continue
-        twins = [i for i, x in enumerate(names) if x == name]
-        for depth in range(2, max(len(parts[i]) for i in twins) + 1):
-            tails = ["_".join(parts[i][-depth:]) for i in twins]
-            if len(set(tails)) == len(tails):
-                break
-        for i, tail in zip(twins, tails, strict=True):
-            names[i] = tail
-    if len(set(names)) < len(names):  # a tail that is another light's name: the whole path
-        names = ["_".join(p) for p in parts]
-    return names
+    depth = [1] * len(parts)
+
+    def names():
+        return ["_".join(p[-d:]) for p, d in zip(parts, depth, strict=True)]
+
+    while True:
+        current = names()
+        count = Counter(current)
+        twins = [i for i, x in enumerate(current) if count[x] > 1]
+        if not twins:
+            return current
+        grown = [i for i in twins if depth[i] < len(parts[i])]
+        if not grown:
+            break
+        for i in grown:
+            depth[i] += 1
+    taken, out = set(current), list(current)
+    for name in sorted({current[i] for i in twins}):
+        for k, i in enumerate(j for j in range(len(out)) if current[j] == name):
+            n = k + 1
+            while f"{name}_{n}" in taken:
+                n += 1
+            out[i] = f"{name}_{n}"
+            taken.add(out[i])
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -54,6 +54,23 @@ def test_a_set_is_renamed_together_or_not_at_all(tmp_path):
     assert files_in(tmp_path) == ["a.exr", "b.exr"] and old.read_text() == "new"
 
 
+def test_a_set_inside_a_set_is_renamed_with_the_outer_one(tmp_path):
+    with pytest.raises(RuntimeError), committed_together():
+        with committed_together():
+            with atomic_path(str(tmp_path / "a.exr")) as tmp, open(tmp, "w") as f:
+                f.write("inner")
+        assert files_in(tmp_path) != ["a.exr"]  # not yet: the outer set decides
+        raise RuntimeError("the outer set failed")
+    assert files_in(tmp_path) == []
+
+
+def test_a_write_that_fails_is_one_line(tmp_path):
+    with pytest.raises(MdiCompError, match=r"cannot write .*a\.json: No space left on device"):
+        with atomic_path(str(tmp_path / "a.json")):
+            raise OSError(28, "No space left on device")
+    assert files_in(tmp_path) == []
+
+
 def test_an_interrupt_leaves_no_file(tmp_path):
     with pytest.raises(KeyboardInterrupt), committed_together():
         with atomic_path(str(tmp_path / "a.exr")) as tmp, open(tmp, "w") as f:
@@ -178,3 +195,47 @@ def test_the_renders_pixel_aspect_ratio_reaches_every_camera_image(tmp_path):
         spec = oiio.ImageInput.open(str(tmp_path / "out" / f"ana.{kind}.exr")).spec()
         assert spec.getattribute("PixelAspectRatio") == 2.0, kind
         assert (spec.x, spec.y, spec.full_width, spec.full_height) == (0, 0, 48, 32), kind
+
+
+def test_a_lights_file_landing_on_another_output_or_the_stage_is_refused(tmp_path, stage):
+    """Checked again once the lights have named their files ({light}): a light called sun and
+    ``-o sun.exr --write-mdi {light}.exr`` would have overwritten one with the other."""
+    r = run_cli(stage, "-o", "sun.exr", "--write-mdi", "{light}.exr", cwd=tmp_path)
+    assert "the same file as output" in one_error_line(r)
+    scene = os.path.join(str(tmp_path), "scene.usda")
+    os.rename(scene, os.path.join(str(tmp_path), "sun.usda"))
+    r = run_cli(tmp_path / "sun.usda", "-o", "x.exr", "--write-mdi", "{light}.usda", cwd=tmp_path)
+    assert "the same file as input STAGE" in one_error_line(r)
+    assert files_in(tmp_path) == ["sun.usda"]
+
+
+def test_shadow_outputs_and_stats_all_or_none(tmp_path, stage, monkeypatch):
+    """``mdi-comp shadow``: --stats may not be an input; a stats file that cannot be written
+    leaves no AOV (and an earlier run's stays)."""
+    from click.testing import CliRunner
+
+    from mdi_comp.cli import shadow_cmd
+
+    r = run_cli(stage, "--output-dir", "shot", "--samples", "4", "--mdi-resolution", "64",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    mdi, cam = tmp_path / "shot" / "scene.mdi.sun.exr", tmp_path / "shot" / "scene.camera_deep.exr"
+    r = run_cli("shadow", "--mdi", mdi, "--deep", cam, "-o", "o.exr", "--stats", mdi,
+                cwd=tmp_path)
+    assert "the same file as input --mdi" in one_error_line(r)
+    r = run_cli("shadow", "--mdi", mdi, "--deep", mdi, "-o", "o.exr", cwd=tmp_path)
+    assert "a light's MDI, not a camera deep EXR" in one_error_line(r)
+    out = tmp_path / "o.exr"
+    out.write_text("earlier run")
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(shadow_cmd.json, "dump", full_disk)
+    res = CliRunner().invoke(shadow_cmd.shadow, ["--mdi", str(mdi), "--deep", str(cam), "-o",
+                                                 str(out), "--stats", str(tmp_path / "s.json"),
+                                                 "--samples", "4"])
+    assert isinstance(res.exception, MdiCompError)
+    assert "s.json: No space left on device" in str(res.exception)
+    assert out.read_text() == "earlier run" and not (tmp_path / "s.json").exists()
+    assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]

@@ -459,3 +459,21 @@ def test_lights_of_one_name_get_channels_that_tell_them_apart(tmp_path):
     named = {x.path: x.name for x in scene.lights}
     assert named["/World/fill/sun"] == "fill_sun" and named["/World/sun"] == "World_sun"
     assert [x.name for x in read_scene(path, lights=["/World/sun"]).lights] == ["sun"]
+
+
+def test_channel_names_stay_distinct_whatever_the_paths():
+    """lamp0/bulb, lamp1/bulb and lamp0_bulb: three lights, three channels."""
+    from mdi_comp.stage import _channel_names
+
+    class Prim:
+        def __init__(self, path):
+            self.path = path
+
+        def GetPath(self):  # noqa: N802 - Usd.Prim's name
+            return self.path
+
+    for paths in (["/World/lamp0/bulb", "/World/lamp1/bulb", "/World/lamp0_bulb"],
+                  ["/a/b_c", "/a_b/c"], ["/x/sun", "/y/sun", "/x_sun"]):
+        names = _channel_names([Prim(p) for p in paths])
+        assert len(set(names)) == len(paths), (paths, names)
+    assert _channel_names([Prim("/World/a/key"), Prim("/World/fill")]) == ["key", "fill"]

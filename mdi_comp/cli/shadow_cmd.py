@@ -134,30 +134,37 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
 def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
                  deep_output: str | None = None, samples: int | None = None, seed: int = 0,
                  threads: int | None = None, light_from: str | None = None,
-                 mdi_resolution: int | None = None, coverage_samples: bool = True) -> dict:
+                 mdi_resolution: int | None = None, coverage_samples: bool = True,
+                 stats_path: str | None = None) -> dict:
     """The ``shadow`` command as a function: read, shade, write; returns a stats document.
 
     Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
-    the camera's ``worldToCamera``/``worldToNDC``) and, if given, the deep AOV ``deep_output``.
+    the camera's ``worldToCamera``/``worldToNDC``), if given the deep AOV ``deep_output`` and
+    the stats document ``stats_path``: all of them or none.
     """
-    check_output("--output", output)
-    if deep_output:
-        check_output("--deep-output", deep_output)
-    check_distinct([("--output", output), ("--deep-output", deep_output)],
-                   [("--deep", deep_path), *(("--mdi", p) for p in mdi_paths),
-                    ("--light-from", light_from)])
+    named = [("--output", output), ("--deep-output", deep_output), ("--stats", stats_path)]
+    for flag, path in named:
+        if path is not None:
+            check_output(flag, path)
+    check_distinct(named, [("--deep", deep_path), *(("--mdi", p) for p in mdi_paths),
+                           ("--light-from", light_from)])
     t0 = time.perf_counter()
     inputs = load_inputs(list(mdi_paths), deep_path, light_from, mdi_resolution, threads)
     t1 = time.perf_counter()
     results = shade_inputs(inputs, samples, seed, threads, coverage_samples)
     t2 = time.perf_counter()
-    _write(inputs, results, output, deep_output, deep_path, mdi_paths, seed)
-    t3 = time.perf_counter()
-    return {"inputs": {"deep": os.path.abspath(deep_path),
-                       "mdi": [os.path.abspath(p) for p in mdi_paths]},
-            "outputs": [p for p in (output, deep_output) if p],
-            "seconds": {"read": t1 - t0, "shadow": t2 - t1, "write": t3 - t2, "total": t3 - t0},
-            "lights": [r["stats"] for r in results]}
+    with committed_together():  # the AOVs and the stats, or none of them
+        _write(inputs, results, output, deep_output, deep_path, mdi_paths, seed)
+        t3 = time.perf_counter()
+        doc = {"inputs": {"deep": os.path.abspath(deep_path),
+                          "mdi": [os.path.abspath(p) for p in mdi_paths]},
+               "outputs": [p for p in (output, deep_output) if p],
+               "seconds": {"read": t1 - t0, "shadow": t2 - t1, "write": t3 - t2,
+                           "total": t3 - t0},
+               "lights": [r["stats"] for r in results]}
+        if stats_path:
+            _write_stats(stats_path, doc)
+    return doc
 
 
 def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: str | None,
@@ -170,7 +177,7 @@ def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: 
     channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
     view = inputs.view
     framing = framing_of(inputs.header)  # the input's windows: the AOVs line up with its plate
-    with committed_together():  # both outputs or neither
+    with committed_together():  # both outputs or neither (and the caller's stats)
         write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(),
                        attrs, framing)
         if deep_output:
@@ -204,13 +211,7 @@ def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, sam
       mdi-comp shadow --mdi sun.exr --mdi area.exr --deep cam.exr -o shadow.exr
       mdi-comp shadow --deep cam.exr --light-from lights.usda -o shadow.exr
     """
-    if stats_path:
-        check_output("--stats", stats_path)
-        check_distinct([("--stats", stats_path), ("--output", output),
-                        ("--deep-output", deep_output)], [("--deep", deep_path)])
     doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads,
-                       light_from, mdi_resolution, not full_fragment_samples)
-    if stats_path:
-        _write_stats(stats_path, doc)
+                       light_from, mdi_resolution, not full_fragment_samples, stats_path)
     for p in doc["outputs"]:
         click.echo(p)
