@@ -85,19 +85,25 @@ def committed_together() -> Iterator[None]:
     commit.rename()
 
 
-def _replace(tmp: str, path: str) -> None:
+@contextlib.contextmanager
+def _unlinked_on_failure(tmp: str, path: str) -> Iterator[None]:
+    """Unlink ``tmp`` if the block fails; an OSError (a full disk, a quota) becomes one line
+    naming the output."""
     try:
+        yield
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        raise
+
+
+def _replace(tmp: str, path: str) -> None:
+    with _unlinked_on_failure(tmp, path):
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; outputs are not
         _refuse_special(path)
         os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def _refuse_special(path: str) -> None:
@@ -133,16 +139,8 @@ def atomic_path(path: str) -> Iterator[str]:
     except OSError as exc:
         raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
     os.close(fd)
-    try:
+    with _unlinked_on_failure(tmp, path):
         yield tmp
-    except OSError as exc:  # a full disk, a quota: one line naming the output
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
     commit = _pending.get()
     if commit is None:
         _replace(tmp, path)
