@@ -59,6 +59,7 @@ from .lights import DEFAULT_FILTERS, LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
 from .native import default_threads, make_view
 from .scene import Light, transform_points
+from .settings import BUCKET_COUNTS
 
 MAX_SAMPLES = 8
 """Largest K :func:`read_camera_deep` keeps per pixel: in a pixel of more samples the K most
@@ -201,7 +202,7 @@ def _probe(path: str) -> _Probe:
             multipart = bool(version & _FLAG_MULTIPART)
             probe = _Probe(path, size, kind.startswith("deep") or (not multipart and bool(
                 version & _FLAG_DEEP)), attrs, channels, end, multipart, part)
-            if probe.deep and not version & _FLAG_MULTIPART:
+            if probe.deep and not multipart:
                 _check_chunks(probe, f, end, kind == "deeptile")
     except OSError as exc:
         raise _open_error(path, exc) from exc
@@ -245,7 +246,6 @@ def _require_deep(probe: _Probe) -> None:
 # or a light is made of it). Values are OpenImageIO's (:func:`_header_of`).
 
 _PROJECTIONS = {"perspective": "euclidean", "parallel": "planar"}  # -> the MDI's mdi:depth
-_MDI_BUCKETS = (32, 64)
 _MAX_FRAGMENT_SLOTS = 64  # the camera pass's limit (max_frags in camera.c)
 # MdiShadowAPI settings an MDI header carries (mdi:settings:*) and the Python type each is read
 # as (schema.ATTRIBUTES: bool as an int attribute, token and asset as strings).
@@ -356,9 +356,7 @@ def _str_attr(path: str, header: dict, key: str, default=..., choices=None) -> s
 def _vector_attr(path: str, header: dict, key: str, n: int, default=..., positive: bool = False,
                  non_negative: bool = False) -> np.ndarray | None:
     """(n,) float64 of a finite v2f/v2d/v3f/v3d (or float vector) attribute."""
-    value = header.get(key, default)
-    if value is ...:
-        raise _bad_attr(path, key, "is missing or unreadable")
+    value = _attr_value(path, header, key, default)
     if value is None:
         return None
     if (not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf"
@@ -447,7 +445,7 @@ def _check_mdi_header(path: str, header: dict) -> None:
     _number_attr(path, header, "mdi:nearClip", None)
     base = _number_attr(path, header, "mdi:bucketBase")
     size = _number_attr(path, header, "mdi:bucketSize", positive=True)
-    buckets = _int_attr(path, header, "mdi:buckets", choices=_MDI_BUCKETS)
+    buckets = _int_attr(path, header, "mdi:buckets", choices=BUCKET_COUNTS)
     if not np.isfinite(base + buckets * size):
         raise _bad_attr(path, "mdi:bucketSize", f"is {size}: the buckets end past the largest "
                         "double")
@@ -506,6 +504,7 @@ class _DeepFile:
         self._deep = deep
         self._arrays = arrays
         self._index = None
+        self._read: dict = {}  # (name, dtype) -> values drawn from OpenImageIO already
 
     @classmethod
     def from_deepdata(cls, path: str, deep, spec) -> _DeepFile:
@@ -517,9 +516,16 @@ class _DeepFile:
         return all(n in self.names for n in names)
 
     def get(self, name: str, dtype=np.float32) -> np.ndarray:
-        """(S,) values of one channel, in file order (pixel by pixel)."""
+        """(S,) values of one channel, in file order (pixel by pixel): a new array each call
+        (OpenImageIO's, one call a sample, are drawn once)."""
         if self._deep is None:
             return self._arrays[name].astype(dtype)
+        key = (name, np.dtype(dtype))
+        if key not in self._read:
+            self._read[key] = self._draw(name, dtype)
+        return self._read[key].copy()
+
+    def _draw(self, name: str, dtype) -> np.ndarray:
         if self._index is None:  # one (pixel, sample) pair per sample, as Python ints
             pix = _pixel_of_sample(self.counts)
             self._index = (pix.tolist(), (np.arange(self.total) - _starts(self.counts)[pix])

@@ -20,6 +20,7 @@ from .lights import MAX_HALF_FOV_DEG, LightModel
 from .memory import check_memory
 from .native import make_view
 from .scene import transform_points
+from .settings import BUCKET_COUNTS
 
 # Steeper than this many buckets a pixel is steep (MDI_STEEP_SLOPE in nodes/include/mdi/mdi.h).
 STEEP_SLOPE = 0.25
@@ -216,7 +217,7 @@ def build_mdi(triangles: np.ndarray, view: np.ndarray, nbuckets: int = 32, nthre
     ``receiver_depths`` are given: nothing beyond the last receiver can shadow it, and thinner
     buckets round occluders less (the paper's shadow growth is one bucket at most).
     """
-    if nbuckets not in (32, 64):
+    if nbuckets not in BUCKET_COUNTS:
         raise MdiCompError(f"--buckets {nbuckets}: must be 32 or 64")
     tris = np.ascontiguousarray(triangles, dtype=np.float32)
     w, h = int(view["width"]), int(view["height"])

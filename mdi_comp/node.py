@@ -27,6 +27,7 @@ from .native import (
     camera_view_struct,
     filter_weights,
 )
+from .settings import samples_problem
 
 # Default depth bias range, in units of the bucket size D. The z-test compares against the
 # receiver's own plane, so the bias only has to absorb curvature and float rounding.
@@ -87,13 +88,12 @@ class NodeSettings:
 
 
 def samples_per_axis(samples: int, what: str = "--samples") -> int:
-    """n for n*n samples; refuses counts that are not positive squares (naming ``what``)."""
-    n = math.isqrt(max(int(samples), 0))
-    if samples < 1 or n * n != samples:
-        raise MdiCompError(f"{what} {samples}: must be a positive square number (36 = 6x6)")
-    if n > 64:
-        raise MdiCompError(f"{what} {samples}: at most 4096 (64x64)")
-    return n
+    """n for n*n samples; refuses counts that make no grid (:func:`settings.samples_problem`),
+    naming ``what``."""
+    why = samples_problem(samples)
+    if why:
+        raise MdiCompError(f"{what} {samples}: {why}")
+    return math.isqrt(int(samples))
 
 
 def receivers(frags: Fragments, view: View, mdi: MDI, nthreads: int = 1,

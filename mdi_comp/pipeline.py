@@ -20,6 +20,7 @@ from .memory import check_memory
 from .native import default_threads
 from .node import NodeSettings, samples_per_axis, shadow_aov
 from .scene import Light, Scene
+from .settings import BUCKET_COUNTS, RESOLUTION_RANGE
 
 DEFAULT_RESOLUTION = (1920, 1080)
 DEFAULT_MDI_RESOLUTION = 1024
@@ -185,9 +186,9 @@ def mdi_size(light: Light, resolution: int | None = None,
     attribute, before anything is allocated."""
     res_from = _origin("--mdi-resolution", resolution, light, "resolution")
     res = _check_int(_setting(resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
-                     res_from, 8, 65536)
+                     res_from, *RESOLUTION_RANGE)
     nb = _setting(buckets, light, "buckets", DEFAULT_BUCKETS)
-    if nb not in (32, 64):
+    if nb not in BUCKET_COUNTS:
         nb_from = _origin("--buckets", buckets, light, "buckets")
         raise MdiCompError(f"{nb_from} {nb}: must be 32 or 64"
                            + (f" ({light.path})" if nb_from == "--buckets" else ""))

@@ -32,6 +32,7 @@ from . import schema as _schema
 from .camera import CONFORM_POLICIES
 from .errors import MdiCompError
 from .scene import Camera, Light, Scene
+from .settings import BUCKET_COUNTS, RESOLUTION_RANGE, samples_problem
 
 _schema.register()  # before the first stage of the process: USD reads its schemas once
 
@@ -1492,13 +1493,6 @@ def _asset_path(attr: Usd.Attribute, value: Sdf.AssetPath, tc) -> str | None:
     return os.path.abspath(value.path)
 
 
-# Bounds of the MdiShadowAPI settings, as pipeline.shade_light and node.samples_per_axis
-# check the flags (checked here too, so an attribute's error names its prim, not a flag).
-MDI_RESOLUTION_RANGE = (8, 65536)
-MDI_BUCKETS = (32, 64)
-MAX_SAMPLES_PER_AXIS = 64
-
-
 def _setting_int(prim, attr, value, tc) -> int:
     """An integer setting (an integral float is accepted: DCCs author untyped spares as float)."""
     n = _integral(value)
@@ -1510,7 +1504,7 @@ def _setting_int(prim, attr, value, tc) -> int:
 
 def _check_mdi_resolution(prim, attr, value, tc) -> int:
     n = _setting_int(prim, attr, value, tc)
-    lo, hi = MDI_RESOLUTION_RANGE
+    lo, hi = RESOLUTION_RANGE
     if not lo <= n <= hi:
         raise _bad_value(prim, attr, value, f"must be in [{lo}, {hi}]", tc)
     return n
@@ -1518,20 +1512,17 @@ def _check_mdi_resolution(prim, attr, value, tc) -> int:
 
 def _check_mdi_buckets(prim, attr, value, tc) -> int:
     n = _setting_int(prim, attr, value, tc)
-    if n not in MDI_BUCKETS:
+    if n not in BUCKET_COUNTS:
         raise _bad_value(prim, attr, value, "must be 32 or 64", tc)
     return n
 
 
 def _check_mdi_samples(prim, attr, value, tc) -> int:
-    """Rays per receiver: a positive square, at most 64 x 64 (the node's n x n grid)."""
+    """Rays per receiver: the node's n x n grid (:func:`settings.samples_problem`)."""
     n = _setting_int(prim, attr, value, tc)
-    root = math.isqrt(max(n, 0))
-    if n < 1 or root * root != n:
-        raise _bad_value(prim, attr, value, "must be a positive square number (36 = 6x6)", tc)
-    if root > MAX_SAMPLES_PER_AXIS:
-        raise _bad_value(prim, attr, value, f"at most {MAX_SAMPLES_PER_AXIS ** 2} "
-                         f"({MAX_SAMPLES_PER_AXIS}x{MAX_SAMPLES_PER_AXIS})", tc)
+    why = samples_problem(n)
+    if why:
+        raise _bad_value(prim, attr, value, why, tc)
     return n
 
 

@@ -169,6 +169,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
 
 def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: str | None,
            deep_path: str, mdi_paths, seed: int) -> None:
+    """The flat and deep AOVs, inside :func:`shadow_files`' set of outputs renamed together."""
     attrs = {k: inputs.header[k] for k in _CARRIED if k in inputs.header}
     attrs.update({"mdi:deep": os.path.abspath(deep_path), "mdi:seed": header_int(seed)})
     if mdi_paths:  # none with --light-from alone (and EXR has no empty lists)
@@ -177,12 +178,11 @@ def _write(inputs: ShadowInputs, results: list[dict], output: str, deep_output: 
     channels.update({f"shadow.{r['name']}": r["flat"] for r in results})
     view = inputs.view
     framing = framing_of(inputs.header)  # the input's windows: the AOVs line up with its plate
-    with committed_together():  # both outputs or neither (and the caller's stats)
-        write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(),
-                       attrs, framing)
-        if deep_output:
-            write_deep_aov(deep_output, inputs.fragments, view,
-                           {r["name"]: r["per_fragment"] for r in results}, attrs, framing)
+    write_flat_aov(output, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs,
+                   framing)
+    if deep_output:
+        write_deep_aov(deep_output, inputs.fragments, view,
+                       {r["name"]: r["per_fragment"] for r in results}, attrs, framing)
 
 
 def _write_stats(path: str, doc: dict) -> None:
