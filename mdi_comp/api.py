@@ -36,8 +36,9 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
     quiet : bool
         No progress lines on stderr.
     **options
-        :class:`~mdi_comp.render.RenderOptions` fields: ``camera``, ``lights``, ``resolution``
-        ((w, h)), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``,
+        :class:`~mdi_comp.pipeline.RenderOptions` fields: ``camera``, ``lights``,
+        ``resolution`` ((w, h)), ``data_window_ndc`` ((xmin, ymin, xmax, ymax): a crop or an
+        overscan), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``,
         ``coverage_samples`` (False: every fragment all the samples).
 
     Returns

@@ -8,7 +8,8 @@ usd-core has no CameraUtil.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,6 +33,11 @@ class View:
 
     ``window`` is (left, right, bottom, top) of the image on the plane at unit distance in front of
     a perspective camera, or in scene units for an orthographic one, in camera space.
+
+    A view made by :meth:`crop` is a window of a frame: ``origin`` is the frame's pixel of its
+    pixel (0, 0) and ``grid`` the frame's pixel grid (left, top, pixel width, pixel height), which
+    the C passes place its samples on exactly as on the frame's (``window`` is the same within
+    rounding). A frame's own view has origin (0, 0) and no grid.
     """
 
     camera_to_world: np.ndarray
@@ -42,6 +48,15 @@ class View:
     height: int
     near: float
     far: float
+    origin: tuple[int, int] = (0, 0)
+    grid: tuple[float, float, float, float] | None = None
+
+    def pixel_grid(self) -> tuple[float, float, float, float]:
+        """(left, top, pixel width, pixel height) of the pixel grid the image lies on."""
+        if self.grid is not None:
+            return self.grid
+        left, right, bottom, top = self.window
+        return left, top, (right - left) / self.width, (top - bottom) / self.height
 
     def pixel_rays(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World-space ray origins and unit directions through continuous pixel positions.
@@ -65,6 +80,19 @@ class View:
         d_w = transform_points(d, self.camera_to_world, w=0.0)
         d_w /= np.linalg.norm(d_w, axis=1, keepdims=True)
         return o_w, d_w
+
+    def crop(self, data_window) -> View:
+        """The view of pixels ``data_window`` (((x0, y0), (x1, y1)), inclusive, in this view's
+        pixels; reaching outside the image is overscan): the same camera, its image those
+        pixels, pixel (i, j) of the crop being pixel (x0 + i, y0 + j) of this view."""
+        (x0, y0), (x1, y1) = data_window
+        left, right, bottom, top = self.window
+        sx, sy = (right - left) / self.width, (top - bottom) / self.height
+        window = (left + x0 * sx, left + (x1 + 1) * sx, top - (y1 + 1) * sy, top - y0 * sy)
+        return replace(self, window=tuple(float(v) for v in window), width=int(x1 - x0 + 1),
+                       height=int(y1 - y0 + 1),
+                       origin=(self.origin[0] + int(x0), self.origin[1] + int(y0)),
+                       grid=self.pixel_grid())
 
     def gl_projection(self) -> np.ndarray:
         """The OpenGL projection as a row-vector matrix (clip = p_cam @ P)."""
@@ -185,3 +213,38 @@ def make_view(camera: Camera, width: int, height: int, policy: str = "expandAper
     near, far = camera.clipping_range
     return View(c2w, np.linalg.inv(c2w), ortho, tuple(float(v) for v in window),
                 int(width), int(height), float(near), float(far))
+
+
+def data_window(width: int, height: int, ndc) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The pixels of a ``width`` x ``height`` image that UsdRender's ``dataWindowNDC`` asks for.
+
+    Parameters
+    ----------
+    width, height : int
+        The image (the display window), in pixels.
+    ndc : tuple of float
+        (xmin, ymin, xmax, ymax) with (0, 0) the image's bottom-left corner and (1, 1) its
+        top-right one; beyond the unit square is overscan.
+
+    Returns
+    -------
+    tuple
+        ((x0, y0), (x1, y1)), inclusive, row 0 at the top (OpenEXR's data window): the pixels
+        whose centres the window holds, as the schema says, taking a centre on the window's left
+        or bottom edge in and one on its right or top edge out, so that windows sharing an edge
+        split the image without losing or repeating a pixel.
+
+    Raises
+    ------
+    MdiCompError
+        The window holds no pixel centre.
+    """
+    xmin, ymin, xmax, ymax = (float(v) for v in ndc)
+    # Column i's centre is at NDC x (i + 0.5) / W, row j's at NDC y 1 - (j + 0.5) / H.
+    x0, x_end = math.ceil(xmin * width - 0.5), math.ceil(xmax * width - 0.5)
+    y0, y_end = math.floor((1.0 - ymax) * height - 0.5) + 1, \
+        math.floor((1.0 - ymin) * height - 0.5) + 1
+    if x_end <= x0 or y_end <= y0:
+        raise MdiCompError(f"dataWindowNDC {tuple(ndc)}: holds no pixel centre of the "
+                           f"{width}x{height} image")
+    return (x0, y0), (x_end - 1, y_end - 1)

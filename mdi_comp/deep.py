@@ -53,7 +53,7 @@ import numpy as np
 
 from .camera import View
 from .errors import MdiCompError
-from .exr import Framing, atomic_path
+from .exr import Framing, atomic_path, camera_attributes
 from .fragments import Fragments
 from .lights import DEFAULT_FILTERS, LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
@@ -730,11 +730,7 @@ def _camera_attributes(view: View) -> dict:
     """Standard camera attributes plus the exact ``mdi:*`` camera of ``view``."""
     left, right, bottom, top = view.window
     return {
-        "worldToCamera": _m44f(view.exr_world_to_camera()),
-        "worldToNDC": _m44f(view.exr_world_to_ndc()),
-        "screenWindowCenter": np.array([0.5 * (left + right), 0.5 * (bottom + top)],
-                                       np.float32),
-        "screenWindowWidth": float(right - left),
+        **camera_attributes(view),
         "mdi:window": [float(v) for v in view.window],
         "mdi:windowMin": _v([left, bottom]),
         "mdi:windowMax": _v([right, top]),

@@ -28,6 +28,20 @@ def _m44f(m: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
 
 
+def camera_attributes(view) -> dict:
+    """OpenEXR's standard camera attributes of ``view`` (a :class:`mdi_comp.camera.View`
+    bound to the display window): ``worldToCamera``, ``worldToNDC`` (NDC (0, 0) the display
+    window's top-left corner), ``screenWindowCenter`` and ``screenWindowWidth``."""
+    left, right, bottom, top = view.window
+    return {
+        "worldToCamera": _m44f(view.exr_world_to_camera()),
+        "worldToNDC": _m44f(view.exr_world_to_ndc()),
+        "screenWindowCenter": np.array([0.5 * (left + right), 0.5 * (bottom + top)],
+                                       np.float32),
+        "screenWindowWidth": float(right - left),
+    }
+
+
 @dataclass(frozen=True)
 class Framing:
     """Where an image's pixels lie, as an input deep EXR said it, for the AOVs made from it:
@@ -43,6 +57,14 @@ class Framing:
     @property
     def origin(self) -> tuple[int, int]:
         return tuple(int(v) for v in self.data_window[0])
+
+    @property
+    def pixel_key(self) -> tuple[int, int, int]:
+        """(x0, y0, width): the data window's origin in the display window and the display
+        window's width, which key each pixel's random numbers (``mdi_pixel_key``): a crop's
+        pixels get the whole frame's."""
+        (dx, dy), ((x0, y0), (x1, _)) = self.data_window[0], self.display_window
+        return int(dx) - int(x0), int(dy) - int(y0), int(x1) - int(x0) + 1
 
 
 def framing_of(header: dict) -> Framing:

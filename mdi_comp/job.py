@@ -85,13 +85,17 @@ def _attributes(job: Job, result, frame) -> dict:
 
 
 def _framing(result):
-    """The camera images' windows (the whole frame) and the render's pixel aspect ratio, which
-    a compositor's reader takes the plate's format from (an anamorphic 2.0 shot)."""
-    from .exr import Framing
+    """The camera images' windows (the data window: the frame, a crop or an overscan, in the
+    display window: the frame) and the render's pixel aspect ratio, which a compositor's reader
+    takes the plate's format from (an anamorphic 2.0 shot), with the frame's standard camera
+    attributes, as OpenEXR defines them (worldToNDC maps onto the display window), in every
+    camera image, a crop's too."""
+    from .exr import Framing, camera_attributes
 
-    h, w = result.fragments.nfrag.shape
     par = float((result.scene.render_settings or {}).get("pixelAspectRatio") or 1.0)
-    return Framing(((0, 0), (w - 1, h - 1)), ((0, 0), (w - 1, h - 1)), {"pixelAspectRatio": par})
+    display = result.display_view
+    attrs = {"pixelAspectRatio": par, **camera_attributes(display)}
+    return Framing(result.window, ((0, 0), (display.width - 1, display.height - 1)), attrs)
 
 
 def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
@@ -171,7 +175,7 @@ def _previews(job: Job, result, frame) -> list[str]:
     try:
         paths, warnings = preview.write_frame_previews(
             result, expand(o.beauty, frame) if o.beauty else None,
-            expand(o.preview, frame) if o.preview else None)
+            expand(o.preview, frame) if o.preview else None, framing=_framing(result))
     except MdiCompError as exc:
         paths, warnings = [], [f"preview skipped: {exc}"]
     result.scene.warnings.extend(warnings)

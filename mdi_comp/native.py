@@ -61,10 +61,10 @@ def make_view(world_to_view, x_left, y_top, pixel_x, pixel_y, width, height, per
 
 
 def camera_view_struct(view: View) -> np.ndarray:
-    """The camera as an ``mdi_view``: USD camera space, -z forward, near clip from the camera."""
-    left, right, bottom, top = view.window
-    return make_view(view.world_to_camera, left, top, (right - left) / view.width,
-                     (top - bottom) / view.height, view.width, view.height,
+    """The camera as an ``mdi_view``: USD camera space, -z forward, near clip from the camera;
+    a crop's on its frame's pixel grid (``View.grid``, with ``View.origin`` for the camera pass)."""
+    left, top, pixel_x, pixel_y = view.pixel_grid()
+    return make_view(view.world_to_camera, left, top, pixel_x, pixel_y, view.width, view.height,
                      not view.orthographic, view.near)
 
 

@@ -179,10 +179,14 @@ def shade(mdi: MDI, model: LightModel, rcv: np.ndarray, ids: np.ndarray,
 def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
                settings: NodeSettings, nthreads: int = 1,
                rows: tuple[int, int] | None = None,
-               counts: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+               counts: dict | None = None,
+               key: tuple[int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The light's shadow AOV (only image rows [rows[0], rows[1]) when ``rows`` is given: a tile,
     bit-identical to the same rows of the whole image). How the rows' receivers were decided is
-    added into ``counts`` when given (keys :data:`COUNTS`).
+    added into ``counts`` when given (keys :data:`COUNTS`). ``key`` (x0, y0, width) places the
+    image in the frame whose pixels key the random numbers (``mdi_pixel_key`` in mdi.h: a data
+    window's origin in its display window, and the display window's width); None: the image is
+    the frame, (0, 0, W).
 
     Returns
     -------
@@ -193,6 +197,7 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
         (H, W, K) float32 occluded fraction of each fragment (0 in unused slots).
     """
     h, w, k = frags.depth.shape
+    key = (0, 0, w) if key is None else tuple(int(v) for v in key)
     y0, y1 = (0, h) if rows is None else (min(max(rows[0], 0), h), min(max(rows[1], 0), h))
     y1 = max(y0, y1)
     prm, weights = node_params(mdi, model, settings)
@@ -209,7 +214,8 @@ def shadow_aov(mdi: MDI, model: LightModel, frags: Fragments, view: View,
                               np.ascontiguousarray(frags.nfrag, np.int32),
                               np.ascontiguousarray(frags.position, f32),
                               np.ascontiguousarray(frags.normal, f32),
-                              np.ascontiguousarray(frags.coverage, f32), y0, y1, per_fragment,
+                              np.ascontiguousarray(frags.coverage, f32), key, y0, y1,
+                              per_fragment,
                               flat, nthreads)
     add_counts(counts, part)
     return flat, per_fragment

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import make_view
+from .camera import View, data_window, make_view
 from .errors import MdiCompError
 from .fragments import camera_fragments
 from .lights import light_model
@@ -42,11 +42,14 @@ class RenderOptions:
     ``coverage_samples=False`` gives every fragment all the samples (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
+    ``data_window_ndc`` (``--data-window-ndc``) overrides the stage's UsdRender
+    ``dataWindowNDC``: a crop or an overscan of the frame.
     """
 
     camera: str | None = None
     lights: list[str] | None = None
     resolution: tuple[int, int] | None = None
+    data_window_ndc: tuple[float, float, float, float] | None = None
     mdi_resolution: int | None = None
     buckets: int | None = None
     samples: int | None = None
@@ -82,13 +85,38 @@ class LightResult:
 
 @dataclass
 class FrameResult:
-    """Everything one frame produced, before it is written."""
+    """Everything one frame produced, before it is written.
+
+    ``view`` is the camera bound to the rendered pixels (the data window), ``display`` to the
+    whole frame (the display window; None: the same as ``view``), ``data_window`` where the
+    first lies in the second (((x0, y0), (x1, y1)), inclusive).
+    """
 
     scene: Scene
     view: object
     fragments: object
     lights: list[LightResult] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    display: View | None = None
+    data_window: tuple | None = None
+
+    @property
+    def display_view(self) -> View:
+        return self.view if self.display is None else self.display
+
+    @property
+    def window(self) -> tuple:
+        """The data window, ((x0, y0), (x1, y1)) inclusive in the display window's pixels."""
+        if self.data_window is not None:
+            return self.data_window
+        h, w = self.fragments.nfrag.shape
+        return (0, 0), (w - 1, h - 1)
+
+    @property
+    def pixel_key(self) -> tuple[int, int, int]:
+        """(x0, y0, display width): what keys each pixel's random numbers (mdi_pixel_key)."""
+        (x0, y0), _ = self.window
+        return x0, y0, self.display_view.width
 
     @property
     def alpha(self) -> np.ndarray:
@@ -169,13 +197,50 @@ def mdi_bytes_before_depths(n: int, buckets: int) -> int:
 
 
 def resolution_of(scene: Scene, opts: RenderOptions) -> tuple[int, int]:
+    """The frame's size (the display window): --resolution > the stage's > the default."""
     w, h = opts.resolution or scene.resolution or DEFAULT_RESOLUTION
     if w < 1 or h < 1 or w * h > MAX_PIXELS:
         raise MdiCompError(f"--resolution {w}x{h}: must be at least 1x1 and at most "
                            f"{MAX_PIXELS} pixels")
-    check_memory("--resolution", f"{w}x{h}",
-                 camera_bytes(int(w), int(h), opts, int(scene.triangles.shape[0])))
     return int(w), int(h)
+
+
+def data_window_of(scene: Scene, opts: RenderOptions, w: int, h: int) -> tuple | None:
+    """The pixels to render of the ``w`` x ``h`` frame, ((x0, y0), (x1, y1)) inclusive, from
+    --data-window-ndc > the stage's ``dataWindowNDC`` (None: the whole frame), their camera pass
+    within the memory left: one MdiCompError line naming the flag or the stage's attribute."""
+    rs = scene.render_settings or {}
+    ndc, where = opts.data_window_ndc, "--data-window-ndc"
+    if ndc is None:
+        ndc, where = rs.get("dataWindowNDC"), rs.get("dataWindowNDC:where", "dataWindowNDC")
+    if ndc is not None:
+        ndc = tuple(float(v) for v in ndc)
+        if len(ndc) != 4 or not all(np.isfinite(ndc)) or not (ndc[0] < ndc[2] and
+                                                             ndc[1] < ndc[3]):
+            raise MdiCompError(f"{where} {ndc}: expected xmin ymin xmax ymax, finite, with "
+                               "xmin < xmax and ymin < ymax")
+        if ndc == (0.0, 0.0, 1.0, 1.0):
+            ndc = None
+    box = None if ndc is None else _pixels_of(where, ndc, w, h)
+    (x0, y0), (x1, y1) = box or ((0, 0), (w - 1, h - 1))
+    bw, bh = x1 - x0 + 1, y1 - y0 + 1
+    name, value = ("--resolution", f"{w}x{h}") if box is None else (where, f"{ndc} ({bw}x{bh})")
+    if bw * bh > MAX_PIXELS:
+        raise MdiCompError(f"{name} {value}: more than {MAX_PIXELS} pixels")
+    need = camera_bytes(bw, bh, opts, int(scene.triangles.shape[0]))
+    if box is not None and opts.fit_depth:  # the whole frame's pass too (_frame_receivers)
+        need += camera_bytes(w, h, opts, int(scene.triangles.shape[0]))
+    check_memory(name, value, need)
+    return box
+
+
+def _pixels_of(where: str, ndc: tuple, w: int, h: int) -> tuple:
+    try:
+        box = data_window(w, h, ndc)
+    except MdiCompError:
+        raise MdiCompError(f"{where} {ndc}: holds no pixel centre of the {w}x{h} "
+                           "frame") from None
+    return None if box == ((0, 0), (w - 1, h - 1)) else box
 
 
 def mdi_size(light: Light, resolution: int | None = None,
@@ -197,9 +262,12 @@ def mdi_size(light: Light, resolution: int | None = None,
 
 
 def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
-                seconds: dict, rows=None, node: bool = True) -> LightResult:
+                seconds: dict, rows=None, node: bool = True, key=None,
+                fit_to: np.ndarray | None = None) -> LightResult:
     """Build one light's MDI and run the node over the camera fragments (of ``rows`` only when
-    given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer)."""
+    given; not at all when ``node`` is False: the MDI alone, for a tiled frame's writer; ``key``
+    as :func:`mdi_comp.node.shadow_aov`'s). The buckets end at the farthest of ``fit_to``
+    (world points; None: the fragments' own)."""
     res, buckets = mdi_size(light, opts.mdi_resolution, opts.buckets)
     samples = int(_setting(opts.samples, light, "samples", DEFAULT_SAMPLES))
     samples_per_axis(samples, _origin("--samples", opts.samples, light, "samples"))
@@ -208,7 +276,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     model = light_model(light, center)
     t0 = _time.perf_counter()
     mview = fit_view(model, scene.triangles, res, opts.nthreads)
-    receivers = frags.position[frags.valid]
+    receivers = frags.position[frags.valid] if fit_to is None else fit_to
     casters = scene.triangles
     if light.shadow_excluded:  # light linking: these prims cast no shadow for this light
         casters = casters[~np.isin(scene.prim_ids, np.asarray(light.shadow_excluded))]
@@ -225,7 +293,7 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     if node:
         try:
             flat, per_fragment = shadow_aov(mdi, model, frags, view, settings, opts.nthreads,
-                                            rows, counts)
+                                            rows, counts, key)
         except MdiCompError as exc:  # a setting of this light's (its bias, its filter)
             raise MdiCompError(f"{light.path}: {exc}") from exc
     else:
@@ -251,18 +319,42 @@ def render_scene(scene: Scene, opts: RenderOptions, rows=None, node: bool = True
     :func:`shade_light` for ``rows`` and ``node``)."""
     validate_scene(scene)
     w, h = resolution_of(scene, opts)
+    box = data_window_of(scene, opts, w, h)
     rs = scene.render_settings or {}
-    view = make_view(scene.camera, w, h, rs.get("aspectRatioConformPolicy") or "expandAperture",
-                     float(rs.get("pixelAspectRatio") or 1.0))
+    display = make_view(scene.camera, w, h,
+                        rs.get("aspectRatioConformPolicy") or "expandAperture",
+                        float(rs.get("pixelAspectRatio") or 1.0))
+    view = display if box is None else display.crop(box)
     seconds: dict = {}
     t0 = _time.perf_counter()
     frags = camera_fragments(scene.triangles, scene.colors, view, opts.subpixel,
                              opts.max_fragments, opts.nthreads)
+    fit_to = _frame_receivers(scene, opts, display, frags, box)
     seconds["camera"] = _time.perf_counter() - t0
-    result = FrameResult(scene, view, frags, seconds=seconds)
+    result = FrameResult(scene, view, frags, seconds=seconds,
+                         display=None if box is None else display, data_window=box)
     for light in select_lights(scene, opts):
-        result.lights.append(shade_light(scene, light, view, frags, opts, seconds, rows, node))
+        result.lights.append(shade_light(scene, light, view, frags, opts, seconds, rows, node,
+                                         result.pixel_key, fit_to))
     return result
+
+
+def _frame_receivers(scene: Scene, opts: RenderOptions, display: View, frags,
+                     box) -> np.ndarray | None:
+    """The receivers the MDIs' buckets are fitted to when only a window of the frame is
+    rendered: the whole frame's as well as the window's, so that a crop's MDIs are the whole
+    frame's and its pixels the same (crops of a frame put together give the frame). None when
+    the window holds the frame (its receivers are the frame's and more) or nothing is fitted."""
+    if box is None or not opts.fit_depth:
+        return None
+    w, h = display.width, display.height
+    (x0, y0), (x1, y1) = box
+    if x0 <= 0 and y0 <= 0 and x1 >= w - 1 and y1 >= h - 1:
+        return None
+    whole = camera_fragments(scene.triangles, scene.colors, display, opts.subpixel,
+                             opts.max_fragments, opts.nthreads)
+    return np.concatenate([whole.position[whole.valid], frags.position[frags.valid]])
+
 
 
 def render_frame(stage_path: str, time: float | None, opts: RenderOptions, rows=None,

@@ -371,7 +371,8 @@ def _camera(pyrender, view):
     return ViewCamera(np.asarray(view.gl_projection(), np.float64).T, view.near, view.far)
 
 
-def render_beauty(scene, view, path: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def render_beauty(scene, view, path: str | None = None,
+                  framing=None) -> tuple[np.ndarray, np.ndarray | None]:
     """Beauty pass of ``view`` with pyrender: displayColor lit by the scene's lights, no shadows.
 
     Parameters
@@ -384,6 +385,9 @@ def render_beauty(scene, view, path: str | None = None) -> tuple[np.ndarray, np.
         Where to write the beauty as a scene-linear float EXR (R, G, B, A; premultiplied over a
         black background) whose header names its colour space (``colorSpace``,
         ``oiio:ColorSpace``, ``colorInteropID``) and holds ``worldToCamera``/``worldToNDC``.
+    framing : mdi_comp.exr.Framing, optional
+        The beauty's windows and standard attributes (a crop's place in the frame, the pixel
+        aspect ratio), as the AOV's.
 
     Returns
     -------
@@ -420,12 +424,12 @@ def render_beauty(scene, view, path: str | None = None) -> tuple[np.ndarray, np.
             ndc = (f_ + n_ - 2.0 * n_ * f_ / np.where(hit, depth, 1.0)) / (f_ - n_)
             depth = np.where(hit, 0.5 * (ndc * (f_ - n_) + f_ + n_), 0.0).astype(np.float32)
     if path:
-        write_beauty(path, rgb, alpha, view)
+        write_beauty(path, rgb, alpha, view, framing=framing)
     return rgb, depth
 
 
 def write_beauty(path: str, rgb: np.ndarray, alpha: np.ndarray | None, view,
-                 attributes: dict | None = None) -> None:
+                 attributes: dict | None = None, framing=None) -> None:
     """Scene-linear float EXR of ``rgb`` (and ``A``) naming its colour space, written atomically."""
     from .exr import write_flat_aov
 
@@ -439,7 +443,8 @@ def write_beauty(path: str, rgb: np.ndarray, alpha: np.ndarray | None, view,
     channels = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
     if alpha is not None:
         channels["A"] = alpha
-    write_flat_aov(path, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs)
+    write_flat_aov(path, channels, view.exr_world_to_camera(), view.exr_world_to_ndc(), attrs,
+                   framing)
 
 
 # --------------------------------------------------------------------------------------------
@@ -655,8 +660,10 @@ def _draw_labels(sheet: np.ndarray, labels: list, cols: int, ch: int, cw: int,
 
 
 def write_frame_previews(result, beauty: str | None = None, preview: str | None = None,
-                         weights: dict | None = None) -> tuple[list[str], list[str]]:
-    """The beauty EXR and/or the composited preview PNG of one rendered frame.
+                         weights: dict | None = None,
+                         framing=None) -> tuple[list[str], list[str]]:
+    """The beauty EXR (with ``framing``, as :func:`render_beauty`) and/or the composited
+    preview PNG of one rendered frame.
 
     For the CLI, after the shadow AOV is written: a missing GL context is a warning, never an
     error. Returns (paths written, warnings).
@@ -664,7 +671,7 @@ def write_frame_previews(result, beauty: str | None = None, preview: str | None 
     if not beauty and not preview:
         return [], []
     try:
-        rgb, _ = render_beauty(result.scene, result.view, beauty)
+        rgb, _ = render_beauty(result.scene, result.view, beauty, framing)
     except BeautyUnavailable as exc:
         return [], [f"beauty and preview skipped: {exc}"]
     paths = [beauty] if beauty else []

@@ -1276,6 +1276,30 @@ def _resolution(stage: Usd.Stage, settings, tc) -> tuple[int, int] | None:
     return width, height
 
 
+def _data_window_ndc(stage: Usd.Stage, settings, tc) -> tuple[tuple, str] | None:
+    """Authored ``dataWindowNDC`` (xmin, ymin, xmax, ymax) of the first product, else of the
+    settings, and what to name for it (``FILE: PRIM: dataWindowNDC``), or None when unauthored.
+
+    Raises
+    ------
+    MdiCompError
+        Not four finite numbers with xmin < xmax and ymin < ymax.
+    """
+    found = _authored_attr(_settings_layers(stage, settings), "GetDataWindowNDCAttr", tc)
+    if found is None:
+        return None
+    schema, attr, value = found
+    prim = schema.GetPrim()
+    box = _reals(value, 4)
+    if box is None or not all(math.isfinite(v) for v in box):
+        raise _bad_value(prim, attr, value, "expected four finite numbers (a float4: xmin, "
+                         f"ymin, xmax, ymax), authored as {_authored_type(attr)}", tc)
+    if not (box[0] < box[2] and box[1] < box[3]):
+        raise _bad_value(prim, attr, value, "needs xmin < xmax and ymin < ymax", tc)
+    return tuple(float(v) for v in box), f"{_file_of(prim, attr, tc)}: {prim.GetPath()}: " \
+        f"{attr.GetName()}"
+
+
 def _settings_dict(stage: Usd.Stage, settings, tc, warn) -> dict:
     """Authored ``resolution``, ``pixelAspectRatio``, ``aspectRatioConformPolicy``, ``camera``."""
     if settings is None:
@@ -1298,10 +1322,9 @@ def _settings_dict(stage: Usd.Stage, settings, tc, warn) -> dict:
             out["aspectRatioConformPolicy"] = str(policy)
         else:
             warn(f"{where}: unknown aspectRatioConformPolicy {policy!r}; using expandAperture")
-    window = _authored(layers, "GetDataWindowNDCAttr", tc)
-    if window is not None and tuple(window) != (0.0, 0.0, 1.0, 1.0):
-        warn(f"{where}: dataWindowNDC {tuple(window)} is not honoured: the whole image is "
-             "rendered")
+    window = _data_window_ndc(stage, settings, tc)
+    if window is not None:
+        out["dataWindowNDC"], out["dataWindowNDC:where"] = window
     camera = _settings_camera(stage, settings)
     if camera is not None:
         out["camera"] = str(camera)
@@ -1323,15 +1346,18 @@ def read_render_settings(stage: Usd.Stage, time: float | None = None) -> dict:
         Only what is authored, on the first RenderProduct of the settings (which overrides) or on
         the settings: ``resolution`` (width, height), ``pixelAspectRatio`` (pixel width / pixel
         height, > 0), ``aspectRatioConformPolicy`` (one of
-        :data:`mdi_comp.camera.CONFORM_POLICIES`) and ``camera`` (the prim path the
-        relationship targets). Empty when the stage has no UsdRender.Settings: the stage's
-        ``renderSettingsPrimPath`` metadata, else the first one in traversal order.
+        :data:`mdi_comp.camera.CONFORM_POLICIES`), ``dataWindowNDC`` (xmin, ymin, xmax, ymax:
+        a crop or an overscan, see :func:`mdi_comp.camera.data_window`, with
+        ``dataWindowNDC:where`` naming its file, prim and attribute) and ``camera`` (the prim
+        path the relationship targets). Empty when the stage has no UsdRender.Settings: the
+        stage's ``renderSettingsPrimPath`` metadata, else the first one in traversal order.
 
     Raises
     ------
     MdiCompError
         The authored ``resolution`` is not two integers of at least 1x1 (and at most the
-        renderer's pixel limit), named with its file, prim and attribute.
+        renderer's pixel limit), or ``dataWindowNDC`` not four finite numbers with
+        xmin < xmax and ymin < ymax, named with its file, prim and attribute.
     """
     prims = [p for p in stage.Traverse() if p.IsA(UsdRender.Settings)]
     settings = _find_render_settings(stage, prims)

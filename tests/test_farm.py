@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Usd, UsdGeom, UsdLux
 
+from mdi_comp.camera import data_window
 from mdi_comp.exr import read_flat
 
 
@@ -265,6 +266,14 @@ def test_tiles_of_one_frame_on_dask_are_identical(tmp_path, anim, dask_cluster):
     assert all(a[k].tobytes() == b[k].tobytes() for k in a)
     for kind in ("deep_shadow", "camera_deep", "mdi.sun"):  # the deep files are all there
         assert (tmp_path / "tiled" / f"anim.{kind}.0002.exr").stat().st_size > 0
+    # A crop of the frame in tiles: the frame's pixels there.
+    crop = ["--data-window-ndc", "0.2", "0.1", "0.9", "0.8", "-o", "crop.exr"]
+    tiled = cli(anim, *base, *crop, "--scheduler", dask_cluster.scheduler_address, "--tiles", "3",
+                cwd=tmp_path)
+    assert tiled.returncode == 0, tiled.stderr
+    c = read_flat(str(tmp_path / "crop.exr"))[0]
+    (x0, y0), (x1, y1) = data_window(160, 120, (0.2, 0.1, 0.9, 0.8))
+    assert all(c[k].tobytes() == a[k][y0:y1 + 1, x0:x1 + 1].tobytes() for k in a)
     from distributed import Client
 
     with Client(dask_cluster.scheduler_address) as c:

@@ -157,25 +157,17 @@ def test_a_crop_renders_aovs_that_line_up_with_its_plate(runs, tmp_path):
     deep_chans = list(flattened.spec().channelnames)
     assert np.abs(flattened.get_pixels(oiio.FLOAT)[..., deep_chans.index(name)]
                   - flat.get_pixels(oiio.FLOAT)[..., chans.index(name)]).max() < 1e-5
-    # Against the whole frame's run of the same samples: the seed-to-seed noise, no more (a
-    # window one row off would be far more). The crop's edge estimates its normals alone.
+    # Against the whole frame's run of the same samples: a crop's pixels draw the whole frame's
+    # random numbers (mdi_pixel_key), so they are its bits, but on the crop's edge, which
+    # estimates its normals alone.
     whole = tmp_path / "whole.exr"
     write_samples(whole, result.view, counts, channels)
-    runs_of = {}
-    for seed in (0, 1):
-        res = invoke("--mdi", mdis[0], "--deep", whole, "-o", tmp_path / f"full{seed}.exr",
-                     "--samples", 16, "--seed", seed)
-        assert res.exit_code == 0, repr(res.exception)
-        runs_of[seed] = deep.read_flat_exr(str(tmp_path / f"full{seed}.exr"))[0][name]
-    cropped = deep.read_flat_exr(str(out))[0][name][1:-1, 1:-1]
-    there = interior(result)[y0 + 1:y1, x0 + 1:x1]
-
-    def off(image, dy=0):
-        return np.abs(cropped - image[y0 + 1 + dy:y1 + dy, x0 + 1:x1])[there].mean()
-
-    noise = np.abs(runs_of[1] - runs_of[0])[y0 + 1:y1, x0 + 1:x1][there].mean()
-    assert off(runs_of[0]) < 1.2 * noise
-    assert off(runs_of[0], 1) > 1.5 * noise
+    res = invoke("--mdi", mdis[0], "--deep", whole, "-o", tmp_path / "full.exr", "--samples", 16)
+    assert res.exit_code == 0, repr(res.exception)
+    full = deep.read_flat_exr(str(tmp_path / "full.exr"))[0][name]
+    cropped = deep.read_flat_exr(str(out))[0][name]
+    assert cropped[1:-1, 1:-1].tobytes() == full[y0 + 1:y1, x0 + 1:x1].tobytes()
+    assert np.abs(cropped[1:-1, 1:-1] - full[y0 + 2:y1 + 1, x0 + 1:x1]).max() > 0.1  # a row off
 
 
 @pytest.mark.parametrize("settings, needle", [

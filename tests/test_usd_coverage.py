@@ -497,11 +497,12 @@ def test_product_overrides_settings_and_bad_values_warn(tmp_path):
 
     scene = _scene(tmp_path, build)
     assert scene.camera.path == "/World/b" and scene.resolution == (320, 200)
+    where = f"{scene.stage_path}: /Render/Settings: dataWindowNDC"
     assert scene.render_settings == {"resolution": (320, 200), "pixelAspectRatio": 2.0,
                                      "aspectRatioConformPolicy": "cropAperture",
-                                     "camera": "/World/b"}
+                                     "dataWindowNDC": (0.0, 0.0, 0.5, 1.0),
+                                     "dataWindowNDC:where": where, "camera": "/World/b"}
     assert read_render_settings(Usd.Stage.Open(scene.stage_path)) == scene.render_settings
-    assert any("dataWindowNDC" in w for w in scene.warnings)
 
     def bad(stage):
         ub.add_camera(stage, "/World/a", (0, 0, 5), (0, 0, 0))

@@ -246,23 +246,25 @@ def add_render_settings(stage: Usd.Stage, camera_path: str, resolution=(64, 48),
                         path: str = "/Render/Settings", set_stage_metadata: bool = True,
                         on_product: bool = False, pixel_aspect_ratio: float | None = None,
                         conform_policy: str | None = None,
-                        product: dict | None = None) -> UsdRender.Settings:
+                        product: dict | None = None,
+                        data_window_ndc=None) -> UsdRender.Settings:
     """UsdRender.Settings binding ``camera_path`` at ``resolution``.
 
     ``on_product`` puts the camera relationship on a RenderProduct instead of the settings.
     ``set_stage_metadata`` authors the stage's ``renderSettingsPrimPath``.
-    ``pixel_aspect_ratio`` and ``conform_policy`` are authored on the settings; ``product``
-    authors a RenderProduct (``<path>_product``) with overrides, keys ``resolution``,
-    ``pixel_aspect_ratio``, ``conform_policy`` and ``camera``.
+    ``pixel_aspect_ratio``, ``conform_policy`` and ``data_window_ndc`` are authored on the
+    settings; ``product`` authors a RenderProduct (``<path>_product``) with overrides, keys
+    ``resolution``, ``pixel_aspect_ratio``, ``conform_policy``, ``data_window_ndc`` and
+    ``camera``.
     """
     settings = UsdRender.Settings.Define(stage, path)
-    _settings_base(settings, resolution, pixel_aspect_ratio, conform_policy)
+    _settings_base(settings, resolution, pixel_aspect_ratio, conform_policy, data_window_ndc)
     if on_product or product is not None:
         prod = UsdRender.Product.Define(stage, f"{path}_product")
         settings.CreateProductsRel().SetTargets([prod.GetPath()])
         over = dict(product or {})
         _settings_base(prod, over.get("resolution"), over.get("pixel_aspect_ratio"),
-                       over.get("conform_policy"))
+                       over.get("conform_policy"), over.get("data_window_ndc"))
         product_camera = over.get("camera", camera_path if on_product else None)
         if product_camera is not None:
             prod.CreateCameraRel().SetTargets([Sdf.Path(product_camera)])
@@ -273,8 +275,11 @@ def add_render_settings(stage: Usd.Stage, camera_path: str, resolution=(64, 48),
     return settings
 
 
-def _settings_base(schema, resolution, pixel_aspect_ratio, conform_policy) -> None:
+def _settings_base(schema, resolution, pixel_aspect_ratio, conform_policy,
+                   data_window_ndc=None) -> None:
     """Author UsdRenderSettingsBase attributes that are not None."""
+    if data_window_ndc is not None:
+        schema.CreateDataWindowNDCAttr(Gf.Vec4f(*map(float, data_window_ndc)))
     if resolution is not None:
         schema.CreateResolutionAttr(Gf.Vec2i(*map(int, resolution)))
     if pixel_aspect_ratio is not None:

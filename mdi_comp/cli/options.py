@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 
 import click
@@ -17,6 +18,18 @@ def parse_resolution(value: str | None) -> tuple[int, int] | None:
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
         raise UsageError(f"--resolution {value}: expected WxH, e.g. 1920x1080")
     return int(m.group(1)), int(m.group(2))
+
+
+def parse_data_window(values) -> tuple[float, float, float, float] | None:
+    """``--data-window-ndc XMIN YMIN XMAX YMAX`` -> the four numbers, checked."""
+    if not values:
+        return None
+    box = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) for v in box) or not (box[0] < box[2] and box[1] < box[3]):
+        shown = " ".join(f"{v:g}" for v in box)
+        raise UsageError(f"--data-window-ndc {shown}: expected finite XMIN YMIN XMAX YMAX with "
+                         "XMIN < XMAX and YMIN < YMAX")
+    return box
 
 
 # More threads than any machine's cores only costs memory, and OpenMP's runtime fails (or

@@ -15,7 +15,7 @@ from ..frames import expand, parse_frames
 from ..job import Job, Outputs, run_job
 from ..pipeline import RenderOptions
 from ..progress import Reporter
-from .options import node_options, parse_resolution
+from .options import node_options, parse_data_window, parse_resolution
 
 
 def default_outputs(stage: str, folder: str | None, frames: list, deep: bool) -> Outputs:
@@ -83,6 +83,11 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("--light", "lights", multiple=True, help="Light prim path or name (repeatable).")
 @click.option("--resolution", default=None,
               help="Image size WxH [render settings, else 1920x1080].")
+@click.option("--data-window-ndc", type=float, nargs=4, default=None,
+              metavar="XMIN YMIN XMAX YMAX",
+              help="Render only this window of the frame, in NDC ((0, 0) bottom-left, (1, 1) "
+              "top-right; beyond is overscan): a crop whose files keep their place in the "
+              "frame [render settings' dataWindowNDC, else 0 0 1 1].")
 @click.option("--frames", default=None, help="Frames: 1001-1100, 1-10x2, 5 or 1,3,7 "
               "[the stage's default time].")
 @click.option("--output", "-o", default=None,
@@ -116,10 +121,11 @@ def write_stats(path: str, doc: dict) -> None:
 @click.option("-q", "--quiet", is_flag=True, help="Errors only.")
 @click.option("-v", "--verbose", is_flag=True, help="Per-frame timings.")
 @node_options
-def render(stage, example, camera, lights, resolution, frames, output, output_dir, write_mdi,
-           write_deep, deep_output, no_deep, beauty, preview, contact_sheet, mdi_resolution,
-           buckets, method, refine, denoise, skip_existing, scheduler, tiles, log_format, quiet,
-           verbose, samples, seed, full_fragment_samples, threads, stats_path):
+def render(stage, example, camera, lights, resolution, data_window_ndc, frames, output,
+           output_dir, write_mdi, write_deep, deep_output, no_deep, beauty, preview,
+           contact_sheet, mdi_resolution, buckets, method, refine, denoise, skip_existing,
+           scheduler, tiles, log_format, quiet, verbose, samples, seed, full_fragment_samples,
+           threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
     Without --output, writes one folder per shot (<stage>_mdi/) holding the AOV, the camera deep
@@ -133,7 +139,9 @@ def render(stage, example, camera, lights, resolution, frames, output, output_di
         raise UsageError("missing STAGE (or --example NAME)")
     frame_list = parse_frames(frames) if frames is not None else [None]
     opts = RenderOptions(camera=camera, lights=list(lights) or None,
-                         resolution=parse_resolution(resolution), mdi_resolution=mdi_resolution,
+                         resolution=parse_resolution(resolution),
+                         data_window_ndc=parse_data_window(data_window_ndc),
+                         mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads, method=method, refine=refine, denoise=denoise,
                          coverage_samples=not full_fragment_samples)

@@ -114,13 +114,14 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
     """Run the node for every light. Returns per light: name, path, flat, per_fragment, stats."""
     nthreads = threads or default_threads()
     settings = [node_settings(info, samples, seed, coverage_samples) for _, info in inputs.lights]
+    key = framing_of(inputs.header).pixel_key  # a crop's pixels: the whole frame's numbers
     out = []
     for (mdi, info), st in zip(inputs.lights, settings, strict=True):
         t0 = time.perf_counter()
         counts: dict = {}
         with _named(info):  # its bias, its filter
             flat, per_fragment = shadow_aov(mdi, info["model"], inputs.fragments, inputs.view,
-                                            st, nthreads, counts=counts)
+                                            st, nthreads, counts=counts, key=key)
         out.append({"name": info["name"], "path": info["path"], "flat": flat,
                     "per_fragment": per_fragment,
                     "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,

@@ -180,8 +180,9 @@ static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *otris, *ocol, *oview, *o[7];
     int subpixel, max_frags, nthreads;
-    if (!PyArg_ParseTuple(args, "OOOiiOOOOOOOi", &otris, &ocol, &oview, &subpixel, &max_frags,
-                          &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &nthreads))
+    long long x0, y0;
+    if (!PyArg_ParseTuple(args, "OOO(LL)iiOOOOOOOi", &otris, &ocol, &oview, &x0, &y0, &subpixel,
+                          &max_frags, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &nthreads))
         return NULL;
     Py_buffer tris = {0}, col = {0}, view = {0}, b[7] = {{0}};
     if (!get_buffer(otris, &tris, 0, -1, "tris") ||
@@ -208,8 +209,9 @@ static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
                          (float *)b[3].buf,  (float *)b[4].buf, (int32_t *)b[5].buf,
                          (int32_t *)b[6].buf};
     mdi_status st;
-    Py_BEGIN_ALLOW_THREADS st = mdi_camera_pass((const float *)tris.buf, (const float *)col.buf,
-                                                ntris, v, subpixel, max_frags, &out, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_camera_pass_window((const float *)tris.buf, (const float *)col.buf, ntris, v, x0, y0,
+                               subpixel, max_frags, &out, nthreads);
     Py_END_ALLOW_THREADS for (int i = 0; i < 7; ++i) PyBuffer_Release(&b[i]);
     RELEASE(&tris, &view, &col);
     if (st != MDI_OK) return status_error(st);
@@ -330,18 +332,19 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *ooff, *ocount, *omask, *odepth, *osteep, *olight, *oprm, *ow, *ocam, *onf, *opos,
         *onrm, *ocov, *opf, *oflat;
-    long long nbuckets, width, height, k, y0, y1;
+    long long nbuckets, width, height, k, y0, y1, kx0, ky0, kwidth;
     double base, size;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOOLddOOOOLLLOOOOLLOOi", &ooff, &ocount, &omask, &odepth,
+    if (!PyArg_ParseTuple(args, "OOOOOLddOOOOLLLOOOO(LLL)LLOOi", &ooff, &ocount, &omask, &odepth,
                           &osteep, &nbuckets, &base, &size, &olight, &oprm, &ow, &ocam, &width,
-                          &height, &k, &onf, &opos, &onrm, &ocov, &y0, &y1, &opf, &oflat,
-                          &nthreads))
+                          &height, &k, &onf, &opos, &onrm, &ocov, &kx0, &ky0, &kwidth, &y0, &y1,
+                          &opf, &oflat, &nthreads))
         return NULL;
-    if (width < 0 || height < 0 || k < 1) {
-        PyErr_SetString(PyExc_ValueError, "shadow_image: bad image size");
+    if (width < 0 || height < 0 || k < 1 || kwidth < 1) {
+        PyErr_SetString(PyExc_ValueError, "shadow_image: bad image size or pixel key");
         return NULL;
     }
+    const mdi_pixel_key key = {kx0, ky0, kwidth};
     node_inputs in;
     if (!get_node_inputs(ooff, ocount, omask, odepth, osteep, nbuckets, base, size, olight, oprm,
                          ow, &in))
@@ -361,11 +364,12 @@ static PyObject *py_shadow_image(PyObject *self, PyObject *args) {
     }
     mdi_status st;
     mdi_shadow_counts counts;
-    Py_BEGIN_ALLOW_THREADS st = mdi_shadow_image(
-        &in.img, (const mdi_view *)in.light.buf, (const mdi_shadow_params *)in.prm.buf,
-        (const float *)in.w.buf, (const mdi_view *)cam.buf, width, height, k,
-        (const int32_t *)nf.buf, (const float *)pos.buf, (const float *)nrm.buf,
-        (const float *)cov.buf, y0, y1, (float *)pf.buf, (float *)flat.buf, &counts, nthreads);
+    Py_BEGIN_ALLOW_THREADS st =
+        mdi_shadow_image(&in.img, (const mdi_view *)in.light.buf,
+                         (const mdi_shadow_params *)in.prm.buf, (const float *)in.w.buf,
+                         (const mdi_view *)cam.buf, width, height, k, (const int32_t *)nf.buf,
+                         (const float *)pos.buf, (const float *)nrm.buf, (const float *)cov.buf,
+                         &key, y0, y1, (float *)pf.buf, (float *)flat.buf, &counts, nthreads);
     Py_END_ALLOW_THREADS release_node_inputs(&in);
     RELEASE(&cam, &nf, &pos, &nrm, &cov, &pf, &flat);
     if (st != MDI_OK) return status_error(st);

@@ -14,10 +14,13 @@
 /* Tiles across n sub-samples (the last one partial). */
 static inline int64_t hiz_tiles_across(int64_t n) { return (n + HIZ_TILE - 1) / HIZ_TILE; }
 
+/* The z-buffer of a window of the camera's sub-sample grid: sub-samples x0 .. x0 + W - 1,
+ * y0 .. y0 + H - 1 of the frame (W x H: the fine view's size). */
 typedef struct zbuf_ctx {
     uint64_t *key;
     uint8_t *dirty; /* per tile of the hierarchical z, set where a key was lowered (or NULL) */
     int64_t tiles_x;
+    int64_t x0, y0;
 } zbuf_ctx;
 
 static inline uint64_t depth_key(double d, int64_t tri) {
@@ -29,6 +32,8 @@ static inline uint64_t depth_key(double d, int64_t tri) {
 
 static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
     const zbuf_ctx *z = (const zbuf_ctx *)c;
+    i -= z->x0;
+    j -= z->y0;
     uint64_t *slot = &z->key[j * t->width + i];
     uint64_t k = depth_key(d, t->index), cur = __atomic_load_n(slot, __ATOMIC_RELAXED);
     while (k < cur) {
@@ -71,7 +76,7 @@ typedef struct hiz_tri {
     int32_t tx0, ty0, tx1, ty1; /* its box's tiles, inclusive */
 } hiz_tri;
 
-static hiz_tri hiz_bound(const mdi_view *fine, const float *t) {
+static hiz_tri hiz_bound(const mdi_view *fine, int64_t ox, int64_t oy, const float *t) {
     hiz_tri h = {0, 0, 0, -1, -1};
     double lo = INFINITY, x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY, X[3], Y[3];
     for (int k = 0; k < 3; ++k) {
@@ -80,6 +85,8 @@ static hiz_tri hiz_bound(const mdi_view *fine, const float *t) {
         if (!(-v[2] > fine->near_clip) || !mdi_project(fine, v, 0, &px, &py, &d) || !isfinite(px) ||
             !isfinite(py) || !(d > 0))
             return h;
+        px -= (double)ox; /* in the window's sub-samples: its tiles */
+        py -= (double)oy;
         if (fabs(px) > HIZ_REACH * (double)fine->width ||
             fabs(py) > HIZ_REACH * (double)fine->height)
             return h;
@@ -176,16 +183,16 @@ static int hiz_order(const hiz_tri *h, int64_t n, uint32_t *order) {
  * thirteen phases cost more in tile passes than they save). */
 static const double HIZ_PHASES[] = {1.0 / 16, 1.0 / 8, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0};
 
-static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view *fine,
-                               uint64_t *keys, int hiz, int nt) {
-    zbuf_ctx zc = {keys, NULL, 0};
+static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view *fine, int64_t ox,
+                               int64_t oy, uint64_t *keys, int hiz, int nt) {
+    zbuf_ctx zc = {keys, NULL, 0, ox, oy};
     if (hiz < 0) hiz = ntris >= fine->width * fine->height / HIZ_SAMPLES_PER_TRIANGLE;
     if (!hiz) {
         /* Few triangles for the sub-samples: the phases' tile passes would cost more than the
          * skipping saves. */
 #pragma omp parallel for schedule(dynamic, 256) num_threads(nt)
         for (int64_t k = 0; k < ntris; ++k)
-            raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+            raster_triangle(fine, ox, oy, tris + k * 9, 0, k, visit_zbuf, &zc);
         return MDI_OK;
     }
     int64_t ntx = hiz_tiles_across(fine->width);
@@ -198,7 +205,7 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
     hiz_tri *hs = NULL; /* h in drawing order: the phases read it in a row */
     if (ok) {
 #pragma omp parallel for schedule(static) num_threads(nt)
-        for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, tris + k * 9);
+        for (int64_t k = 0; k < ntris; ++k) h[k] = hiz_bound(fine, ox, oy, tris + k * 9);
         ok = hiz_order(h, ntris, order);
         hs = ok ? (hiz_tri *)malloc(sizeof(hiz_tri) * (size_t)(ntris ? ntris : 1)) : NULL;
         ok = hs != NULL;
@@ -222,7 +229,7 @@ static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view 
             for (int64_t i = begin; i < end; ++i) {
                 int64_t k = order[i];
                 if (!hiz_hidden(&hs[i], tile_max, ntx))
-                    raster_triangle(fine, tris + k * 9, 0, k, visit_zbuf, &zc);
+                    raster_triangle(fine, ox, oy, tris + k * 9, 0, k, visit_zbuf, &zc);
             }
             begin = end;
         }
@@ -285,6 +292,7 @@ typedef struct pixel_ctx {
     const mdi_view *cam;
     double cam_to_world[16];
     int sub;
+    int64_t x0, y0; /* the frame's pixel of the window's pixel (0, 0) */
 } pixel_ctx;
 
 /* The world point where the camera ray through (px, py) meets the triangle's plane. */
@@ -340,8 +348,8 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
                 ++ng;
             }
             g[gi].n++;
-            sx[gi] += (double)(x * s + a) + 0.5;
-            sy[gi] += (double)(y * s + b) + 0.5;
+            sx[gi] += (double)((c->x0 + x) * s + a) + 0.5; /* the frame's sub-sample */
+            sy[gi] += (double)((c->y0 + y) * s + b) + 0.5;
         }
     for (int i = 0; i < ng; ++i) {
         const float *t = c->tris + g[i].tri * 9;
@@ -388,20 +396,37 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
     return nf;
 }
 
+static mdi_status camera_pass(const float *tris, const float *colors, int64_t ntris,
+                              const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
+                              int max_frags, const mdi_fragments *out, int hiz, int nthreads);
+
 mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris,
                            const mdi_view *camera, int subpixel, int max_frags,
                            const mdi_fragments *out, int nthreads) {
-    return mdi_camera_pass_hiz(tris, colors, ntris, camera, subpixel, max_frags, out, -1, nthreads);
+    return camera_pass(tris, colors, ntris, camera, 0, 0, subpixel, max_frags, out, -1, nthreads);
+}
+
+mdi_status mdi_camera_pass_window(const float *tris, const float *colors, int64_t ntris,
+                                  const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
+                                  int max_frags, const mdi_fragments *out, int nthreads) {
+    return camera_pass(tris, colors, ntris, camera, x0, y0, subpixel, max_frags, out, -1, nthreads);
 }
 
 mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t ntris,
                                const mdi_view *camera, int subpixel, int max_frags,
                                const mdi_fragments *out, int hiz, int nthreads) {
+    return camera_pass(tris, colors, ntris, camera, 0, 0, subpixel, max_frags, out, hiz, nthreads);
+}
+
+static mdi_status camera_pass(const float *tris, const float *colors, int64_t ntris,
+                              const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
+                              int max_frags, const mdi_fragments *out, int hiz, int nthreads) {
     if (!camera || !out || subpixel < 1 || subpixel > 8 || max_frags < 1 || max_frags > 64 ||
         ntris < 0 || (ntris > 0 && !tris) || ntris > (int64_t)UINT32_MAX - 1 || camera->width < 1 ||
-        camera->height < 1 || !(camera->pixel_x > 0) || !(camera->pixel_y > 0))
+        camera->height < 1 || !(camera->pixel_x > 0) || !(camera->pixel_y > 0) ||
+        llabs(x0) > MDI_MAX_WINDOW_ORIGIN || llabs(y0) > MDI_MAX_WINDOW_ORIGIN)
         return MDI_ERR_ARGUMENT;
-    pixel_ctx pc = {tris, colors, camera, {0}, subpixel};
+    pixel_ctx pc = {tris, colors, camera, {0}, subpixel, x0, y0};
     if (!mdi_invert4(camera->world_to_view, pc.cam_to_world)) return MDI_ERR_ARGUMENT;
     mdi_view fine = *camera;
     fine.width = camera->width * subpixel;
@@ -413,7 +438,7 @@ mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t n
     if (!keys) return MDI_ERR_MEMORY;
     memset(keys, 0xff, nfine * sizeof(uint64_t));
     int nt = mdi_threads(nthreads);
-    mdi_status zst = zbuffer_pass(tris, ntris, &fine, keys, hiz, nt);
+    mdi_status zst = zbuffer_pass(tris, ntris, &fine, x0 * subpixel, y0 * subpixel, keys, hiz, nt);
     if (zst != MDI_OK) {
         free(keys);
         return zst;

@@ -143,7 +143,7 @@ static mdi_status raster_scan(const float *tris, int64_t ntris, const mdi_view *
         ctx.nomem = !ctx.buf;
 #pragma omp for schedule(dynamic, 256)
         for (int64_t k = 0; k < ntris; ++k)
-            if (!ctx.nomem) raster_triangle(view, tris + k * 9, 1, k, visit_scan, &ctx);
+            if (!ctx.nomem) raster_triangle(view, 0, 0, tris + k * 9, 1, k, visit_scan, &ctx);
 #pragma omp critical
         {
             if (ctx.dmin < dmin) dmin = ctx.dmin;

@@ -19,13 +19,16 @@ typedef struct raster_tri {
     int perspective, euclidean;
     double x_left, y_top, pixel_x, pixel_y;
     int64_t width, height;
-    int64_t index; /* the triangle's index in the input array */
+    int64_t x0, y0; /* the view's pixel of the scanned window's first column and row: pixels
+                       x0 .. x0 + width - 1, y0 .. y0 + height - 1 are visited (0, 0: the view) */
+    int64_t index;  /* the triangle's index in the input array */
     struct {
         double a, b, c;
     } q; /* the interpolant's plane over pixel coordinates (-z, or 1/w) */
 } raster_tri;
 
-/* Called for every pixel centre (i + 0.5, j + 0.5) inside the triangle with its depth there. */
+/* Called for every pixel centre (i + 0.5, j + 0.5) inside the triangle with its depth there
+ * (i, j in the view's pixels: the window's pixel is (i - t->x0, j - t->y0)). */
 typedef void (*raster_visit)(void *ctx, const raster_tri *t, int64_t i, int64_t j, double depth);
 
 /* Clip a view-space polygon against w = -z >= near (Sutherland-Hodgman, one plane). */
@@ -88,10 +91,10 @@ MDI_ALWAYS_INLINE static inline void scan(raster_tri *t, const double X[3], cons
     if (!(xmin == xmin && xmax == xmax && ymin == ymin && ymax == ymax)) return; /* NaN */
     int64_t i0 = -mdi_ifloor(0.5 - xmin), i1 = mdi_ifloor(xmax - 0.5);
     int64_t j0 = -mdi_ifloor(0.5 - ymin), j1 = mdi_ifloor(ymax - 0.5);
-    if (i0 < 0) i0 = 0;
-    if (j0 < 0) j0 = 0;
-    if (i1 >= t->width) i1 = t->width - 1;
-    if (j1 >= t->height) j1 = t->height - 1;
+    if (i0 < t->x0) i0 = t->x0;
+    if (j0 < t->y0) j0 = t->y0;
+    if (i1 >= t->x0 + t->width) i1 = t->x0 + t->width - 1;
+    if (j1 >= t->y0 + t->height) j1 = t->y0 + t->height - 1;
     if (i0 > i1 || j0 > j1) return;
     plane2 pl = attr_plane(X, Y, q, area);
     t->q.a = pl.a;
@@ -138,11 +141,14 @@ MDI_ALWAYS_INLINE static inline void scan(raster_tri *t, const double X[3], cons
     }
 }
 
-/* Transform, clip against the view's near plane, project and scan one triangle (9 floats).
- * Depth is Euclidean for perspective views when `euclidean`, else -z. */
-MDI_ALWAYS_INLINE static inline void raster_triangle(const mdi_view *view, const float *tri,
-                                                     int euclidean, int64_t tri_index,
-                                                     raster_visit visit, void *ctx) {
+/* Transform, clip against the view's near plane, project and scan one triangle (9 floats) over
+ * the view's pixels x0 .. x0 + width - 1, y0 .. y0 + height - 1 (a window of the view's pixel
+ * grid, whose samples are placed and tested exactly as the whole grid's). Depth is Euclidean for
+ * perspective views when `euclidean`, else -z. */
+MDI_ALWAYS_INLINE static inline void raster_triangle(const mdi_view *view, int64_t x0, int64_t y0,
+                                                     const float *tri, int euclidean,
+                                                     int64_t tri_index, raster_visit visit,
+                                                     void *ctx) {
     double v[3][3], poly[4][3];
     for (int k = 0; k < 3; ++k) {
         double p[3] = {tri[k * 3 + 0], tri[k * 3 + 1], tri[k * 3 + 2]};
@@ -159,6 +165,8 @@ MDI_ALWAYS_INLINE static inline void raster_triangle(const mdi_view *view, const
     t.pixel_y = view->pixel_y;
     t.width = view->width;
     t.height = view->height;
+    t.x0 = x0;
+    t.y0 = y0;
     t.index = tri_index;
     double X[4], Y[4], Q[4];
     for (int k = 0; k < n; ++k) {

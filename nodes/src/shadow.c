@@ -823,8 +823,8 @@ static inline int64_t fragments_used(const int32_t *nfrag, int64_t px, int64_t k
 
 /* Fragments frag[0 .. n): their receivers made, shaded in order into per_fragment. */
 static void shade_batch(const node_run *run, const mdi_footprint_ctx *fp, const float *position,
-                        const float *normal, const float *coverage, const int64_t *frag, int n,
-                        float *per_fragment, shade_memo *memo) {
+                        const float *normal, const float *coverage, const int64_t *frag,
+                        const uint64_t *id, int n, float *per_fragment, shade_memo *memo) {
     mdi_receiver r[RECEIVER_BATCH];
     int64_t samples = run->c.prm->n;
     mdi_footprint_batch(fp, position, normal, frag, n, r);
@@ -832,27 +832,32 @@ static void shade_batch(const node_run *run, const mdi_footprint_ctx *fp, const 
         int64_t i = frag[q];
         int64_t m =
             run->c.prm->coverage_samples ? mdi_coverage_samples(samples, coverage[i]) : samples;
-        per_fragment[i] = node_shade(run, m, &r[q], (uint64_t)i, memo);
+        per_fragment[i] = node_shade(run, m, &r[q], id[q], memo);
     }
 }
 
 /* Camera pixels px0 .. px1 - 1 of a row: each of their fragments made a receiver and shaded, in
- * order (pixel, then fragment), and each pixel's coverage-weighted sum its flat value. */
+ * order (pixel, then fragment), and each pixel's coverage-weighted sum its flat value. Pixel px0's
+ * fragment s has receiver id id0 + s, the next pixel's id0 + k + s (mdi_pixel_key). */
 static void shade_pixels(const node_run *run, const mdi_footprint_ctx *fp, int64_t k,
                          const int32_t *nfrag, const float *position, const float *normal,
-                         const float *coverage, int64_t px0, int64_t px1, float *per_fragment,
-                         float *flat, shade_memo *memo) {
+                         const float *coverage, int64_t px0, int64_t px1, uint64_t id0,
+                         float *per_fragment, float *flat, shade_memo *memo) {
     int64_t frag[RECEIVER_BATCH];
+    uint64_t id[RECEIVER_BATCH];
     int queued = 0;
     for (int64_t px = px0; px < px1; ++px)
         for (int64_t s = 0; s < fragments_used(nfrag, px, k); ++s) {
+            id[queued] = id0 + (uint64_t)((px - px0) * k + s);
             frag[queued++] = px * k + s;
             if (queued == RECEIVER_BATCH) {
-                shade_batch(run, fp, position, normal, coverage, frag, queued, per_fragment, memo);
+                shade_batch(run, fp, position, normal, coverage, frag, id, queued, per_fragment,
+                            memo);
                 queued = 0;
             }
         }
-    if (queued) shade_batch(run, fp, position, normal, coverage, frag, queued, per_fragment, memo);
+    if (queued)
+        shade_batch(run, fp, position, normal, coverage, frag, id, queued, per_fragment, memo);
     for (int64_t px = px0; px < px1; ++px) {
         int64_t used = fragments_used(nfrag, px, k);
         float sum = 0.0f;
@@ -884,11 +889,15 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
                             const int32_t *nfrag, const float *position, const float *normal,
-                            const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
-                            float *flat, mdi_shadow_counts *counts, int nthreads) {
+                            const float *coverage, const mdi_pixel_key *key, int64_t y0, int64_t y1,
+                            float *per_fragment, float *flat, mdi_shadow_counts *counts,
+                            int nthreads) {
     if (!params_ok(mdi, light, params, weights) || !camera || width < 0 || height < 0 || k < 1 ||
-        y0 < 0 || y1 > height || y0 > y1 || !(light->pixel_x > 0) || !(light->pixel_y > 0))
+        y0 < 0 || y1 > height || y0 > y1 || !(light->pixel_x > 0) || !(light->pixel_y > 0) ||
+        (key && key->width < 1))
         return MDI_ERR_ARGUMENT;
+    const mdi_pixel_key own = {0, 0, width};
+    if (!key) key = &own;
     if (counts) memset(counts, 0, sizeof *counts);
     if (y0 == y1 || width == 0) return MDI_OK;
     if (!nfrag || !position || !normal || !coverage || !per_fragment || !flat)
@@ -916,8 +925,11 @@ mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                 if (y + 1 < y1 && y + 1 < ty + TILE)
                     prefetch_pixels(k, nfrag, position, normal, coverage, (y + 1) * width + tx,
                                     (y + 1) * width + x1);
+                uint64_t id0 =
+                    ((uint64_t)(key->y0 + y) * (uint64_t)key->width + (uint64_t)(key->x0 + tx)) *
+                    (uint64_t)k;
                 shade_pixels(&run, &fp, k, nfrag, position, normal, coverage, y * width + tx,
-                             y * width + x1, per_fragment, flat, &memo);
+                             y * width + x1, id0, per_fragment, flat, &memo);
             }
             or_squares_done(&run.squares, 1);
         }

@@ -316,11 +316,10 @@ static void test_squares(int nbuckets) {
 /* The camera pass with its hierarchical z on and off, over a pile of small triangles at random
  * depths (most hidden, some crossing the near plane, some slivers, some off screen, some huge):
  * every output array the same, byte for byte. */
-static void test_camera_hiz(void) {
-    enum { W = 24, H = 16, K = 4, SUB = 4, N = 3000 };
-    mdi_view cam = test_view(1, -0.6, 0.4, 1.2 / W, 0.8 / H, W, H);
-    cam.near_clip = 0.5;
-    static float tris[N * 9], colors[N * 3];
+enum { PILE_W = 24, PILE_H = 16, PILE_N = 3000 };
+
+static void camera_pile(float *tris, float *colors) {
+    enum { N = PILE_N };
     uint64_t seed = 99;
     for (int k = 0; k < N; ++k) {
         /* Half in 20 layers, half crossing each other in a thin band (where a bound a per cent
@@ -342,6 +341,14 @@ static void test_camera_hiz(void) {
         }
         for (int c = 0; c < 3; ++c) colors[k * 3 + c] = (float)u[c];
     }
+}
+
+static void test_camera_hiz(void) {
+    enum { W = PILE_W, H = PILE_H, K = 4, SUB = 4, N = PILE_N };
+    mdi_view cam = test_view(1, -0.6, 0.4, 1.2 / W, 0.8 / H, W, H);
+    cam.near_clip = 0.5;
+    static float tris[N * 9], colors[N * 3];
+    camera_pile(tris, colors);
     static float pos[2][W * H * K * 3], nrm[2][W * H * K * 3], dep[2][W * H * K], cov[2][W * H * K],
         col[2][W * H * K * 3];
     static int32_t prim[2][W * H * K], nfrag[2][W * H];
@@ -360,6 +367,54 @@ static void test_camera_hiz(void) {
     int covered = 0;
     for (int i = 0; i < W * H; ++i) covered += nfrag[0][i] > 0;
     CHECK(covered > W * H / 2); /* the pile covers the image */
+}
+
+/* The camera pass over windows of the pile's frame (a crop, an overscan past every edge): at
+ * each of the frame's pixels a window holds, every output the frame's, byte for byte. */
+static void test_camera_window(void) {
+    enum { W = PILE_W, H = PILE_H, K = 4, SUB = 4, N = PILE_N, MAXPIX = 40 * 30 };
+    mdi_view cam = test_view(1, -0.6, 0.4, 1.2 / W, 0.8 / H, W, H);
+    cam.near_clip = 0.5;
+    static float tris[N * 9], colors[N * 3];
+    camera_pile(tris, colors);
+    static float pos[2][MAXPIX * K * 3], nrm[2][MAXPIX * K * 3], dep[2][MAXPIX * K],
+        cov[2][MAXPIX * K], col[2][MAXPIX * K * 3];
+    static int32_t prim[2][MAXPIX * K], nfrag[2][MAXPIX];
+    mdi_fragments frame = {pos[0], nrm[0], dep[0], cov[0], col[0], prim[0], nfrag[0]};
+    CHECK(mdi_camera_pass(tris, colors, N, &cam, SUB, K, &frame, 2) == MDI_OK);
+    const int64_t windows[2][4] = {{5, 3, 11, 9}, {-4, -3, 34, 24}}; /* x0, y0, width, height */
+    for (int w = 0; w < 2; ++w) {
+        int64_t x0 = windows[w][0], y0 = windows[w][1];
+        mdi_view win = cam;
+        win.width = windows[w][2];
+        win.height = windows[w][3];
+        mdi_fragments out = {pos[1], nrm[1], dep[1], cov[1], col[1], prim[1], nfrag[1]};
+        CHECK(mdi_camera_pass_window(tris, colors, N, &win, x0, y0, SUB, K, &out, 2) == MDI_OK);
+        int same = 1, shared = 0, beyond = 0;
+        for (int64_t y = 0; y < win.height; ++y)
+            for (int64_t x = 0; x < win.width; ++x) {
+                int64_t fx = x0 + x, fy = y0 + y, a = fy * W + fx, b = y * win.width + x;
+                if (fx < 0 || fy < 0 || fx >= W || fy >= H) {
+                    beyond += nfrag[1][b] > 0;
+                    continue;
+                }
+                ++shared;
+                same &= nfrag[0][a] == nfrag[1][b];
+                same &= memcmp(&pos[0][a * K * 3], &pos[1][b * K * 3], K * 12) == 0;
+                same &= memcmp(&nrm[0][a * K * 3], &nrm[1][b * K * 3], K * 12) == 0;
+                same &= memcmp(&col[0][a * K * 3], &col[1][b * K * 3], K * 12) == 0;
+                same &= memcmp(&dep[0][a * K], &dep[1][b * K], K * 4) == 0;
+                same &= memcmp(&cov[0][a * K], &cov[1][b * K], K * 4) == 0;
+                same &= memcmp(&prim[0][a * K], &prim[1][b * K], K * 4) == 0;
+            }
+        CHECK(same);
+        CHECK(shared == (w == 0 ? 11 * 9 : W * H));
+        CHECK(w == 0 || beyond > 0); /* the overscan sees the pile past the frame's edges */
+    }
+    mdi_view win = cam;
+    mdi_fragments out = {pos[1], nrm[1], dep[1], cov[1], col[1], prim[1], nfrag[1]};
+    CHECK(mdi_camera_pass_window(tris, colors, N, &win, MDI_MAX_WINDOW_ORIGIN + 1, 0, SUB, K, &out,
+                                 2) == MDI_ERR_ARGUMENT);
 }
 
 /* The ZIP pre-pass against the file layout done by hand: each line's channels one after the
@@ -579,6 +634,7 @@ int main(void) {
     test_squares(32);
     test_squares(64);
     test_camera_hiz();
+    test_camera_window();
     test_raster();
     test_slopes();
     test_growth();

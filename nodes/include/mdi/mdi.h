@@ -167,6 +167,16 @@ mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris
                            const mdi_view *camera, int subpixel, int max_frags,
                            const mdi_fragments *out, int nthreads);
 
+/* The camera pass over a window of the camera's frame (a crop, or an overscan past its edges):
+ * `camera` holds the frame's pixel grid (x_left, y_top, pixel_x, pixel_y) and the window's size
+ * (width x height); the window's pixel (x, y) is the frame's pixel (x0 + x, y0 + y). Every
+ * sub-sample is placed and tested as the frame's own pass places it, so the window's fragments
+ * are the frame's there, bit for bit. |x0|, |y0| <= MDI_MAX_WINDOW_ORIGIN. */
+#define MDI_MAX_WINDOW_ORIGIN ((int64_t)1 << 30)
+mdi_status mdi_camera_pass_window(const float *tris, const float *colors, int64_t ntris,
+                                  const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
+                                  int max_frags, const mdi_fragments *out, int nthreads);
+
 /* footprint.c ------------------------------------------------------------------------------ */
 
 /* A receiver as the node sees it (the paper's "pixel3D" and "pixelsize"), in MDI pixels. */
@@ -320,21 +330,32 @@ mdi_status mdi_shadow(const mdi_image *mdi, const mdi_view *light, const mdi_sha
                       const float *weights, const mdi_receiver *receivers, const uint64_t *ids,
                       int64_t n, float *shadow, mdi_shadow_counts *counts, int nthreads);
 
+/* Where an image of fragments lies in the frame whose pixels key the receivers' random numbers
+ * (an OpenEXR data window inside its display window): the image's pixel (x, y) is the frame's
+ * pixel (x0 + x, y0 + y), in a frame `width` pixels wide; x0 and y0 may be negative (overscan).
+ * A crop or an overscan render then gives every pixel it shares with the whole frame the
+ * same random numbers, so, from the same fragments, the same shadow bit for bit. */
+typedef struct mdi_pixel_key {
+    int64_t x0, y0, width;
+} mdi_pixel_key;
+
 /* The same node over an image of fragments (the camera pass's layout), for image rows
  * [y0, y1): pixel (x, y) holds nfrag[y W + x] <= K fragments in slots k < nfrag, with world
  * position and normal (float[3]) and coverage at slot index i = (y W + x) K + k. Each fragment
  * becomes its receiver as mdi_footprints would make it, on the fly (no receiver array), with
- * receiver id i. Writes, for the rows' pixels only, per_fragment[i] (its occluded fraction, 0 in
- * empty slots; equal to mdi_shadow's with params n = m and the weights resampled to m x m, m = n
- * unless coverage_samples) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot order, of
+ * receiver id ((key.y0 + y) key.width + key.x0 + x) K + k in uint64 arithmetic (`key` NULL:
+ * {0, 0, W}, the id i). Writes, for the rows' pixels only, per_fragment[i] (its occluded fraction,
+ * 0 in empty slots; equal to mdi_shadow's with params n = m and the weights resampled to m x m, m =
+ * n unless coverage_samples) and flat[y W + x] = the float sum over k = 0 .. K-1, in slot order, of
  * coverage[i] * per_fragment[i] (the shadow premultiplied by the pixel's alpha).
  * `counts` (may be NULL) as for mdi_shadow, over the rows' fragments. */
 mdi_status mdi_shadow_image(const mdi_image *mdi, const mdi_view *light,
                             const mdi_shadow_params *params, const float *weights,
                             const mdi_view *camera, int64_t width, int64_t height, int64_t k,
                             const int32_t *nfrag, const float *position, const float *normal,
-                            const float *coverage, int64_t y0, int64_t y1, float *per_fragment,
-                            float *flat, mdi_shadow_counts *counts, int nthreads);
+                            const float *coverage, const mdi_pixel_key *key, int64_t y0, int64_t y1,
+                            float *per_fragment, float *flat, mdi_shadow_counts *counts,
+                            int nthreads);
 
 /* denoise.c ------------------------------------------------------------------------------- */
 
