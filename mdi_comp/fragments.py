@@ -59,8 +59,9 @@ class Fragments:
 
 def camera_fragments(triangles: np.ndarray, colors: np.ndarray, view: View, subpixel: int = 4,
                      max_frags: int = 4, nthreads: int = 1) -> Fragments:
-    """Run the camera pass over ``triangles`` ((T, 3, 3) float32) seen through ``view`` (a crop's
-    samples placed exactly as its frame's, so its fragments are the frame's there)."""
+    """Run the camera pass over ``triangles`` ((T, 3, 3) float32) seen through ``view``, between
+    its near and far clipping planes (a crop's samples placed exactly as its frame's, so its
+    fragments are the frame's there)."""
     h, w, k = view.height, view.width, max_frags
     tris = np.ascontiguousarray(triangles, dtype=np.float32)
     cols = np.ascontiguousarray(colors, dtype=np.float32).reshape(-1, 3)
@@ -69,8 +70,8 @@ def camera_fragments(triangles: np.ndarray, colors: np.ndarray, view: View, subp
         depth=np.zeros((h, w, k), np.float32), coverage=np.zeros((h, w, k), np.float32),
         color=np.zeros((h, w, k, 3), np.float32), prim=np.zeros((h, w, k), np.int32),
         nfrag=np.zeros((h, w), np.int32))
-    _core.camera_pass(tris, cols, camera_view_struct(view), tuple(view.origin), subpixel,
-                      max_frags, out.position,
+    _core.camera_pass(tris, cols, camera_view_struct(view), tuple(view.origin), float(view.far),
+                      subpixel, max_frags, out.position,
                       out.normal, out.depth, out.coverage, out.color, out.prim, out.nfrag,
                       nthreads)
     return out

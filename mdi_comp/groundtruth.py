@@ -40,7 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .camera import View
-from .scene import Light, Scene
+from .scene import Light, Scene, transform_points
 
 #: Default number of shadow rays traced per Embree call (bounds memory to a few hundred MB).
 CHUNK_RAYS = 1 << 21
@@ -488,6 +488,11 @@ def _primary_block(tracer: _Tracer, view: View, r0: int, r1: int, subpixel: int)
     px, py = _subpixel_positions(view, r0, r1, subpixel)
     origins, dirs = view.pixel_rays(px, py)
     t, prim, position = tracer.intersect(origins, dirs)
+    # The far clipping plane, as the camera pass has it: a nearest hit beyond it is no hit.
+    beyond = (prim >= 0) & (-transform_points(position, view.world_to_camera)[:, 2] > view.far)
+    prim = np.where(beyond, -1, prim)
+    t = np.where(beyond, 0.0, t)
+    position = np.where(beyond[:, None], 0.0, position)
     mask = prim >= 0
     normal = tracer.normals[np.maximum(prim, 0)] * mask[:, None]
     normal *= np.where(np.sum(normal * dirs, axis=1) > 0.0, -1.0, 1.0)[:, None]

@@ -181,8 +181,10 @@ static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
     PyObject *otris, *ocol, *oview, *o[7];
     int subpixel, max_frags, nthreads;
     long long x0, y0;
-    if (!PyArg_ParseTuple(args, "OOO(LL)iiOOOOOOOi", &otris, &ocol, &oview, &x0, &y0, &subpixel,
-                          &max_frags, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &nthreads))
+    double far_clip;
+    if (!PyArg_ParseTuple(args, "OOO(LL)diiOOOOOOOi", &otris, &ocol, &oview, &x0, &y0, &far_clip,
+                          &subpixel, &max_frags, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &nthreads))
         return NULL;
     Py_buffer tris = {0}, col = {0}, view = {0}, b[7] = {{0}};
     if (!get_buffer(otris, &tris, 0, -1, "tris") ||
@@ -211,7 +213,7 @@ static PyObject *py_camera_pass(PyObject *self, PyObject *args) {
     mdi_status st;
     Py_BEGIN_ALLOW_THREADS st =
         mdi_camera_pass_window((const float *)tris.buf, (const float *)col.buf, ntris, v, x0, y0,
-                               subpixel, max_frags, &out, nthreads);
+                               far_clip, subpixel, max_frags, &out, nthreads);
     Py_END_ALLOW_THREADS for (int i = 0; i < 7; ++i) PyBuffer_Release(&b[i]);
     RELEASE(&tris, &view, &col);
     if (st != MDI_OK) return status_error(st);

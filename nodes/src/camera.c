@@ -21,6 +21,7 @@ typedef struct zbuf_ctx {
     uint8_t *dirty; /* per tile of the hierarchical z, set where a key was lowered (or NULL) */
     int64_t tiles_x;
     int64_t x0, y0;
+    double far_clip; /* sub-samples farther along the view axis are not seen */
 } zbuf_ctx;
 
 static inline uint64_t depth_key(double d, int64_t tri) {
@@ -32,6 +33,7 @@ static inline uint64_t depth_key(double d, int64_t tri) {
 
 static void visit_zbuf(void *c, const raster_tri *t, int64_t i, int64_t j, double d) {
     const zbuf_ctx *z = (const zbuf_ctx *)c;
+    if (d > z->far_clip) return; /* the far plane clips each sub-sample, as a GPU's depth clip */
     i -= z->x0;
     j -= z->y0;
     uint64_t *slot = &z->key[j * t->width + i];
@@ -184,8 +186,8 @@ static int hiz_order(const hiz_tri *h, int64_t n, uint32_t *order) {
 static const double HIZ_PHASES[] = {1.0 / 16, 1.0 / 8, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0};
 
 static mdi_status zbuffer_pass(const float *tris, int64_t ntris, const mdi_view *fine, int64_t ox,
-                               int64_t oy, uint64_t *keys, int hiz, int nt) {
-    zbuf_ctx zc = {keys, NULL, 0, ox, oy};
+                               int64_t oy, double far_clip, uint64_t *keys, int hiz, int nt) {
+    zbuf_ctx zc = {keys, NULL, 0, ox, oy, far_clip};
     if (hiz < 0) hiz = ntris >= fine->width * fine->height / HIZ_SAMPLES_PER_TRIANGLE;
     if (!hiz) {
         /* Few triangles for the sub-samples: the phases' tile passes would cost more than the
@@ -397,34 +399,41 @@ static int resolve_pixel(const pixel_ctx *c, const uint64_t *keys, int64_t x, in
 }
 
 static mdi_status camera_pass(const float *tris, const float *colors, int64_t ntris,
-                              const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
-                              int max_frags, const mdi_fragments *out, int hiz, int nthreads);
+                              const mdi_view *camera, int64_t x0, int64_t y0, double far_clip,
+                              int subpixel, int max_frags, const mdi_fragments *out, int hiz,
+                              int nthreads);
 
 mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris,
                            const mdi_view *camera, int subpixel, int max_frags,
                            const mdi_fragments *out, int nthreads) {
-    return camera_pass(tris, colors, ntris, camera, 0, 0, subpixel, max_frags, out, -1, nthreads);
+    return camera_pass(tris, colors, ntris, camera, 0, 0, INFINITY, subpixel, max_frags, out, -1,
+                       nthreads);
 }
 
 mdi_status mdi_camera_pass_window(const float *tris, const float *colors, int64_t ntris,
-                                  const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
-                                  int max_frags, const mdi_fragments *out, int nthreads) {
-    return camera_pass(tris, colors, ntris, camera, x0, y0, subpixel, max_frags, out, -1, nthreads);
+                                  const mdi_view *camera, int64_t x0, int64_t y0, double far_clip,
+                                  int subpixel, int max_frags, const mdi_fragments *out,
+                                  int nthreads) {
+    return camera_pass(tris, colors, ntris, camera, x0, y0, far_clip, subpixel, max_frags, out, -1,
+                       nthreads);
 }
 
 mdi_status mdi_camera_pass_hiz(const float *tris, const float *colors, int64_t ntris,
                                const mdi_view *camera, int subpixel, int max_frags,
                                const mdi_fragments *out, int hiz, int nthreads) {
-    return camera_pass(tris, colors, ntris, camera, 0, 0, subpixel, max_frags, out, hiz, nthreads);
+    return camera_pass(tris, colors, ntris, camera, 0, 0, INFINITY, subpixel, max_frags, out, hiz,
+                       nthreads);
 }
 
 static mdi_status camera_pass(const float *tris, const float *colors, int64_t ntris,
-                              const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
-                              int max_frags, const mdi_fragments *out, int hiz, int nthreads) {
+                              const mdi_view *camera, int64_t x0, int64_t y0, double far_clip,
+                              int subpixel, int max_frags, const mdi_fragments *out, int hiz,
+                              int nthreads) {
     if (!camera || !out || subpixel < 1 || subpixel > 8 || max_frags < 1 || max_frags > 64 ||
         ntris < 0 || (ntris > 0 && !tris) || ntris > (int64_t)UINT32_MAX - 1 || camera->width < 1 ||
         camera->height < 1 || !(camera->pixel_x > 0) || !(camera->pixel_y > 0) ||
-        llabs(x0) > MDI_MAX_WINDOW_ORIGIN || llabs(y0) > MDI_MAX_WINDOW_ORIGIN)
+        llabs(x0) > MDI_MAX_WINDOW_ORIGIN || llabs(y0) > MDI_MAX_WINDOW_ORIGIN ||
+        !(far_clip > camera->near_clip))
         return MDI_ERR_ARGUMENT;
     pixel_ctx pc = {tris, colors, camera, {0}, subpixel, x0, y0};
     if (!mdi_invert4(camera->world_to_view, pc.cam_to_world)) return MDI_ERR_ARGUMENT;
@@ -438,7 +447,8 @@ static mdi_status camera_pass(const float *tris, const float *colors, int64_t nt
     if (!keys) return MDI_ERR_MEMORY;
     memset(keys, 0xff, nfine * sizeof(uint64_t));
     int nt = mdi_threads(nthreads);
-    mdi_status zst = zbuffer_pass(tris, ntris, &fine, x0 * subpixel, y0 * subpixel, keys, hiz, nt);
+    mdi_status zst =
+        zbuffer_pass(tris, ntris, &fine, x0 * subpixel, y0 * subpixel, far_clip, keys, hiz, nt);
     if (zst != MDI_OK) {
         free(keys);
         return zst;

@@ -389,7 +389,8 @@ static void test_camera_window(void) {
         win.width = windows[w][2];
         win.height = windows[w][3];
         mdi_fragments out = {pos[1], nrm[1], dep[1], cov[1], col[1], prim[1], nfrag[1]};
-        CHECK(mdi_camera_pass_window(tris, colors, N, &win, x0, y0, SUB, K, &out, 2) == MDI_OK);
+        CHECK(mdi_camera_pass_window(tris, colors, N, &win, x0, y0, INFINITY, SUB, K, &out, 2) ==
+              MDI_OK);
         int same = 1, shared = 0, beyond = 0;
         for (int64_t y = 0; y < win.height; ++y)
             for (int64_t x = 0; x < win.width; ++x) {
@@ -411,10 +412,22 @@ static void test_camera_window(void) {
         CHECK(shared == (w == 0 ? 11 * 9 : W * H));
         CHECK(w == 0 || beyond > 0); /* the overscan sees the pile past the frame's edges */
     }
+    /* The far plane: no fragment beyond it, and what lay behind it is gone. */
+    mdi_fragments clipped = {pos[1], nrm[1], dep[1], cov[1], col[1], prim[1], nfrag[1]};
+    CHECK(mdi_camera_pass_window(tris, colors, N, &cam, 0, 0, 3.0, SUB, K, &clipped, 2) == MDI_OK);
+    int deeper = 0, gone = 0;
+    for (int64_t p = 0; p < W * H; ++p) {
+        for (int f = 0; f < nfrag[1][p]; ++f) CHECK(dep[1][p * K + f] <= 3.0 * (1.0 + 1e-6));
+        for (int f = 0; f < nfrag[0][p]; ++f) deeper += dep[0][p * K + f] > 3.5;
+        gone += nfrag[1][p] < nfrag[0][p] || (nfrag[0][p] > 0 && dep[0][p * K] > 3.5);
+    }
+    CHECK(deeper > 0 && gone > 0);
+    CHECK(mdi_camera_pass_window(tris, colors, N, &cam, 0, 0, cam.near_clip, SUB, K, &clipped, 2) ==
+          MDI_ERR_ARGUMENT);
     mdi_view win = cam;
     mdi_fragments out = {pos[1], nrm[1], dep[1], cov[1], col[1], prim[1], nfrag[1]};
-    CHECK(mdi_camera_pass_window(tris, colors, N, &win, MDI_MAX_WINDOW_ORIGIN + 1, 0, SUB, K, &out,
-                                 2) == MDI_ERR_ARGUMENT);
+    CHECK(mdi_camera_pass_window(tris, colors, N, &win, MDI_MAX_WINDOW_ORIGIN + 1, 0, INFINITY, SUB,
+                                 K, &out, 2) == MDI_ERR_ARGUMENT);
 }
 
 /* The ZIP pre-pass against the file layout done by hand: each line's channels one after the

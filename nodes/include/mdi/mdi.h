@@ -171,11 +171,14 @@ mdi_status mdi_camera_pass(const float *tris, const float *colors, int64_t ntris
  * `camera` holds the frame's pixel grid (x_left, y_top, pixel_x, pixel_y) and the window's size
  * (width x height); the window's pixel (x, y) is the frame's pixel (x0 + x, y0 + y). Every
  * sub-sample is placed and tested as the frame's own pass places it, so the window's fragments
- * are the frame's there, bit for bit. |x0|, |y0| <= MDI_MAX_WINDOW_ORIGIN. */
+ * are the frame's there, bit for bit. |x0|, |y0| <= MDI_MAX_WINDOW_ORIGIN. A sub-sample whose
+ * depth along the view axis exceeds far_clip (> near_clip; INFINITY: none, mdi_camera_pass's) is
+ * not seen: the camera's far clipping plane, per sub-sample like a GPU's depth clip. */
 #define MDI_MAX_WINDOW_ORIGIN ((int64_t)1 << 30)
 mdi_status mdi_camera_pass_window(const float *tris, const float *colors, int64_t ntris,
-                                  const mdi_view *camera, int64_t x0, int64_t y0, int subpixel,
-                                  int max_frags, const mdi_fragments *out, int nthreads);
+                                  const mdi_view *camera, int64_t x0, int64_t y0, double far_clip,
+                                  int subpixel, int max_frags, const mdi_fragments *out,
+                                  int nthreads);
 
 /* footprint.c ------------------------------------------------------------------------------ */
 
