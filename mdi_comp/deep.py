@@ -34,435 +34,51 @@ C-level call per sample value, which the bindings offer no bulk path around). An
 OpenImageIO either way. The OpenEXR bindings' reader refuses a typed ``deepImageState``
 ("unsupported attribute type"), which every file here carries.
 
-Every file is probed first (:func:`_probe`, our own header parser): not an EXR, a flat file
-where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table give one
-MdiCompError line naming the file before any pixel is read. The header values a reader builds on
-are then checked (:func:`_check_camera_header`, :func:`_check_mdi_header`: typed, finite, in
-range, matrices invertible), one line naming the file and the attribute.
+Every file is probed first (:mod:`mdi_comp.deep_probe`, our own header parser): not an EXR, a
+flat file where a deep one is expected, a missing ``worldToCamera`` or a truncated chunk table
+give one MdiCompError line naming the file before any pixel is read. The header values a reader
+builds on are then checked (:mod:`mdi_comp.deep_headers`: typed, finite, in range, matrices
+invertible), one line naming the file and the attribute; the cameras come from the header's
+matrices (:mod:`mdi_comp.deep_camera`).
 """
 
 from __future__ import annotations
 
 import itertools
 import os
-import struct
 import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import View
+from .deep_camera import _camera_attributes, _exact_view, _light_view, view_from_matrices
+from .deep_headers import _as_read, _check_camera_header, _check_mdi_header
+from .deep_probe import (
+    _attr,
+    _m44d,
+    _m44f,
+    _one_line,
+    _open_error,
+    _Probe,
+    _probe,
+    _py,
+    _require_deep,
+    _v,
+)
 from .errors import MdiCompError
-from .exr import Framing, atomic_path, camera_attributes
+from .exr import Framing, atomic_path
 from .fragments import Fragments
-from .lights import DEFAULT_FILTERS, LightModel
+from .lights import LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
 from .native import default_threads, make_view
 from .scene import Light, transform_points
-from .settings import BUCKET_COUNTS
 
 MAX_SAMPLES = 8
 """Largest K :func:`read_camera_deep` keeps per pixel: in a pixel of more samples the K most
 visible keep a slot and every other gives its coverage to the kept one nearest in depth."""
 
-_MAGIC = b"\x76\x2f\x31\x01"
-_FLAG_DEEP, _FLAG_MULTIPART = 0x800, 0x1000
 _SORTED, _TIDY = 1, 3
-_FLIP_Z = np.diag([1.0, 1.0, -1.0, 1.0])
-
-
-# ---------------------------------------------------------------------------------------------
-# Header probe: what the file is, before the bindings read any pixel.
-
-
-@dataclass
-class _Probe:
-    """The first header of an EXR file, read without the bindings.
-
-    Attributes
-    ----------
-    path : str
-    size : int
-        File size in bytes.
-    deep : bool
-        A deep scanline or deep tiled part (of a multi-part file: its first deep part).
-    attrs : dict
-        Attribute name -> (type name, raw value bytes).
-    channels : dict
-        Channel name -> (pixel type (0 uint, 1 half, 2 float), x sampling, y sampling), in file
-        order.
-    """
-
-    path: str
-    size: int
-    deep: bool
-    attrs: dict
-    channels: dict
-    table_at: int = 0  # where the headers end (the chunk table starts)
-    multipart: bool = False
-    part: int = 0  # the part described: a multi-part file's first deep one
-
-    def has(self, name: str) -> bool:
-        return name in self.attrs
-
-
-class _Short(Exception):
-    """The header runs past the bytes read so far."""
-
-
-def _cstr(buf: bytes, pos: int) -> tuple[str, int]:
-    end = buf.find(b"\0", pos)
-    if end < 0:
-        raise _Short
-    return buf[pos:end].decode("latin-1"), end + 1
-
-
-def _parse_header(buf: bytes, multipart: bool):
-    """Attributes of every part and the offset where the headers end."""
-    pos, parts = 8, []
-    while True:
-        attrs = {}
-        while True:
-            name, pos = _cstr(buf, pos)
-            if not name:
-                break
-            typ, pos = _cstr(buf, pos)
-            if pos + 4 > len(buf):
-                raise _Short
-            (n,) = struct.unpack_from("<i", buf, pos)
-            pos += 4
-            if n < 0:
-                raise ValueError(f"attribute {name!r} has negative size")
-            if pos + n > len(buf):
-                raise _Short
-            attrs[name] = (typ, bytes(buf[pos:pos + n]))
-            pos += n
-        parts.append(attrs)
-        if not multipart:
-            break
-        if pos >= len(buf):
-            raise _Short
-        if buf[pos] == 0:
-            pos += 1
-            break
-    return parts, pos
-
-
-def _deep_part(parts: list[dict]) -> int:
-    """The first deep part (else 0): a multi-part file's deep image need not come first."""
-    for i, attrs in enumerate(parts):
-        if attrs.get("type", ("", b""))[1].startswith(b"deep"):
-            return i
-    return 0
-
-
-def _parse_chlist(raw: bytes) -> dict[str, tuple[int, int, int]]:
-    """Channel name -> (pixel type, x sampling, y sampling), in file order."""
-    out, pos = {}, 0
-    while pos < len(raw) and raw[pos] != 0:
-        name, pos = _cstr(raw, pos)
-        kind, xs, ys = struct.unpack_from("<i4xii", raw, pos)
-        out[name] = (kind, xs, ys)
-        pos += 16
-    return out
-
-
-def _open_error(path: str, exc: OSError) -> MdiCompError:
-    if isinstance(exc, FileNotFoundError):
-        return MdiCompError(f"{path}: no such file")
-    return MdiCompError(f"{path}: cannot read: {exc.strerror or exc}")
-
-
-def _probe(path: str) -> _Probe:
-    """Read and check the header of ``path``; raise MdiCompError naming it if it is no EXR."""
-    try:
-        size = os.path.getsize(path)
-        with open(path, "rb") as f:
-            buf = f.read(min(size, 1 << 16))
-            if len(buf) < 8 or buf[:4] != _MAGIC:
-                raise MdiCompError(f"{path}: not an OpenEXR file")
-            version = struct.unpack_from("<I", buf, 4)[0]
-            while True:
-                try:
-                    parts, end = _parse_header(buf, bool(version & _FLAG_MULTIPART))
-                    part = _deep_part(parts)
-                    attrs = parts[part]
-                    break
-                except _Short:
-                    if len(buf) >= size:
-                        raise MdiCompError(f"{path}: truncated EXR header") from None
-                    buf += f.read(len(buf))
-                except (ValueError, UnicodeDecodeError, struct.error) as exc:
-                    raise MdiCompError(f"{path}: corrupt EXR header: {exc}") from None
-            kind = attrs.get("type", ("", b""))[1].decode("latin-1")
-            try:
-                channels = _parse_chlist(attrs.get("channels", ("", b""))[1])
-            except (_Short, ValueError, UnicodeDecodeError, struct.error) as exc:
-                raise MdiCompError(f"{path}: corrupt EXR header: channel list {exc}") from None
-            multipart = bool(version & _FLAG_MULTIPART)
-            probe = _Probe(path, size, kind.startswith("deep") or (not multipart and bool(
-                version & _FLAG_DEEP)), attrs, channels, end, multipart, part)
-            if probe.deep and not multipart:
-                _check_chunks(probe, f, end, kind == "deeptile")
-    except OSError as exc:
-        raise _open_error(path, exc) from exc
-    return probe
-
-
-def _check_chunks(probe: _Probe, f, table_at: int, tiled: bool) -> None:
-    """Refuse a deep file whose chunk table or last chunk runs past its end (truncated)."""
-    typ, raw = probe.attrs.get("chunkCount", ("", b""))
-    if typ != "int":
-        return
-    n = struct.unpack("<i", raw)[0] if len(raw) == 4 else -1
-    if n < 0:
-        raise MdiCompError(f"{probe.path}: corrupt EXR header: chunkCount is "
-                           f"{n if len(raw) == 4 else 'not a 4-byte int'}")
-    f.seek(table_at)
-    data = f.read(8 * n)
-    table = np.frombuffer(data[:len(data) // 8 * 8], "<u8")  # a truncated table: short
-    if table.size != n or (n and (table.min() < table_at + 8 * n or table.max() >= probe.size)):
-        raise MdiCompError(f"{probe.path}: truncated or corrupt EXR (chunk table points past "
-                           "the end of the file)")
-    if n:
-        lead = 40 if tiled else 28
-        f.seek(int(table.max()))
-        chunk = f.read(lead)
-        sizes = struct.unpack_from("<QQ", chunk, lead - 24) if len(chunk) == lead else None
-        if sizes is None or int(table.max()) + lead + sizes[0] + sizes[1] > probe.size:
-            raise MdiCompError(f"{probe.path}: truncated EXR (its last chunk is incomplete)")
-
-
-def _require_deep(probe: _Probe) -> None:
-    if not probe.deep:
-        raise MdiCompError(f"{probe.path}: not a deep EXR")
-    if "Z" not in probe.channels:
-        raise MdiCompError(f"{probe.path}: deep EXR without a Z channel")
-
-
-# ---------------------------------------------------------------------------------------------
-# Header checks: each attribute a reader builds on is typed, finite and in range, and each matrix
-# invertible, else one MdiCompError line naming the file and the attribute (before an MDI, a view
-# or a light is made of it). Values are OpenImageIO's (:func:`_header_of`).
-
-_PROJECTIONS = {"perspective": "euclidean", "parallel": "planar"}  # -> the MDI's mdi:depth
-_MAX_FRAGMENT_SLOTS = 64  # the camera pass's limit (max_frags in camera.c)
-# MdiShadowAPI settings an MDI header carries (mdi:settings:*) and the Python type each is read
-# as (schema.ATTRIBUTES: bool as an int attribute, token and asset as strings).
-_SETTING_TYPES = {"enable": int, "resolution": int, "buckets": int, "samples": int,
-                  "biasMin": float, "biasMax": float, "filter": str, "filterImage": str}
-
-
-class _Unreadable:
-    """An attribute of the file that OpenImageIO left out of the header (of a size its type
-    cannot have, say): its OpenEXR type and size, as an error line shows it."""
-
-    def __init__(self, typ: str, size: int):
-        self.typ, self.size = typ, size
-
-    def __repr__(self) -> str:
-        return f"an unreadable {self.typ} of {self.size} bytes"
-
-
-def _as_read(probe: _Probe, header: dict) -> dict:
-    """``header`` with the ``mdi:*`` and camera attributes the file has but OpenImageIO left
-    out: an empty string as ``""`` (which OpenImageIO drops), anything else as
-    :class:`_Unreadable`, so that the checks refuse them rather than take a default."""
-    out = dict(header)
-    for key, (typ, raw) in probe.attrs.items():
-        if key in out or not (key.startswith("mdi:") or key in ("worldToCamera", "worldToNDC")):
-            continue
-        out[key] = "" if typ == "string" and not raw else _Unreadable(typ, len(raw))
-    return out
-
-
-def _bad_attr(path: str, key: str, why: str) -> MdiCompError:
-    return MdiCompError(f"{path}: header attribute {key} {why}")
-
-
-def _shown(value) -> str:
-    """A header value as an error line shows it: one short line."""
-    if isinstance(value, np.ndarray):
-        text = np.array2string(value.reshape(-1), precision=6, separator=", ", threshold=8)
-    else:
-        text = repr(value)
-    text = _one_line(text)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _is_number(value) -> bool:
-    return (isinstance(value, int | float | np.integer | np.floating)
-            and not isinstance(value, bool | np.bool_))
-
-
-def _attr_value(path: str, header: dict, key: str, default):
-    """``header[key]`` (one-element arrays as scalars); when absent ``default``, which is
-    checked like a value, except None (optional: the check gives None) and ``...`` (required).
-    """
-    if key in header:
-        return _py(header[key])
-    if default is ...:
-        raise _bad_attr(path, key, "is missing or unreadable")
-    return default
-
-
-def _number_attr(path: str, header: dict, key: str, default=..., positive: bool = False,
-                 non_negative: bool = False) -> float | None:
-    """A finite number (an int, float or double attribute)."""
-    value = _attr_value(path, header, key, default)
-    if value is None:
-        return None
-    if not _is_number(value):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected a number")
-    value = float(value)
-    if not np.isfinite(value):
-        raise _bad_attr(path, key, f"is {value}: expected a finite number")
-    if positive and not value > 0:
-        raise _bad_attr(path, key, f"is {value}: expected a number > 0")
-    if non_negative and not value >= 0:
-        raise _bad_attr(path, key, f"is {value}: expected a number >= 0")
-    return value
-
-
-def _int_attr(path: str, header: dict, key: str, default=..., choices=None,
-              low: int | None = None, high: int | None = None) -> int | None:
-    """An int attribute, one of ``choices`` or within [low, high] when given."""
-    value = _attr_value(path, header, key, default)
-    if value is None:
-        return None
-    if not isinstance(value, int | np.integer) or isinstance(value, bool | np.bool_):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected an int")
-    value = int(value)
-    if choices is not None and value not in choices:
-        raise _bad_attr(path, key, f"is {value}: expected {' or '.join(map(str, choices))}")
-    if (low is not None and value < low) or (high is not None and value > high):
-        raise _bad_attr(path, key, f"is {value}: expected an int in [{low}, {high}]")
-    return value
-
-
-def _str_attr(path: str, header: dict, key: str, default=..., choices=None) -> str | None:
-    """A string attribute, one of ``choices`` when given."""
-    value = _attr_value(path, header, key, default)
-    if value is None:
-        return None
-    if not isinstance(value, str):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected a string")
-    if choices is not None and value not in choices:
-        raise _bad_attr(path, key, f"is {value!r}: expected "
-                        f"{' or '.join(repr(c) for c in choices)}")
-    return value
-
-
-def _vector_attr(path: str, header: dict, key: str, n: int, default=..., positive: bool = False,
-                 non_negative: bool = False) -> np.ndarray | None:
-    """(n,) float64 of a finite v2f/v2d/v3f/v3d (or float vector) attribute."""
-    value = _attr_value(path, header, key, default)
-    if value is None:
-        return None
-    if (not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf"
-            or value.shape != (n,)):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected {n} numbers")
-    value = value.astype(np.float64)
-    if not np.all(np.isfinite(value)):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected finite numbers")
-    if positive and not np.all(value > 0):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected numbers > 0")
-    if non_negative and not np.all(value >= 0):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected numbers >= 0")
-    return value
-
-
-def _invertible(m: np.ndarray) -> bool:
-    """Whether a finite (4, 4) row-vector matrix has a usable inverse: an affine one's (last
-    column 0, 0, 0, w != 0) 3x3 part, whatever its translation, else the whole matrix, has
-    singular values within 1e12 of each other."""
-    part = m[:3, :3] if not m[:3, 3].any() and m[3, 3] != 0 else m
-    s = np.linalg.svd(part, compute_uv=False)
-    return bool(s[-1] > 1e-12 * s[0])
-
-
-def _matrix_attr(path: str, header: dict, key: str, invertible: bool = True) -> np.ndarray:
-    """(4, 4) float64 of a finite (and, when asked, invertible) m44f/m44d attribute."""
-    if key not in header:
-        raise _bad_attr(path, key, "is missing or unreadable (expected a 4x4 matrix)")
-    value = header[key]
-    if (not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf"
-            or value.shape != (4, 4)):
-        raise _bad_attr(path, key, f"is {_shown(value)}: expected a 4x4 matrix")
-    value = value.astype(np.float64)
-    if not np.all(np.isfinite(value)):
-        raise _bad_attr(path, key, "has NaN or infinite entries")
-    if invertible and not _invertible(value):
-        raise _bad_attr(path, key, "is a singular matrix (no inverse)")
-    return value
-
-
-def _check_camera_header(path: str, header: dict) -> None:
-    """Refuse a camera deep EXR whose camera is unusable: ``worldToCamera`` and ``worldToNDC``
-    finite, the first invertible, the two a projection with a screen window (what
-    :func:`view_from_matrices` solves); our exact ``mdi:*`` camera, when present, finite with a
-    window of some size and near < far; its alpha ``over``, its flags 0 or 1, its fragment
-    slots 1 to 64; the standard framing attributes finite."""
-    w2c = _matrix_attr(path, header, "worldToCamera")
-    w2ndc = _matrix_attr(path, header, "worldToNDC", invertible=False)
-    _, _, (left, right, top, bottom) = _ndc_frame(w2c, w2ndc)
-    if not (np.all(np.isfinite((left, right, top, bottom))) and left != right and top != bottom):
-        raise _bad_attr(path, "worldToNDC", "is no camera projection (with worldToCamera: no "
-                        "finite screen window)")
-    if all(k in header for k in _EXACT_CAMERA):
-        _matrix_attr(path, header, "mdi:cameraToWorld")
-        lo = _vector_attr(path, header, "mdi:windowMin", 2)
-        hi = _vector_attr(path, header, "mdi:windowMax", 2)
-        if not np.all(lo < hi):
-            raise _bad_attr(path, "mdi:windowMax", f"is {_shown(hi)}: expected more than "
-                            f"mdi:windowMin {_shown(lo)}")
-        orthographic = _int_attr(path, header, "mdi:orthographic", 0, choices=(0, 1))
-        near = _number_attr(path, header, "mdi:near", non_negative=not orthographic)
-        far = _number_attr(path, header, "mdi:far")
-        if not near < far:
-            raise _bad_attr(path, "mdi:far", f"is {far}: expected more than mdi:near {near}")
-    _str_attr(path, header, "mdi:alpha", None, choices=("over",))
-    _int_attr(path, header, "mdi:fragmentSlots", None, low=1, high=_MAX_FRAGMENT_SLOTS)
-    for key in ("mdi:normalsPremultiplied", "mdi:positionsPremultiplied"):
-        _int_attr(path, header, key, None, choices=(0, 1))
-    _vector_attr(path, header, "screenWindowCenter", 2, None)
-    for key in ("screenWindowWidth", "PixelAspectRatio"):
-        _number_attr(path, header, key, None, positive=True)
-
-
-def _check_mdi_header(path: str, header: dict) -> None:
-    """Refuse an MDI header that would not rebuild its MDI and its light: a known
-    ``mdi:projection`` (and the ``mdi:depth`` it implies), an invertible ``mdi:worldToLight``,
-    a window origin and positive pixel size, finite bucket base, positive bucket size and 32 or
-    64 buckets whose range is finite, a known ``mdi:lightKind``, a light path naming the light,
-    the light's shape finite (its angle >= 0) and settings of their schema types."""
-    projection = _str_attr(path, header, "mdi:projection", choices=tuple(_PROJECTIONS))
-    _str_attr(path, header, "mdi:depth", _PROJECTIONS[projection],
-              choices=(_PROJECTIONS[projection],))
-    _matrix_attr(path, header, "mdi:worldToLight")
-    _vector_attr(path, header, "mdi:windowOrigin", 2)
-    _vector_attr(path, header, "mdi:pixelSize", 2, positive=True)
-    _number_attr(path, header, "mdi:nearClip", None)
-    base = _number_attr(path, header, "mdi:bucketBase")
-    size = _number_attr(path, header, "mdi:bucketSize", positive=True)
-    buckets = _int_attr(path, header, "mdi:buckets", choices=BUCKET_COUNTS)
-    if not np.isfinite(base + buckets * size):
-        raise _bad_attr(path, "mdi:bucketSize", f"is {size}: the buckets end past the largest "
-                        "double")
-    _str_attr(path, header, "mdi:lightKind", None, choices=tuple(DEFAULT_FILTERS))
-    lpath = _str_attr(path, header, "mdi:lightPath", None)
-    if lpath is not None and not lpath.rsplit("/", 1)[-1]:
-        raise _bad_attr(path, "mdi:lightPath", f"is {lpath!r}: expected a prim path ending in "
-                        "the light's name")
-    _str_attr(path, header, "mdi:lightName", None)
-    _vector_attr(path, header, "mdi:lightOrigin", 3, None)
-    _vector_attr(path, header, "mdi:lightHalfSize", 2, None, non_negative=True)
-    _number_attr(path, header, "mdi:lightAngle", None, non_negative=True)
-    for key in ("mdi:spherical", "mdi:planar"):
-        _int_attr(path, header, key, None, choices=(0, 1))
-    check = {int: _int_attr, float: _number_attr, str: _str_attr}
-    for key, kind in _SETTING_TYPES.items():
-        check[kind](path, header, f"mdi:settings:{key}", None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -615,10 +231,6 @@ def read_flat_exr(path: str) -> tuple[dict[str, np.ndarray], dict]:
     return channels, _header_of(spec)
 
 
-def _one_line(text) -> str:
-    return " ".join(str(text).split()) or "unknown error"
-
-
 @dataclass
 class _Channel:
     """One channel to write: its name, (S,) values in sample order, and OIIO type name."""
@@ -657,37 +269,6 @@ def _write_deep(path: str, shape: tuple[int, int], counts: np.ndarray,
             raise MdiCompError(f"cannot write {path}: {exc}") from exc
 
 
-def _attr(value):
-    """A header value the bindings store without loss: floats as doubles, bools as ints."""
-    if isinstance(value, bool | np.bool_):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return np.array([value], np.float64)
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
-def _m44f(m) -> np.ndarray:
-    return np.ascontiguousarray(np.asarray(m, np.float64), dtype=np.float32).reshape(4, 4)
-
-
-def _m44d(m) -> np.ndarray:
-    return np.ascontiguousarray(m, dtype=np.float64).reshape(4, 4)
-
-
-def _v(values) -> np.ndarray:
-    """A V2d / V3d attribute."""
-    return np.asarray(values, np.float64).copy()
-
-
-def _py(value):
-    """A header value as plain Python: one-element arrays (doubles) as floats."""
-    if isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind == "f":
-        return float(value[0])
-    return value
-
-
 # ---------------------------------------------------------------------------------------------
 # Bulk helpers over flat sample arrays.
 
@@ -720,121 +301,6 @@ def _sample_state(z: np.ndarray, counts: np.ndarray) -> int:
     first = _starts(counts)[counts > 0]  # a pixel's first sample is not its neighbour's twin
     same[first[first > 0] - 1] = False
     return _SORTED if same.any() else _TIDY
-
-
-# ---------------------------------------------------------------------------------------------
-# Cameras: OpenEXR's matrices and back.
-
-
-def _camera_attributes(view: View) -> dict:
-    """Standard camera attributes plus the exact ``mdi:*`` camera of ``view``."""
-    left, right, bottom, top = view.window
-    return {
-        **camera_attributes(view),
-        "mdi:window": [float(v) for v in view.window],
-        "mdi:windowMin": _v([left, bottom]),
-        "mdi:windowMax": _v([right, top]),
-        "mdi:cameraToWorld": _m44d(view.camera_to_world),
-        "mdi:orthographic": int(view.orthographic),
-        "mdi:near": np.array([view.near], np.float64),
-        "mdi:far": np.array([view.far], np.float64),
-    }
-
-
-def _solve_axis(m: np.ndarray, axis: int, z0: float, t: float) -> float:
-    """Screen coordinate along ``axis`` whose NDC is ``t``, on the plane z = z0 (camera space)."""
-    w = z0 * m[2, 3] + m[3, 3]
-    return (t * w - z0 * m[2, axis] - m[3, axis]) / m[0 if axis == 0 else 1, axis]
-
-
-def view_from_matrices(world_to_camera, world_to_ndc, data_window, display_window,
-                       depths: np.ndarray | None = None) -> View:
-    """The :class:`View` of OpenEXR's ``worldToCamera`` and ``worldToNDC``.
-
-    Parameters
-    ----------
-    world_to_camera, world_to_ndc : array_like
-        (4, 4) row-vector matrices, camera space looking down +Z, NDC (0, 0) at the top-left
-        corner of the display window.
-    data_window, display_window : tuple
-        ((x0, y0), (x1, y1)) inclusive pixel boxes; the view covers the data window.
-    depths : numpy.ndarray, optional
-        Sample depths, to pick a near and far plane when the matrix gives none.
-
-    Returns
-    -------
-    View
-        Orthographic when the NDC's w does not depend on depth.
-    """
-    w2c_exr = np.asarray(world_to_camera, np.float64).reshape(4, 4)
-    m, ortho, (left, right, top, bottom) = _ndc_frame(w2c_exr, world_to_ndc)
-    (dx0, dy0), (dx1, dy1) = (np.asarray(v, np.int64) for v in data_window)
-    (x0, y0), (x1, y1) = (np.asarray(v, np.int64) for v in display_window)
-    wd, hd = float(x1 - x0 + 1), float(y1 - y0 + 1)
-    window = (left + (dx0 - x0) / wd * (right - left), left + (dx1 + 1 - x0) / wd * (right - left),
-              top - (dy1 + 1 - y0) / hd * (top - bottom), top - (dy0 - y0) / hd * (top - bottom))
-    near, far = _near_far(m, ortho, depths)
-    w2c = w2c_exr @ _FLIP_Z
-    return View(np.linalg.inv(w2c), w2c, bool(ortho), tuple(float(v) for v in window),
-                int(dx1 - dx0 + 1), int(dy1 - dy0 + 1), near, far)
-
-
-def _ndc_frame(w2c_exr: np.ndarray, world_to_ndc):
-    """Camera space to NDC (``m``, normalised so that NDC = p @ m / w), whether it is
-    orthographic, and the screen window (left, right, top, bottom) on the plane z = 1 (z = 0
-    when orthographic); NaN or infinite where the matrices make no projection."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        m = np.linalg.inv(w2c_exr) @ np.asarray(world_to_ndc, np.float64).reshape(4, 4)
-        ortho = bool(abs(m[2, 3]) <= 1e-6 * abs(m[3, 3]))
-        m /= m[3, 3] if ortho else m[2, 3]
-        z0 = 0.0 if ortho else 1.0
-        left, right = _solve_axis(m, 0, z0, 0.0), _solve_axis(m, 0, z0, 1.0)
-        top, bottom = _solve_axis(m, 1, z0, 0.0), _solve_axis(m, 1, z0, 1.0)
-    return m, ortho, (left, right, top, bottom)
-
-
-def _near_far(m: np.ndarray, ortho: bool, depths: np.ndarray | None) -> tuple[float, float]:
-    """Clip planes where NDC z is -1 and +1 (OpenGL's convention), else around the samples."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        near, far = ((t * m[3, 3] - m[3, 2]) / (m[2, 2] - t * m[2, 3]) for t in (-1.0, 1.0))
-    lo = float(depths.min()) if depths is not None and depths.size else 1.0
-    hi = float(depths.max()) if depths is not None and depths.size else 1.0
-    if not (np.isfinite(near) and np.isfinite(far) and near < far and (ortho or near > 0)):
-        near, far = (lo - 1.0 if ortho else 0.5 * lo), 2.0 * hi + 1.0
-    if not ortho and not near < lo:
-        near = 0.5 * lo
-    return float(near), float(max(far, hi))
-
-
-_EXACT_CAMERA = ("mdi:cameraToWorld", "mdi:windowMin", "mdi:windowMax", "mdi:near", "mdi:far")
-
-
-def _exact_view(header: dict, width: int, height: int) -> View | None:
-    """The exact camera of our own files (``mdi:cameraToWorld`` and friends), if present."""
-    if not all(k in header for k in _EXACT_CAMERA):
-        return None
-    c2w = np.asarray(header["mdi:cameraToWorld"], np.float64)
-    (left, bottom), (right, top) = header["mdi:windowMin"], header["mdi:windowMax"]
-    return View(c2w, np.linalg.inv(c2w), bool(header.get("mdi:orthographic", 0)),
-                (float(left), float(right), float(bottom), float(top)), width, height,
-                _py(header["mdi:near"]), _py(header["mdi:far"]))
-
-
-def _light_view(mdi: MDI) -> View:
-    """The MDI's projection as a :class:`View`, for its OpenEXR camera matrices."""
-    v = mdi.view
-    w2v = np.asarray(v["world_to_view"], np.float64).reshape(4, 4)
-    left, top = float(v["x_left"]), float(v["y_top"])
-    right = left + mdi.width * float(v["pixel_x"])
-    bottom = top - mdi.height * float(v["pixel_y"])
-    far = mdi.bucket_base + mdi.nbuckets * mdi.bucket_size
-    if v["perspective"]:
-        near = max(float(v["near_clip"]), 1e-6 * far)
-    else:
-        near = mdi.bucket_base
-    far = max(far, near * (1 + 1e-6) + 1e-6)
-    return View(np.linalg.inv(w2v), w2v, not bool(v["perspective"]), (left, right, bottom, top),
-                mdi.width, mdi.height, near, far)
 
 
 # ---------------------------------------------------------------------------------------------

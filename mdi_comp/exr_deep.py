@@ -291,8 +291,8 @@ def _decoded(comp: int, raw, size: int, workers: ThreadPoolExecutor):
 def read_deep_scanline(path: str, table_at: int, attrs: dict, channels: dict,
                        threads: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Sample counts and channels of a deep scanline EXR whose first header is ``attrs`` (as
-    ``deep._parse_header`` gives them; :func:`readable` true), ``channels`` its channel list
-    (``deep._parse_chlist``), the headers ending at ``table_at``.
+    ``deep_probe._parse_header`` gives them; :func:`readable` true), ``channels`` its channel list
+    (``deep_probe._parse_chlist``), the headers ending at ``table_at``.
 
     Returns ``(counts, channels)``: ``(height * width,)`` int64 samples per pixel over the data
     window, row-major, and per channel name its values (``uint32``, ``float16`` or ``float32``)

@@ -1,5 +1,5 @@
 """Deep EXR headers that would give a traceback or a useless result are refused in one line naming
-the file and the attribute (``deep._check_camera_header`` / ``deep._check_mdi_header``); the
+the file and the attribute (``deep_headers._check_camera_header`` / ``_check_mdi_header``); the
 warped MDIs of ``mdi-comp shadow --light-from`` are sized and checked as a stage render's."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from test_cli import run_cli
 from test_deep import fragment_samples, write_samples
 
-from mdi_comp import deep, memory, schema, warp
+from mdi_comp import deep, deep_headers, memory, schema, warp
 from mdi_comp.errors import MdiCompError
 from mdi_comp.pipeline import RenderOptions, mdi_size, render_scene
 from mdi_comp.scene import Light
@@ -216,7 +216,7 @@ def test_good_mdi_headers_still_read(shot, tmp_path, kind):
 
 def test_the_setting_types_follow_the_schema():
     as_read = {"bool": int, "int": int, "float": float, "token": str, "asset": str}
-    assert deep._SETTING_TYPES == {k: as_read[t] for k, (t, _) in schema.ATTRIBUTES.items()}
+    assert deep_headers._SETTING_TYPES == {k: as_read[t] for k, (t, _) in schema.ATTRIBUTES.items()}
 
 
 def test_the_cli_prints_one_line_and_writes_nothing(shot, tmp_path):
