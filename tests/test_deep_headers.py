@@ -306,3 +306,10 @@ def test_light_from_a_layer_asking_too_much_memory_is_one_line(shot, tmp_path, m
                                       "--samples", "4", "--mdi-resolution", "64"])
     assert res.exit_code == 0, res.output + repr(res.exception)
     assert out.exists()
+    # --mdi-resolution takes what the render and the schema take (8 to 65536): a size past
+    # 16384 goes to the memory check, one past 65536 is a usage error.
+    for size, text in (("40000", "--mdi-resolution 40000: needs about"),
+                       ("65537", "65537 is not in the range 8<=x<=65536")):
+        res = CliRunner().invoke(shadow, ["--deep", str(cam), "--light-from", layer, "-o",
+                                          str(out) + ".2", "--mdi-resolution", size])
+        assert res.exit_code != 0 and text in str(res.exception) + res.output, res.output

@@ -22,6 +22,7 @@ from ..exr import framing_of, header_int, write_flat_aov
 from ..native import default_threads
 from ..node import NodeSettings, samples_per_axis, shadow_aov
 from ..pipeline import DEFAULT_SAMPLES, image_weights_for
+from ..settings import RESOLUTION_RANGE
 from .options import node_options
 
 # Header attributes of the camera deep EXR that the AOV keeps (what shot and frame it is).
@@ -201,7 +202,7 @@ def _write_stats(path: str, doc: dict) -> None:
 @click.option("--light-from", default=None, metavar="LIGHTS.usda",
               help="Lights from a USD layer, their MDIs warped from the camera's deep samples "
               "(what the camera never saw casts no shadow).")
-@click.option("--mdi-resolution", type=click.IntRange(8, 16384), default=None,
+@click.option("--mdi-resolution", type=click.IntRange(*RESOLUTION_RANGE), default=None,
               help="With --light-from: the warped MDIs' size [schema, else 1024].")
 @node_options
 def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, samples, seed,
