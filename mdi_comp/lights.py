@@ -7,13 +7,19 @@
 - DiskLight: as RectLight, a disk of ``radius``; disk filter.
 - SphereLight: a perspective MDI from its centre looking at the scene; a sphere of ``radius``
   that shows every receiver the same disk; disk filter. ``treatAsPoint`` makes it a point.
+  Shaped by ShapingAPI (``shaping:cone:angle`` under 90 degrees: a spot), its MDI looks down the
+  light's -Z, the cone's axis, instead: what the cone lights is in front of it wherever the
+  scene's bounds lie.
 
 A finite light's MDI sees the half-space in front of it up to ``MAX_HALF_FOV_DEG`` off its axis;
-what lies outside that cone gets no shadow from this light (the paper's single-MDI limit).
+what lies outside that cone gets no shadow from this light (the paper's single-MDI limit). A
+shaped light lights nothing beyond its cone: ``LightModel.tan_half_fov`` is the cone's reach (its
+angle, widened by its softness), all that light's MDI window needs to hold.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +52,9 @@ class LightModel:
         Half size of the light in world units along x and y (finite lights).
     tan_half_angle : float
         Tangent of the cone half-angle (distant lights).
+    tan_half_fov : float
+        Tangent of the largest angle off the MDI's axis that a finite light needs its MDI to
+        see: ``MAX_HALF_FOV_DEG``'s, less for a light shaped by a cone.
     """
 
     light: Light
@@ -57,6 +66,7 @@ class LightModel:
     half_x: float = 0.0
     half_y: float = 0.0
     tan_half_angle: float = 0.0
+    tan_half_fov: float = math.tan(math.radians(MAX_HALF_FOV_DEG))
 
     @property
     def default_filter(self) -> str:
@@ -95,23 +105,44 @@ def _look_frame(forward: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z])
 
 
+def shaped(light: Light) -> bool:
+    """Whether ShapingAPI's cone narrows ``light`` (an angle under 90 degrees: a spot)."""
+    return light.kind != "distant" and light.cone_angle < 90.0
+
+
+def _tan_half_fov(light: Light) -> float:
+    """The MDI's reach off its axis: the cone's angle, widened by its softness (UsdLux fades a
+    soft cone inside its angle; some renderers spread the fade outside it), at most
+    ``MAX_HALF_FOV_DEG``."""
+    if not shaped(light):
+        return math.tan(math.radians(MAX_HALF_FOV_DEG))
+    soft = min(max(float(light.cone_softness), 0.0), 1.0)
+    return math.tan(math.radians(min(light.cone_angle * (1.0 + soft), MAX_HALF_FOV_DEG)))
+
+
 def light_model(light: Light, scene_center: np.ndarray) -> LightModel:
-    """The model of ``light``; ``scene_center`` aims SphereLight MDIs."""
+    """The model of ``light``; ``scene_center`` aims the MDIs of SphereLights without a cone."""
     m = np.asarray(light.light_to_world, np.float64)
     frame, scale = _orthonormal(m[:3, :3], light.path)
     origin = m[3, :3].copy()
+    fov = _tan_half_fov(light)
     if light.kind == "distant":
         half = np.radians(max(light.angle, 0.0)) / 2.0
         return LightModel(light, False, False, False, frame, origin,
                           tan_half_angle=float(np.tan(min(half, np.radians(89.0)))))
     if light.kind == "rect":
         return LightModel(light, True, False, True, frame, origin,
-                          half_x=0.5 * light.width * scale[0], half_y=0.5 * light.height * scale[1])
+                          half_x=0.5 * light.width * scale[0], half_y=0.5 * light.height * scale[1],
+                          tan_half_fov=fov)
     if light.kind == "disk":
         return LightModel(light, True, False, True, frame, origin,
-                          half_x=light.radius * scale[0], half_y=light.radius * scale[1])
+                          half_x=light.radius * scale[0], half_y=light.radius * scale[1],
+                          tan_half_fov=fov)
     if light.kind == "sphere":
         r = 0.0 if light.treat_as_point else light.radius * float(np.mean(scale))
+        if shaped(light):  # a spot lights only its cone, around its -Z, wherever the scene is
+            return LightModel(light, True, True, False, frame, origin, half_x=r, half_y=r,
+                              tan_half_fov=fov)
         forward = np.asarray(scene_center, np.float64) - origin
         n = np.linalg.norm(forward)
         frame = _look_frame(forward / n if n > 1e-12 else np.array([0.0, -1.0, 0.0]))

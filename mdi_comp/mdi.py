@@ -16,7 +16,7 @@ import numpy as np
 
 from . import _core, memory
 from .errors import MdiCompError
-from .lights import MAX_HALF_FOV_DEG, LightModel
+from .lights import LightModel
 from .memory import check_memory
 from .native import make_view
 from .scene import transform_points
@@ -173,12 +173,13 @@ def fit_view(model: LightModel, triangles: np.ndarray, resolution: int,
 
     Parallel: the square window around the geometry projected along the light, the image plane
     just in front of all of it. Perspective: the square window around the geometry's directions
-    from the light centre, at most ``MAX_HALF_FOV_DEG`` off the axis.
+    from the light centre, at most ``MAX_HALF_FOV_DEG`` off the axis (a spot's: its cone,
+    ``LightModel.tan_half_fov``).
     """
     tris = np.ascontiguousarray(triangles, np.float32)
     n = int(resolution)
     w2l = model.world_to_light()
-    lim = float(np.tan(np.radians(MAX_HALF_FOV_DEG)))
+    lim = float(model.tan_half_fov)
     probe = make_view(w2l, 0.0, 0.0, 1.0, 1.0, 1, 1, model.perspective, 0.0)
     if model.perspective:
         b = _core.view_bounds(tris, probe, lim, nthreads)

@@ -7,11 +7,16 @@ the last row), so they pass between USD, EXR headers and the C core without a tr
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
 LIGHT_KINDS = ("distant", "rect", "sphere", "disk")
+#: ``Scene.time`` of a stage read without a time: the value of ``Usd.TimeCode.EarliestTime()``
+#: (the lowest double), at which USD gives each attribute its first time sample, else its
+#: default; ``Usd.TimeCode(EARLIEST_TIME)`` reads the same scene again.
+EARLIEST_TIME = -sys.float_info.max
 
 
 def transform_points(points: np.ndarray, matrix: np.ndarray, w: float = 1.0) -> np.ndarray:
@@ -83,6 +88,9 @@ class Light:
         SphereLight / DiskLight radius in local units.
     treat_as_point : bool
         SphereLight ``treatAsPoint``.
+    cone_angle, cone_softness : float
+        ShapingAPI ``inputs:shaping:cone:angle`` (degrees off the light's -Z; 90 or more is no
+        cone) and ``inputs:shaping:cone:softness`` of a finite light.
     shadow_enable : bool
         UsdLux ShadowAPI ``inputs:shadow:enable``.
     shadow_color : tuple of float
@@ -103,6 +111,8 @@ class Light:
     height: float = 1.0
     radius: float = 0.5
     treat_as_point: bool = False
+    cone_angle: float = 90.0
+    cone_softness: float = 0.0
     shadow_enable: bool = True
     shadow_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
     settings: dict = field(default_factory=dict)
@@ -122,11 +132,14 @@ class Scene:
     prim_ids : numpy.ndarray
         (T,) int32 index into ``prim_paths`` of the prim each triangle came from.
     prim_paths : list of str
-        Prim paths of the gprims that produced triangles.
+        Prim paths of the gprims that produced triangles: one entry per gprim, and per
+        PointInstancer for a prototype outside the instancers that draw it (two instancers of
+        ``/Protos/box`` give it two entries, which light linking tells apart).
     camera : Camera or None
     lights : list of Light
     time : float
-        The USD time code the scene was evaluated at.
+        The USD time code the scene was evaluated at; :data:`EARLIEST_TIME` for a stage read
+        without a time (``Usd.TimeCode.EarliestTime()``).
     stage_path : str
     resolution : tuple of int or None
         (width, height) from UsdRender.Settings, if the stage has it.
@@ -135,6 +148,10 @@ class Scene:
     render_settings : dict
         From UsdRender.Settings/Product where authored: ``resolution``, ``pixelAspectRatio``,
         ``aspectRatioConformPolicy``.
+    prim_link_paths : list of str
+        Per ``prim_paths`` entry, the path whose ``collection:shadowLink`` membership decides
+        whether it casts for a light: the gprim's own, or, for a prototype outside its
+        PointInstancer, the instancer's. Empty for scenes not read from a stage.
     """
 
     triangles: np.ndarray
@@ -148,6 +165,7 @@ class Scene:
     resolution: tuple[int, int] | None = None
     warnings: list[str] = field(default_factory=list)
     render_settings: dict = field(default_factory=dict)
+    prim_link_paths: list[str] = field(default_factory=list)
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:

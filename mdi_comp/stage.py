@@ -6,8 +6,10 @@ modules that import ``pxr``).
 cannot open (MaterialX files, missing sublayers or references) become warnings instead.
 :func:`read_scene` flattens the stage at one time code: world-space triangles of every visible,
 shadow-casting gprim (meshes, implicit shapes, native instances, PointInstancers), the camera and
-the UsdLux lights. Subdivision meshes are read as their control cage unless ``refine`` asks for
-levels of Catmull-Clark (or Loop, or bilinear) refinement.
+the UsdLux lights. Polygons are fan-triangulated where the fan lies in the face, ear-clipped
+where it would fold (concave faces). Subdivision meshes are read as their control cage (one
+warning a stage) unless ``refine`` asks for levels of Catmull-Clark (or Loop, or bilinear)
+refinement. UsdLux lights the node cannot shadow are named in the warnings.
 
 Importing this module registers the ``MdiShadowAPI`` schema (:mod:`mdi_comp.schema`) before any
 stage is opened; ``mdi:*`` light settings are read through the attributes, so stages authored with
@@ -525,14 +527,26 @@ def tessellate_cone(height: float = 2.0, radius: float = 1.0, axis: str = "Z",
 def tessellate_capsule(height: float = 1.0, radius_bottom: float = 0.5,
                        radius_top: float | None = None, axis: str = "Z",
                        sides: int = ROUND_SIDES, rings: int = SPHERE_SEGMENTS[1] // 2):
-    """A cylinder of ``height`` between two hemispheres centred at +-height/2."""
-    rt = radius_bottom if radius_top is None else radius_top
-    up = np.linspace(0.0, 0.5 * np.pi, rings + 1)  # equator to pole
-    down = up[::-1]
-    radii = np.concatenate([radius_bottom * np.cos(down), rt * np.cos(up)])
+    """A capsule: a cylinder (or cone) of ``height`` between two spherical caps.
+
+    With equal radii the caps are hemispheres centred at +-height/2. With ``radius_top`` !=
+    ``radius_bottom`` (Capsule_1) each end sphere touches the cone's slant tangentially, as
+    pxr's GeomUtilCapsuleMeshGenerator builds it: slope s = (rb - rt) / height, the bottom sphere
+    of radius rb sqrt(1 + s^2) centred at -s rb - height/2 below latitude atan(s), the top one of
+    radius rt sqrt(1 + s^2) centred at -s rt + height/2 above it.
+    """
+    rb = float(radius_bottom)
+    rt = rb if radius_top is None else float(radius_top)
+    h = float(height)
+    slope = (rb - rt) / h if h != 0.0 else 0.0  # no height: no cone to be tangent to
+    seam = math.atan(slope)  # the caps' shared latitude, 0 for hemispheres
+    r0, r1 = math.sqrt(rb * rb + (slope * rb) ** 2), math.sqrt(rt * rt + (slope * rt) ** 2)
+    c0, c1 = -(slope * rb) - 0.5 * h, -(slope * rt) + 0.5 * h
+    down = np.linspace(-seam, 0.5 * np.pi, rings + 1)[::-1]  # bottom: pole to seam, below
+    up = np.linspace(seam, 0.5 * np.pi, rings + 1)  # top: seam to pole
+    radii = np.concatenate([r0 * np.cos(down), r1 * np.cos(up)])
     radii[[0, -1]] = 0.0  # exact poles
-    heights = np.concatenate([-0.5 * height - radius_bottom * np.sin(down),
-                              0.5 * height + rt * np.sin(up)])
+    heights = np.concatenate([c0 - r0 * np.sin(down), c1 + r1 * np.sin(up)])
     pts, tris = _lathe(radii, heights, sides)
     return _along_axis(pts, tris, axis)
 
@@ -844,6 +858,168 @@ def fan_triangulate(counts, holes=None) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([base, base + j, base + j + 1], axis=1), faces
 
 
+def _cross3(a, b) -> list:
+    """The cross products of vectors held as [x, y, z] arrays (numpy is slow along an axis
+    of 3, so coordinates are kept apart)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _folded(n1, n2) -> np.ndarray:
+    """Whether triangle normal ``n1`` turns against the face normal ``n2`` ([x, y, z] arrays).
+
+    A triangle of no area (collinear corners) folds nothing, nor rounding in a flat face; a
+    bent face folds nothing while each triangle stays within 90 degrees of the face's normal.
+    """
+    d = _dot3(n1, n2)
+    return (d < 0.0) & (d * d > 1e-18 * _dot3(n1, n1) * _dot3(n2, n2))
+
+
+def _folded_quads(points, counts, indices, quads) -> np.ndarray:
+    """The quads among ``quads`` whose fan (a, b, c), (a, c, d) folds over itself (b or d is
+    reflex: the diagonal ac is outside the quad)."""
+    if len(quads) == len(counts):  # a quad mesh without holes: no gather
+        idx = indices.reshape(-1, 4).T
+    else:
+        idx = indices[(np.cumsum(counts) - counts)[quads] + np.arange(4)[:, None]]
+    # idx: (4, F), the corners a, b, c, d
+    if len(quads) and not (idx.min() >= 0 and idx.max() < len(points)):
+        ok = ((idx >= 0) & (idx < len(points))).all(axis=0)  # others are skipped later
+        quads, idx = quads[ok], idx[:, ok]
+    # In float32, USD's point3f: half the memory traffic of float64 over millions of quads.
+    xyz = points.T.astype(np.float32)
+    a, b, c, d = ([xyz[k][i] for k in range(3)] for i in idx)
+    ac = [c[k] - a[k] for k in range(3)]
+    n1 = _cross3([b[k] - a[k] for k in range(3)], ac)
+    n2 = _cross3(ac, [d[k] - a[k] for k in range(3)])
+    # A triangle turns against the quad's normal n1 + n2 when n . (n1 + n2) < 0; a triangle of
+    # no area (b or d on the diagonal) does not, nor float32 rounding in a flat quad.
+    nn1, nn2, n12 = _dot3(n1, n1), _dot3(n2, n2), _dot3(n1, n2)
+    tol = np.float32(1e-5) * (nn1 + nn2)
+    return quads[(nn1 + n12 < -tol) | (nn2 + n12 < -tol)]
+
+
+def _folded_polygons(points, indices, corners, faces, polygons) -> np.ndarray:
+    """The faces among ``polygons`` whose fan has a triangle that turns against the face (the
+    sum of its fan's triangle normals, which is the Newell normal)."""
+    rows = np.flatnonzero(np.isin(faces, polygons))
+    tri = indices[corners[rows]]
+    tri[(tri < 0) | (tri >= len(points))] = 0  # skipped later
+    x = [[points[tri[:, k], c] for c in range(3)] for k in range(3)]
+    n = _cross3([x[1][c] - x[0][c] for c in range(3)], [x[2][c] - x[0][c] for c in range(3)])
+    f = faces[rows]
+    new = np.r_[True, f[1:] != f[:-1]]  # each face's triangles follow one another
+    group = np.cumsum(new) - 1
+    face = [np.add.reduceat(v, np.flatnonzero(new))[group] for v in n]
+    return np.unique(f[_folded(n, face)])
+
+
+def _folded_fans(points, counts, indices, corners, faces) -> np.ndarray:
+    """The faces whose fan folds over itself: not every triangle of it turns the face's way
+    around its first corner. A fan that does not fold is its face (a convex face, or a
+    concave one seen whole from that corner: a dart from its reflex corner)."""
+    if not len(counts) or counts.max() <= 3:  # triangles only: nothing to fold
+        return np.zeros(0, np.int64)
+    drawn = np.zeros(len(counts), bool)
+    drawn[faces] = True  # not a hole
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN points: never folded
+        quads = _folded_quads(points, counts, indices, np.flatnonzero(drawn & (counts == 4)))
+        polygons = np.flatnonzero(drawn & (counts > 4))
+        if not len(polygons):
+            return quads
+        return np.concatenate([quads, _folded_polygons(points, indices, corners, faces,
+                                                       polygons)])
+
+
+def _plane_coords(p: np.ndarray) -> np.ndarray:
+    """(N, 2) coordinates of a polygon's corners in its plane, wound counter-clockwise."""
+    q = p - p.mean(axis=0)
+    normal = np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)
+    normal /= np.linalg.norm(normal)
+    u = np.cross(normal, np.eye(3)[int(np.argmin(np.abs(normal)))])
+    u /= np.linalg.norm(u)
+    return np.stack([q @ u, q @ np.cross(normal, u)], axis=1) / max(np.abs(q).max(), 1e-300)
+
+
+def _ear_clip(q: np.ndarray) -> list[tuple[int, int, int]] | None:
+    """Triangles (corner numbers) of a counter-clockwise simple polygon ``q`` ((N, 2)) by ear
+    clipping, None when it has no ear (it crosses itself)."""
+    left = list(range(len(q)))
+    out = []
+    while len(left) > 3:
+        m = len(left)
+        r = q[left]
+        a, b = r - np.roll(r, 1, axis=0), np.roll(r, -1, axis=0) - r
+        turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        reflex = np.flatnonzero(turn <= 1e-12)
+        ear = None
+        for k in np.flatnonzero(turn > 1e-12):
+            tri = r[[(k - 1) % m, k, (k + 1) % m]]
+            others = reflex[(reflex != (k - 1) % m) & (reflex != (k + 1) % m)]
+            if not len(others) or not _inside(r[others], tri).any():
+                ear = int(k)
+                break
+        if ear is None:
+            return None
+        out.append((left[(ear - 1) % m], left[ear], left[(ear + 1) % m]))
+        del left[ear]
+    out.append(tuple(left))
+    return out
+
+
+def _inside(pts: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Whether each 2-D point is in the counter-clockwise triangle ``tri`` or on its edges,
+    not counting points on its corners."""
+    inside = np.ones(len(pts), bool)
+    for i in range(3):
+        o, e = tri[i], tri[(i + 1) % 3] - tri[i]
+        inside &= e[0] * (pts[:, 1] - o[1]) - e[1] * (pts[:, 0] - o[0]) >= -1e-12
+    on_corner = (np.abs(pts[:, None] - tri[None]).max(axis=2) <= 1e-12).any(axis=1)
+    return inside & ~on_corner
+
+
+def triangulate(points, counts, indices, holes=None) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate polygon faces: convex ones as :func:`fan_triangulate` does, the others (an
+    L-shaped hexagon, a dart) by ear clipping in their plane.
+
+    Parameters
+    ----------
+    points : array_like
+        (V, 3) point positions.
+    counts, indices : array_like of int
+        ``faceVertexCounts`` and ``faceVertexIndices``.
+    holes : array_like of int, optional
+        ``holeIndices``: faces to drop.
+
+    Returns
+    -------
+    corners, faces : numpy.ndarray
+        As :func:`fan_triangulate`, each face's triangles where its fan put them. A face with an
+        index out of range, no area or no ear (one that crosses itself) keeps its fan.
+    """
+    corners, faces = fan_triangulate(counts, holes)
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    counts = np.asarray(counts, np.int64).reshape(-1)
+    indices = np.asarray(indices, np.int64).reshape(-1)
+    concave = _folded_fans(points, counts, indices, corners, faces)
+    if not len(concave):  # the usual case: every fan already lies in its face
+        return corners, faces
+    ntri = np.bincount(faces, minlength=len(counts))
+    corners = corners.copy()
+    first_tri = np.cumsum(ntri) - ntri
+    starts = np.cumsum(counts) - counts
+    for f in concave:
+        n = int(counts[f])
+        p = points[indices[starts[f]:starts[f] + n]]
+        tris = _ear_clip(_plane_coords(p)) if np.isfinite(p).all() else None
+        if tris is not None:
+            corners[first_tri[f]:first_tri[f] + n - 2] = starts[f] + np.asarray(tris)
+    return corners, faces
+
+
 def _display_color(prim: Usd.Prim, tc: Usd.TimeCode, warn=None):
     """(values (N, 3) float32, interpolation) of displayColor, inherited if constant; or None
     (grey), warned when it is not numbers in threes (``string primvars:displayColor``)."""
@@ -979,9 +1155,9 @@ def _refine_scheme(prim: Usd.Prim, mesh: UsdGeom.Mesh, cage, refine: int, warn) 
 
 
 def _cage_triangles(prim, mesh, tc, cage, warn):
-    """(points, triangles, colours) of the cage itself, fan-triangulated."""
+    """(points, triangles, colours) of the cage itself (:func:`triangulate`)."""
     points, counts, indices = cage
-    corners, faces = fan_triangulate(counts, mesh.GetHoleIndicesAttr().Get(tc))
+    corners, faces = triangulate(points, counts, indices, mesh.GetHoleIndicesAttr().Get(tc))
     tri = indices[corners]
     bad = ((tri < 0) | (tri >= len(points))).any(axis=1)
     if bad.any():
@@ -1003,7 +1179,7 @@ def _refined_triangles(prim, mesh, tc, cage, scheme: str, refine: int, warn):
     holes = _array(mesh.GetHoleIndicesAttr().Get(tc), np.int64)
     is_hole = np.zeros(len(cage[1]), bool)
     is_hole[holes[(holes >= 0) & (holes < len(is_hole))]] = True
-    corners, faces = fan_triangulate(counts, np.flatnonzero(is_hole[parents]))
+    corners, faces = triangulate(points, counts, indices, np.flatnonzero(is_hole[parents]))
     return points, indices[corners], colors[parents[faces]]
 
 
@@ -1053,7 +1229,14 @@ def _is_tessellated(prim: Usd.Prim) -> bool:
 
 
 class _Geometry:
-    """Accumulates world-space triangles of gprims and PointInstancer prototypes."""
+    """Accumulates world-space triangles of gprims and PointInstancer prototypes.
+
+    Each gprim's triangles are kept under (its path, its link path): the path whose
+    ``collection:shadowLink`` membership decides whether they cast for a light. That is the
+    gprim's own path, but for a prototype that lives outside its PointInstancer it is the
+    instancer's (two instancers sharing ``/Protos/box`` are linked apart, as UsdLux links the
+    instancer prims).
+    """
 
     def __init__(self, stage: Usd.Stage, tc: Usd.TimeCode, warn, refine: int = 0,
                  nthreads: int = 1) -> None:
@@ -1065,10 +1248,13 @@ class _Geometry:
         self.triangles: list[np.ndarray] = []
         self.colors: list[np.ndarray] = []
         self.ids: list[np.ndarray] = []
-        self.paths: dict[str, int] = {}
+        self.paths: dict[tuple[str, str], int] = {}
         self.non_finite: Counter = Counter()
         self.out_of_range: Counter = Counter()
         self.unsupported: Counter = Counter()
+        self.cages: set[str] = set()  # meshes with a subdivisionScheme read as their cage
+        self.warn_lights = True  # lights in prototypes: warned unless --light chose the lights
+        self._warned_lights: set[str] = set()
 
     def _relative(self, prim: Usd.Prim, root: Usd.Prim | None) -> np.ndarray:
         """Local-to-world of ``prim``, or local-to-``root`` (root's own transform excluded)."""
@@ -1077,20 +1263,29 @@ class _Geometry:
         return _matrix(self.xforms.ComputeRelativeTransform(prim, root)[0])
 
     def add(self, prim: Usd.Prim, root: Usd.Prim | None = None, base=_IDENTITY,
-            stack: tuple = ()) -> None:
-        """Add a gprim or PointInstancer; its transform is ``relative(prim, root) @ base[k]``."""
+            stack: tuple = (), link: str | None = None) -> None:
+        """Add a gprim or PointInstancer; its transform is ``relative(prim, root) @ base[k]``;
+        ``link`` is the path that links it to lights (None: its own)."""
         if prim.IsA(UsdGeom.PointInstancer):
-            self._add_instancer(prim, root, base, stack)
+            self._add_instancer(prim, root, base, stack, link)
         elif _is_tessellated(prim):
             geo = _gprim_geometry(prim, self.tc, self.warn, self.refine)
             if geo is not None:
+                self._note_cage(prim)
                 with np.errstate(invalid="ignore", over="ignore"):  # inf scales: NaN corners,
                     mats = self._relative(prim, root) @ base  # which _emit skips and reports
-                self._emit(str(prim.GetPath()), geo, mats)
+                self._emit(str(prim.GetPath()), geo, mats, link)
         elif prim.IsA(UsdGeom.Gprim):
             self.unsupported[prim.GetTypeName()] += 1
 
-    def _emit(self, path: str, geo, mats: np.ndarray) -> None:
+    def _note_cage(self, prim: Usd.Prim) -> None:
+        """Count a mesh that is read as its control cage though it has a subdivisionScheme."""
+        if self.refine == 0 and prim.IsA(UsdGeom.Mesh):
+            scheme = UsdGeom.Mesh(prim).GetSubdivisionSchemeAttr().Get()
+            if scheme != UsdGeom.Tokens.none:
+                self.cages.add(str(prim.GetPath()))
+
+    def _emit(self, path: str, geo, mats: np.ndarray, link: str | None = None) -> None:
         points, tri, colors, left = geo
         if not len(tri):
             return
@@ -1118,7 +1313,7 @@ class _Geometry:
             tris, cols = tris[keep], cols[keep]
         if not len(tris):
             return
-        pid = self.paths.setdefault(path, len(self.paths))
+        pid = self.paths.setdefault((path, link or path), len(self.paths))
         self.triangles.append(tris)
         self.colors.append(np.asarray(cols, dtype=np.float32))
         self.ids.append(np.full(len(tris), pid, dtype=np.int32))
@@ -1146,7 +1341,7 @@ class _Geometry:
             xforms, indices = xforms[keep], indices[keep]
         return xforms, indices
 
-    def _add_instancer(self, prim, root, base, stack) -> None:
+    def _add_instancer(self, prim, root, base, stack, link=None) -> None:
         path = prim.GetPath()
         if path in stack:
             self.warn(f"{path}: PointInstancer instances itself; recursion stopped")
@@ -1168,10 +1363,24 @@ class _Geometry:
                 continue
             with np.errstate(invalid="ignore", over="ignore"):
                 mats = (sel[None, :] @ inst_base[:, None]).reshape(-1, 4, 4)
+            # A prototype under the instancer links by its own paths (the instancer's among
+            # their prefixes); one outside it by the instancer's, or the outer link's.
+            inner = link if link is not None or target.HasPrefix(path) else str(path)
             # The instancer is visible and rendered: start the prototype's state from there.
             for p, visible, purp in _walk(proto, self.tc, _PROTOTYPE_PREDICATE):
+                if visible and _is_light(p):
+                    self._warn_instanced_light(p, path)
                 if visible and purp in RENDERED_PURPOSES:
-                    self.add(p, proto, mats, stack + (path,))
+                    self.add(p, proto, mats, stack + (path,), inner)
+
+    def _warn_instanced_light(self, prim: Usd.Prim, instancer: Sdf.Path) -> None:
+        """One warning per light inside a PointInstancer's prototypes (lights are not
+        instanced: the node would need one MDI per instance)."""
+        key = str(prim.GetPath())
+        if self.warn_lights and key not in self._warned_lights:
+            self._warned_lights.add(key)
+            self.warn(f"{key}: {_light_what(prim)} gets no shadow channel: it is inside the "
+                      f"prototypes of PointInstancer {instancer}")
 
     def warn_skipped(self) -> None:
         for path, n in self.non_finite.items():
@@ -1182,13 +1391,23 @@ class _Geometry:
         for type_name, n in self.unsupported.items():
             self.warn(f"{n} {type_name} prim(s) skipped: only meshes and implicit surfaces cast "
                       "shadows")
+        if self.cages:
+            n = len(self.cages)
+            # Once a stage: USD's fallback scheme is catmullClark, so most exported meshes.
+            them = "them" if n > 1 else "it"
+            self.warn(f"{n} mesh{'es' if n > 1 else ''} with a subdivisionScheme (e.g. "
+                      f"{min(self.cages)}) read as {'their' if n > 1 else 'its'} control cage: "
+                      f"--refine N subdivides {them} N levels")
 
     def arrays(self):
+        """(triangles, colours, prim ids, prim paths, link paths), as :class:`Scene` holds
+        them."""
         if not self.triangles:
             return (np.zeros((0, 3, 3), np.float32), np.zeros((0, 3), np.float32),
-                    np.zeros(0, np.int32), [])
+                    np.zeros(0, np.int32), [], [])
         return (np.concatenate(self.triangles), np.concatenate(self.colors),
-                np.concatenate(self.ids), list(self.paths))
+                np.concatenate(self.ids), [p for p, _ in self.paths],
+                [link for _, link in self.paths])
 
 
 # --------------------------------------------------------------------------------------------
@@ -1457,6 +1676,29 @@ def _light_kind(prim: Usd.Prim) -> str | None:
     return None
 
 
+def _is_light(prim: Usd.Prim) -> bool:
+    """Any UsdLux light: a light type, or a prim with LightAPI applied (MeshLightAPI)."""
+    return prim.HasAPI(UsdLux.LightAPI)
+
+
+def _light_what(prim: Usd.Prim) -> str:
+    """``CylinderLight``, or ``Mesh with MeshLightAPI`` for a light applied to another type."""
+    type_name = str(prim.GetTypeName())
+    # Authored API schemas only: a light type's own LightAPI is built in.
+    apis = [a for a in prim.GetPrimTypeInfo().GetAppliedAPISchemas() if a.endswith("LightAPI")]
+    if not apis:
+        return type_name
+    named = [a for a in apis if a != "LightAPI"]  # MeshLightAPI, VolumeLightAPI
+    return f"{type_name or 'prim'} with {(named or apis)[0]}"
+
+
+def _unsupported_light_line(prim: Usd.Prim) -> str:
+    """Why a UsdLux light that is not one of :data:`_LIGHT_SCHEMAS` gets no channel."""
+    line = (f"{prim.GetPath()}: {_light_what(prim)} gets no shadow channel: not a light kind "
+            "the node casts shadows for (DistantLight, RectLight, SphereLight, DiskLight)")
+    return line + ("; it still casts shadows as geometry" if prim.IsA(UsdGeom.Gprim) else "")
+
+
 def _light_source(prim: Usd.Prim, name: str, tc: Usd.TimeCode):
     """(attribute, value) of ``inputs:NAME`` if authored, else of the pre-21.05 ``NAME``, else
     of the schema fallback; (None, None) when neither exists."""
@@ -1637,21 +1879,54 @@ def _warn_shadow_limits(prim: Usd.Prim, tc, warn) -> None:
 
 
 def _shadow_excluded(prim: Usd.Prim, paths: list[str]) -> tuple[int, ...]:
-    """Indices into ``paths`` of the gprims outside the light's ``collection:shadowLink``.
+    """Indices into ``paths`` (the scene's link paths) of the gprims outside the light's
+    ``collection:shadowLink``.
 
     A light with nothing authored on the collection includes everything (``includeRoot``
-    defaults to true), and the query is skipped.
+    defaults to true), and the query is skipped. Instances of a prototype outside its
+    PointInstancer are tested on the instancer's path, as the query would test the instancer.
     """
     if not paths or not any(p.GetName().startswith("collection:shadowLink")
                             for p in prim.GetAuthoredProperties()):
         return ()
     query = UsdLux.LightAPI(prim).GetShadowLinkCollectionAPI().ComputeMembershipQuery()
-    return tuple(i for i, path in enumerate(paths) if not query.IsPathIncluded(Sdf.Path(path)))
+    included: dict[str, bool] = {}  # the instancer's path, once for all its prototypes
+    for path in paths:
+        if path not in included:
+            included[path] = query.IsPathIncluded(Sdf.Path(path))
+    return tuple(i for i, path in enumerate(paths) if not included[path])
+
+
+def _cone(prim: Usd.Prim, tc) -> tuple[float, float]:
+    """ShapingAPI's ``inputs:shaping:cone:angle`` (degrees off the light's -Z; 90, the fallback,
+    is no cone) and ``softness``, each checked where authored."""
+    angle, softness = 90.0, 0.0
+    attr, value = _light_source(prim, "shaping:cone:angle", tc)
+    if attr is not None and value is not None:
+        angle = _check_real(prim, attr, value, tc, minimum=0.0)
+    attr, value = _light_source(prim, "shaping:cone:softness", tc)
+    if attr is not None and value is not None:
+        softness = _check_real(prim, attr, value, tc)
+    return angle, softness
+
+
+def _warn_dark(prim: Usd.Prim, tc, warn) -> None:
+    """One warning when ``inputs:intensity`` (times 2 ** ``inputs:exposure``) is 0: the light
+    emits nothing, but its channel is still written (a shot may animate it on)."""
+    intensity = _real(_light_input(prim, "intensity", tc, 1.0))
+    exposure = _real(_light_input(prim, "exposure", tc, 0.0))
+    if intensity is None or exposure is None:
+        return  # not read by the node: a bad value is the renderer's to report
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        emitted = np.float32(intensity) * np.exp2(np.float32(exposure))  # a renderer's float
+    if emitted == 0.0:
+        warn(f"{prim.GetPath()}: inputs:intensity {intensity:g} (exposure {exposure:g}): the "
+             "light emits nothing; its shadow channel is written anyway")
 
 
 def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache, warn=None) -> Light:
-    """The light at ``tc``, its transform, sizes, ShadowAPI inputs and ``mdi:*`` settings checked
-    (see :func:`_light_size`, :func:`_world_transform`, :func:`_mdi_settings`)."""
+    """The light at ``tc``, its transform, sizes, ShadowAPI and ShapingAPI inputs and ``mdi:*``
+    settings checked (see :func:`_light_size`, :func:`_world_transform`, :func:`_mdi_settings`)."""
     light = Light(path=str(prim.GetPath()), name=prim.GetName(), kind=kind,
                   light_to_world=_world_transform(prim, xforms, "light"))
     if kind == "distant":
@@ -1665,16 +1940,19 @@ def _read_light(prim: Usd.Prim, kind: str, tc, xforms: UsdGeom.XformCache, warn=
     if kind == "sphere":
         attr = prim.GetAttribute("treatAsPoint")
         light.treat_as_point = _check_bool(prim, attr, attr.Get(tc), tc) if attr else False
+    if kind != "distant":  # a spot: its MDI looks down its cone (mdi_comp.lights)
+        light.cone_angle, light.cone_softness = _cone(prim, tc)
     light.shadow_enable = _light_flag(prim, "shadow:enable", tc, light.shadow_enable)
     light.shadow_color = _shadow_color(prim, tc, light.shadow_color)
     light.settings = _mdi_settings(prim, tc, warn)
     return light
 
 
-def _select_lights(prims: list, hidden: list, wanted) -> list:
+def _select_lights(prims: list, hidden: list, wanted, others: list = ()) -> list:
     """Light prims whose path or name is in ``wanted`` (stage order); all when ``wanted`` is None.
 
     Done on the prims, before their values are read: a light left out is not checked.
+    ``others`` are the visible lights of kinds the node does not shadow, named in the error.
     """
     def named(prim, entry) -> bool:
         return entry in (str(prim.GetPath()), prim.GetName())
@@ -1685,6 +1963,11 @@ def _select_lights(prims: list, hidden: list, wanted) -> list:
                 continue
             if any(named(p, entry) for p in hidden):
                 raise MdiCompError(f"--light {entry}: that light is invisible at this time")
+            other = next((p for p in others if named(p, entry)), None)
+            if other is not None:
+                raise MdiCompError(f"--light {entry}: {other.GetPath()} is a "
+                                   f"{_light_what(other)}, not a light kind the node casts "
+                                   "shadows for (DistantLight, RectLight, SphereLight, DiskLight)")
             raise MdiCompError(f"--light {entry}: no UsdLux light with that path or name")
         prims = [p for p in prims if any(named(p, entry) for entry in wanted)]
     return prims
@@ -1753,9 +2036,14 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
     Returns
     -------
     Scene
-        ``time`` is the time code read (0.0 when ``time`` is None). ``render_settings`` holds
+        ``time`` is the time code read: ``time``, or, when it is None,
+        :data:`mdi_comp.scene.EARLIEST_TIME` (``Usd.TimeCode.EarliestTime().GetValue()``, as
+        usdrecord renders without frames). ``render_settings`` holds
         :func:`read_render_settings`. Each light's ``shadow_excluded`` lists the prims outside
-        its ``collection:shadowLink``.
+        its ``collection:shadowLink``. ``warnings`` also names each visible light that gets no
+        channel (a CylinderLight, a DomeLight, a mesh light, a light inside a PointInstancer's
+        prototypes) when ``lights`` is None, the meshes read as their control cage at
+        ``refine`` 0, and lights that emit nothing.
 
     Raises
     ------
@@ -1781,7 +2069,8 @@ def read_scene(stage_or_path, time: float | None = None, camera: str | None = No
         scene = _read(stage, tc, camera, lights, warnings.add, int(refine),
                       _threads(nthreads))
     warnings.extend(_first_line(d) for d in diagnostics)
-    scene.time = 0.0 if time is None or tc.IsDefault() else float(tc.GetValue())
+    # The time code read: without ``time``, Usd.TimeCode.EarliestTime()'s value (-DBL_MAX).
+    scene.time = float(tc.GetValue())
     scene.warnings = warnings.lines()
     return scene
 
@@ -1795,7 +2084,7 @@ def _threads(nthreads: int | None) -> int:
 def _collect(stage: Usd.Stage, tc: Usd.TimeCode, warn) -> dict:
     """The prims :func:`read_scene` uses, by role, in traversal order."""
     found: dict = {key: [] for key in ("drawn", "instancers", "cameras", "settings", "lights",
-                                       "hidden_lights")}
+                                       "hidden_lights", "other_lights")}
     unknown: Counter = Counter()
     for prim, visible, purpose in _walk(stage.GetPseudoRoot(), tc, _STAGE_PREDICATE):
         rendered = visible and purpose in RENDERED_PURPOSES
@@ -1807,10 +2096,13 @@ def _collect(stage: Usd.Stage, tc: Usd.TimeCode, warn) -> dict:
             found["settings"].append(prim)
         elif _light_kind(prim):
             found["lights" if visible else "hidden_lights"].append(prim)
-        elif rendered and prim.IsA(UsdGeom.Gprim):
-            found["drawn"].append(prim)
-        elif rendered and prim.IsA(UsdGeom.PointInstancer):
-            found["instancers"].append(prim)
+        else:
+            if visible and _is_light(prim):  # a CylinderLight, a DomeLight, a mesh light
+                found["other_lights"].append(prim)
+            if rendered and prim.IsA(UsdGeom.Gprim):
+                found["drawn"].append(prim)
+            elif rendered and prim.IsA(UsdGeom.PointInstancer):
+                found["instancers"].append(prim)
     for type_name, n in unknown.items():
         warn(f"{n} prim(s) of unknown type {type_name!r} (no such schema in this USD build): "
              "their own transforms and shapes are ignored")
@@ -1818,19 +2110,22 @@ def _collect(stage: Usd.Stage, tc: Usd.TimeCode, warn) -> dict:
     protos = {t for p in found["instancers"]
               for t in UsdGeom.PointInstancer(p).GetPrototypesRel().GetForwardedTargets()}
     if protos:
-        for key in ("drawn", "instancers", "lights"):
+        # (Lights there are warned about as the instancer draws them.)
+        for key in ("drawn", "instancers", "lights", "other_lights"):
             found[key] = [p for p in found[key] if not _under_any(p.GetPath(), protos)]
     return found
 
 
 def _finish_lights(stage: Usd.Stage, lights: list[Light], paths: list[str], tc, named: bool,
                    warn) -> None:
-    """Light linking and the ShadowAPI warnings of the lights that are kept."""
+    """Light linking (``paths``: the scene's link paths) and the warnings of the lights that
+    get a channel (ShadowAPI limits, no emission)."""
     for light in lights:
         prim = stage.GetPrimAtPath(light.path)
         light.shadow_excluded = _shadow_excluded(prim, paths)
         if light.shadow_enable or named:
             _warn_shadow_limits(prim, tc, warn)
+            _warn_dark(prim, tc, warn)
 
 
 def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
@@ -1844,24 +2139,30 @@ def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
     cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
     cam = _read_camera(cam_prim, tc, xforms) if cam_prim is not None else None
     render_settings = _settings_dict(stage, settings, tc, warn)
-    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights)
+    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights,
+                          found["other_lights"])
     lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
     for light, name in zip(lights, _channel_names(kept), strict=True):
         light.name = name
+    # Without --light every light would get a channel: say which cannot, and why.
+    geometry.warn_lights = wanted_lights is None
+    for prim in found["other_lights"] if wanted_lights is None else ():
+        warn(_unsupported_light_line(prim))
 
     for prim in found["drawn"] + found["instancers"]:
         geometry.add(prim)
     geometry.warn_skipped()
-    triangles, colors, ids, paths = geometry.arrays()
-    _finish_lights(stage, lights, paths, tc, wanted_lights is not None, warn)
+    triangles, colors, ids, paths, link_paths = geometry.arrays()
+    _finish_lights(stage, lights, link_paths, tc, wanted_lights is not None, warn)
     return Scene(
         triangles=triangles, colors=colors, prim_ids=ids, prim_paths=paths, camera=cam,
         lights=lights, stage_path=stage.GetRootLayer().realPath,
         resolution=render_settings.get("resolution"), render_settings=render_settings,
+        prim_link_paths=link_paths,
     )
 
 
 __all__ = ["open_stage", "read_scene", "read_render_settings", "composition_warnings",
-           "fan_triangulate", "subdivide", "catmull_clark", "loop_subdivide",
+           "fan_triangulate", "triangulate", "subdivide", "catmull_clark", "loop_subdivide",
            "tessellate_cube", "tessellate_sphere", "tessellate_cylinder", "tessellate_cone",
            "tessellate_capsule", "tessellate_plane", "DEFAULT_COLOR"]

@@ -103,7 +103,8 @@ def test_time_samples_on_a_transform(tmp_path):
     np.testing.assert_allclose(at10.triangles - at1.triangles, np.broadcast_to(
         [10, 0, 0], at1.triangles.shape), atol=1e-5)
     np.testing.assert_allclose(at5.bounds[0][0], -0.5 + 5.0, atol=1e-5)  # halfway
-    assert read_scene(path).time == 0.0  # default time code
+    # no time: USD's earliest time, as usdrecord renders, and scene.time says so
+    assert read_scene(path).time == Usd.TimeCode.EarliestTime().GetValue()
 
 
 def _build(build):

@@ -11,6 +11,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
 from mdi_comp.camera import CONFORM_POLICIES, conform_window, make_view
 from mdi_comp.errors import MdiCompError
+from mdi_comp.scene import EARLIEST_TIME
 from mdi_comp.stage import catmull_clark, read_render_settings, read_scene, subdivide
 
 SILHOUETTE_TOLERANCE = 0.005  # of the radius
@@ -554,7 +555,9 @@ def test_animated_points_lights_and_camera(tmp_path):
     assert [lights[t]["lamp"].light_to_world[3, 1] for t in (1, 2, 3)] == pytest.approx(
         [4.0, 6.0, 8.0])
     assert [at[t].camera.focal_length for t in (1, 2, 3)] == pytest.approx([20.0, 40.0, 60.0])
-    assert read_scene(path).time == 0.0 and read_scene(path).lights[1].width == 1.0
+    earliest = read_scene(path)
+    assert earliest.time == Usd.TimeCode.EarliestTime().GetValue()
+    assert earliest.lights[1].width == 1.0
 
 
 # ------------------------------------------------------------------------------------------
@@ -598,14 +601,24 @@ def Xform "World" (references = @./nowhere.usda@) {
         assert sum(asset in w for w in scene.warnings) == 1, asset
 
 
-def test_time_of_the_default_read_is_zero(tmp_path):
+def test_time_of_the_default_read_is_the_earliest_time(tmp_path):
     def build(stage):
-        UsdGeom.Xform.Define(stage, "/World/x").AddTranslateOp().Set(Gf.Vec3d(1, 0, 0), 5.0)
+        xf = UsdGeom.Xform.Define(stage, "/World/x")
+        op = xf.AddTranslateOp()
+        op.Set(Gf.Vec3d(9, 0, 0))  # the default value: not what usdrecord renders
+        op.Set(Gf.Vec3d(1, 0, 0), 5.0)
         ub.add_box(stage, "/World/x/box")
 
-    scene = read_scene(_saved(tmp_path, build))
-    assert scene.time == 0.0
+    path = _saved(tmp_path, build)
+    scene = read_scene(path)
+    # The time used is reported, not 0.0 (the time code that gave these triangles).
+    assert scene.time == Usd.TimeCode.EarliestTime().GetValue() == EARLIEST_TIME
     np.testing.assert_allclose(scene.bounds[0], [0.5, -0.5, -0.5])
+    stage = Usd.Stage.Open(path)
+    cache = UsdGeom.BBoxCache(Usd.TimeCode(scene.time), ["default"], useExtentsHint=False)
+    box = cache.ComputeWorldBound(stage.GetPrimAtPath("/World/x/box")).ComputeAlignedRange()
+    np.testing.assert_allclose(box.GetMin(), scene.bounds[0], atol=1e-6)
+    assert read_scene(path, time=scene.time).triangles.tolist() == scene.triangles.tolist()
 
 
 def test_subdivision_helper_refuses_loop_on_quads():

@@ -199,6 +199,22 @@ def add_sphere_light(stage: Usd.Stage, path: str, center=(0.0, 4.0, 0.0), radius
     return light
 
 
+def add_spot_light(stage: Usd.Stage, path: str, center=(0.0, 4.0, 0.0), radius: float = 0.2,
+                   target=None, cone_angle: float = 45.0, softness=None,
+                   **inputs) -> UsdLux.SphereLight:
+    """A SphereLight shaped into a spot by ShapingAPI: its -Z (the cone's axis) towards
+    ``target`` (default: straight down -Y), ``inputs:shaping:cone:angle`` degrees off it."""
+    light = UsdLux.SphereLight.Define(stage, path)
+    light.CreateRadiusAttr(float(radius))
+    _aim_light(light, center, target)
+    shaping = UsdLux.ShapingAPI.Apply(light.GetPrim())
+    shaping.CreateShapingConeAngleAttr(float(cone_angle))
+    if softness is not None:
+        shaping.CreateShapingConeSoftnessAttr(float(softness))
+    set_light_attributes(light, **inputs)
+    return light
+
+
 def _aim_light(light, center, target) -> None:
     center = np.asarray(center, dtype=np.float64)
     target = center - (0.0, 1.0, 0.0) if target is None else np.asarray(target, np.float64)
