@@ -6,7 +6,8 @@ a DCC's Python and from several threads.
 
 from __future__ import annotations
 
-from .frames import parse_frames
+from .errors import UsageError
+from .frames import check_frame, dedupe, parse_frames
 from .job import Job, Outputs, run_job
 from .pipeline import RenderOptions
 from .progress import Reporter
@@ -24,7 +25,8 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
         Path of the USD stage.
     frames : str, int, float, sequence or None
         A frame spec (``"1001-1100"``, ``"1-10x2"``, ``"1,3,7"``), one frame, a list of frames,
-        or None for the stage's default time.
+        or None for the stage's earliest time (``Usd.TimeCode.EarliestTime()``, as
+        usdrecord).
     output : str
         AOV path; frame tokens ``####`` / ``%04d`` for several frames.
     write_mdi, write_deep, deep_output : str, optional
@@ -46,14 +48,7 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
     dict
         ``{"paths": [...], "stats": {"frames": [...]}, "failures": {frame: message}}``.
     """
-    if frames is None:
-        frame_list = [None]
-    elif isinstance(frames, str):
-        frame_list = parse_frames(frames)
-    elif isinstance(frames, (int, float)):
-        frame_list = [frames]
-    else:
-        frame_list = list(frames)
+    frame_list = _frames(frames)
     job = Job(str(stage), tuple(frame_list),
               Outputs(str(output), write_mdi, write_deep, deep_output),
               RenderOptions(**options), skip_existing)
@@ -63,3 +58,20 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
     finally:
         reporter.close()
     return {"paths": result.paths, "stats": result.stats(), "failures": dict(result.failures)}
+
+
+def _frames(frames) -> list:
+    """The frames of ``render(frames=...)``: a spec string as ``--frames`` reads it, one frame,
+    or a list of numbers, each a finite frame, once each (as the command line dedupes)."""
+    if frames is None:
+        return [None]
+    if isinstance(frames, str):
+        return parse_frames(frames)
+    if isinstance(frames, (bytes, dict)) or not hasattr(frames, "__iter__"):
+        return [check_frame(frames)]
+    out = dedupe(check_frame(f) for f in frames)
+    if not out:
+        raise UsageError("frames: an empty list (None renders the stage's earliest time)")
+    if None in out and len(out) > 1:
+        raise UsageError("frames: None (the earliest time) among frame numbers")
+    return out

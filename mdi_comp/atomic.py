@@ -18,6 +18,7 @@ import contextlib
 import contextvars
 import functools
 import os
+import signal
 import stat
 import tempfile
 import threading
@@ -32,44 +33,83 @@ _pending: contextvars.ContextVar[_Commit | None] = contextvars.ContextVar("mdi_c
                                                                          default=None)
 
 
+_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP")
+                 if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGTERM, SIGINT and SIGHUP wait until the block is done (a discard or a set's renames
+    that a second signal, a farm's kill sent twice, must not cut short), then the first one
+    that came is raised again. Only in the main thread (the only one Python signals reach);
+    a signal that is ignored (``nohup``) stays ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous = {}
+    for sig in _SIGNALS:
+        old = signal.getsignal(sig)
+        if old not in (signal.SIG_IGN, None):
+            previous[sig] = signal.signal(sig, lambda signum, frame: came.append(signum))
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        if came:
+            signal.raise_signal(came[0])
+
+
 class _Commit:
     """Temporary files of one set, renamed onto their outputs together (thread-safe: the
-    writers of a frame run side by side)."""
+    writers of a frame run side by side). Once the set is discarded, a writer that finishes
+    late (a thread still running when an interrupt unwound the set) has its file unlinked."""
 
     def __init__(self):
         self.lock = threading.Lock()
         self.files: list[tuple[str, str]] = []
+        self.discarded = False
 
     def add(self, tmp: str, path: str) -> None:
         with self.lock:
-            self.files.append((tmp, path))
+            if not self.discarded:
+                self.files.append((tmp, path))
+                return
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
     def discard(self) -> None:
-        with self.lock:
-            files, self.files = self.files, []
-        for tmp, _ in files:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        with signals_deferred():
+            with self.lock:
+                files, self.files, self.discarded = self.files, [], True
+            for tmp, _ in files:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
 
     def rename(self) -> None:
-        with self.lock:
-            files, self.files = self.files, []
-        for i, (tmp, path) in enumerate(files):
-            try:
-                _replace(tmp, path)
-            except BaseException:
-                for rest, _ in files[i + 1:]:
-                    with contextlib.suppress(OSError):
-                        os.unlink(rest)
-                raise
+        with signals_deferred():  # a signal does not split the set's renames
+            with self.lock:
+                files, self.files = self.files, []
+            for i, (tmp, path) in enumerate(files):
+                try:
+                    _replace(tmp, path)
+                except BaseException:
+                    for rest, _ in files[i + 1:]:
+                        with contextlib.suppress(OSError):
+                            os.unlink(rest)
+                    raise
 
 
 @contextlib.contextmanager
-def committed_together() -> Iterator[None]:
+def committed_together(cancelled=None) -> Iterator[None]:
     """Within the block, :func:`atomic_path` outputs are renamed into place only when the block
     succeeds, all of them; an exception (KeyboardInterrupt, SystemExit included) unlinks them.
     Writers run in other threads join the set when submitted with
-    ``contextvars.copy_context().run``; a block inside another joins the outer set."""
+    ``contextvars.copy_context().run``; a block inside another joins the outer set.
+
+    ``cancelled``, when given, is asked just before the renames: if it returns True (a Dask
+    job interrupted while this task ran), the files are unlinked and MdiCompError raised."""
     if _pending.get() is not None:
         yield
         return
@@ -77,6 +117,8 @@ def committed_together() -> Iterator[None]:
     token = _pending.set(commit)
     try:
         yield
+        if cancelled is not None and cancelled():
+            raise MdiCompError("cancelled: the job was interrupted; its files are discarded")
     except BaseException:
         commit.discard()
         raise
@@ -92,7 +134,7 @@ def _unlinked_on_failure(tmp: str, path: str) -> Iterator[None]:
     try:
         yield
     except BaseException as exc:
-        with contextlib.suppress(OSError):
+        with signals_deferred(), contextlib.suppress(OSError):
             os.unlink(tmp)
         if isinstance(exc, OSError):
             raise MdiCompError(f"cannot write {path}: {exc.strerror or exc}") from exc

@@ -8,16 +8,23 @@ progress and collects what was written and what failed.
 
 from __future__ import annotations
 
+import numbers
 import os
 import time
 from dataclasses import dataclass, field, replace
 
-from .atomic import committed_together
-from .errors import MdiCompError
+from .atomic import committed_together, signals_deferred
+from .errors import MdiCompError, UsageError
 from .exr import header_int
-from .frames import check_pattern, expand
+from .frames import check_pattern, expand, expander, frame_name, has_frame_token, shown
 from .native import default_threads
 from .pipeline import RenderOptions, render_frame
+from .settings import BUCKET_COUNTS, RESOLUTION_RANGE, samples_problem
+
+
+class JobError(MdiCompError):
+    """A failure of the whole job (the Dask scheduler lost), not of one frame: it ends the
+    run even when other frames are left."""
 
 
 @dataclass(frozen=True)
@@ -36,25 +43,100 @@ class Outputs:
     beauty: str | None = None
     preview: str | None = None
 
-    def check(self, frames: list) -> None:
-        for flag, pattern in (("--output", self.aov), ("--write-mdi", self.mdi),
-                              ("--write-deep", self.deep), ("--deep-output", self.deep_aov),
-                              ("--beauty", self.beauty), ("--preview", self.preview)):
-            if pattern:
-                check_pattern(flag, pattern, frames)
+    def named(self) -> list[tuple[str, str]]:
+        """(flag, pattern) of every requested file."""
+        return [(flag, p) for flag, p in (("--output", self.aov), ("--write-mdi", self.mdi),
+                                          ("--write-deep", self.deep),
+                                          ("--deep-output", self.deep_aov),
+                                          ("--beauty", self.beauty), ("--preview", self.preview))
+                if p]
+
+    def check(self, frames: list, stage: str | None = None) -> None:
+        """Each pattern fits the frames, and no two files of the job are one (see
+        :func:`check_frame_files`)."""
+        for flag, pattern in self.named():
+            check_pattern(flag, pattern, frames)
         if self.mdi and "{light}" not in self.mdi:
-            raise MdiCompError(f"--write-mdi {self.mdi}: needs {{light}} in the path")
+            raise MdiCompError(f"--write-mdi {shown(self.mdi)}: needs {{light}} in the path")
+        check_frame_files(self.named(), frames, [("STAGE", stage)] if stage else [])
+
+
+def check_frame_files(named: list[tuple[str, str]], frames: list,
+                      inputs: list[tuple[str, str]] = ()) -> None:
+    """Refuse, before any work, two of a job's files that are one over all its frames: one
+    pattern whose frames expand alike, two flags that meet at some frame (``--stats`` on a
+    frame's AOV), or an output that is an input. ``{light}`` stays as written (a light's own
+    name is checked once the frame has read its lights: :func:`_check_frame_paths`).
+
+    Raises
+    ------
+    UsageError
+        One line naming the flag, and the frames or the other flag.
+    """
+    seen: dict[str, tuple[str, str, object]] = {}
+    for flag, path in inputs:
+        if path:
+            seen[os.path.realpath(path)] = ("input " + flag, path, None)
+    for flag, pattern in named:
+        if not pattern:
+            continue
+        if not has_frame_token(pattern):
+            _claim(seen, os.path.realpath(expand(pattern)), flag, pattern, None)
+            continue
+        # Tokens are in the file name only: the folder is the same at every frame.
+        folder = os.path.realpath(os.path.dirname(os.path.abspath(expand(pattern))))
+        name_at = expander(pattern.rpartition(os.sep)[2])
+        for frame in frames:
+            _claim(seen, folder + os.sep + name_at(frame), flag, pattern, frame)
+
+
+def _claim(seen: dict, key: str, flag: str, pattern: str, frame) -> None:
+    """Record that ``flag`` writes ``key`` (at ``frame``), or refuse a second claim."""
+    entry = (flag, pattern, frame)
+    other = seen.setdefault(key, entry)
+    if other is entry:
+        return
+    oflag, opattern, oframe = other
+    path = expand(pattern, frame)
+    if oflag == flag:
+        raise UsageError(f"{flag} {path}: frames {frame_name(oframe)} and {frame_name(frame)} "
+                         "both write this file")
+    at = "" if oframe is None else f" (frame {frame_name(oframe)})"
+    shown_other = opattern if oflag.startswith("input ") else expand(opattern, oframe)
+    raise UsageError(f"{flag} {path}: the same file as {oflag} {shown_other}{at}")
+
+
+def check_node_options(opts: RenderOptions) -> None:
+    """The node's flags that need no stage (``--samples``, ``--mdi-resolution``,
+    ``--buckets``), checked once for the job before any frame: one line, exit status 2."""
+    if opts.samples is not None:
+        why = samples_problem(opts.samples) if _is_int(opts.samples) else "must be an integer"
+        if why:
+            raise UsageError(f"--samples {opts.samples}: {why}")
+    lo, hi = RESOLUTION_RANGE
+    if opts.mdi_resolution is not None and not (_is_int(opts.mdi_resolution)
+                                                and lo <= opts.mdi_resolution <= hi):
+        raise UsageError(f"--mdi-resolution {opts.mdi_resolution}: must be an integer in "
+                         f"[{lo}, {hi}]")
+    if opts.buckets is not None and opts.buckets not in BUCKET_COUNTS:
+        raise UsageError(f"--buckets {opts.buckets}: must be "
+                         f"{' or '.join(map(str, BUCKET_COUNTS))}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
 class Job:
-    """What to render: a stage, its frames (None: the stage's default time), outputs, options."""
+    """What to render: a stage, its frames (None: the stage's earliest time), outputs, options."""
 
     stage: str
     frames: tuple = (None,)
     outputs: Outputs = field(default_factory=lambda: Outputs("shadow.exr"))
     options: RenderOptions = field(default_factory=RenderOptions)
     skip_existing: bool = False
+    cancel_key: str | None = None  # a Dask job's Event name, set when it is interrupted
 
     def absolute(self) -> Job:
         """The same job with absolute paths, so that workers in other folders agree."""
@@ -67,21 +149,47 @@ class Job:
                        outputs=Outputs(ab(o.aov), ab(o.mdi), ab(o.deep), ab(o.deep_aov),
                                        ab(o.beauty), ab(o.preview)))
 
-    def frame_paths(self, frame) -> list[str]:
-        """The files of ``frame`` that do not depend on the lights (for --skip-existing)."""
-        return [expand(p, frame) for p in (self.outputs.aov, self.outputs.deep,
-                                           self.outputs.deep_aov) if p]
+    def frame_paths(self, frame, lights: list[str] = ()) -> list[str]:
+        """Every requested file of ``frame``: the AOV, the camera deep, the deep AOV, the
+        beauty, the preview, and one MDI for each of ``lights`` (names)."""
+        o = self.outputs
+        fixed = [expand(p, frame) for p in (o.aov, o.deep, o.deep_aov, o.beauty, o.preview)
+                 if p]
+        return fixed + [expand(o.mdi, frame, light=name) for name in lights if o.mdi]
 
 
-def frame_done(job: Job, frame) -> bool:
-    """All of ``frame``'s fixed-name files exist (MDIs are named per light, known after reading)."""
-    return all(os.path.exists(p) for p in job.frame_paths(frame))
+def frame_done(job: Job, frame) -> list[str] | None:
+    """Every requested file of ``frame`` exists (its MDIs by the names of the lights it
+    renders at that frame): their paths, else None."""
+    paths = job.frame_paths(frame)
+    if not all(os.path.exists(p) for p in paths):
+        return None
+    if job.outputs.mdi:
+        try:
+            names = light_names(job.stage, frame, job.options)
+        except MdiCompError:  # the render reports it
+            return None
+        paths = job.frame_paths(frame, names)
+        if not names or not all(os.path.exists(p) for p in paths):
+            return None
+    return paths
+
+
+def light_names(stage_path: str, frame, opts: RenderOptions) -> list[str]:
+    """The names of the lights a render of ``frame`` gives a channel (and an MDI file), read
+    from the lights alone (:func:`mdi_comp.stage.read_lights`)."""
+    from .stage import read_lights
+
+    lights = read_lights(stage_path, time=frame, lights=opts.lights)
+    if not opts.lights:  # as pipeline.select_lights keeps them
+        lights = [lt for lt in lights if lt.shadow_enable and lt.settings.get("enable", True)]
+    return [lt.name for lt in lights]
 
 
 def _attributes(job: Job, result, frame) -> dict:
     return {"mdi:stage": os.path.abspath(job.stage), "mdi:camera": result.scene.camera.path,
             "mdi:seed": header_int(job.options.seed),
-            "mdi:frame": "default" if frame is None else float(frame)}
+            "mdi:frame": "earliest" if frame is None else float(frame)}
 
 
 def _framing(result):
@@ -136,10 +244,8 @@ def _check_frame_paths(job: Job, frame, paths: list[str]) -> None:
     from .atomic import check_distinct
 
     extra = [expand(p, frame) for p in (job.outputs.beauty, job.outputs.preview) if p]
-    try:
-        check_distinct([("output", p) for p in paths + extra], [("STAGE", job.stage)])
-    except MdiCompError as exc:
-        raise MdiCompError(f"frame {frame if frame is not None else 'default'}: {exc}") from None
+    # The reporter names the frame: the message names only the file.
+    check_distinct([("output", p) for p in paths + extra], [("STAGE", job.stage)])
 
 
 def write_outputs(job: Job, result, frame) -> list[str]:
@@ -156,11 +262,19 @@ def write_outputs(job: Job, result, frame) -> list[str]:
     # The longest first (the camera deep, then the MDIs), the flat AOV last: a shorter frame.
     deep = expand(job.outputs.deep, frame) if job.outputs.deep else None
     order = sorted(writers[1:], key=lambda pw: pw[0] != deep) + writers[:1]
-    with committed_together():
-        with ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores))) as pool:
+    with committed_together(_cancel_check(job)):
+        pool = ThreadPoolExecutor(max_workers=max(1, min(len(writers), cores)))
+        try:
             futures = [pool.submit(contextvars.copy_context().run, write) for _, write in order]
             for fut in futures:
                 fut.result()  # the first error, after every writer has finished or failed
+        except BaseException:
+            # Writers not started are dropped; those running finish (their temporaries join
+            # the set, discarded with it) whatever signals come meanwhile.
+            with signals_deferred():
+                pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown()
         paths = [p for p, _ in writers]
         if job.outputs.beauty or job.outputs.preview:
             paths += _previews(job, result, frame)
@@ -182,12 +296,30 @@ def _previews(job: Job, result, frame) -> list[str]:
     return paths
 
 
+def _cancel_check(job: Job):
+    """What a Dask task asks just before its files are renamed into place: whether the job was
+    interrupted meanwhile (its Event set by the submitting process); None locally."""
+    if job.cancel_key is None:
+        return None
+
+    def cancelled() -> bool:
+        try:
+            from distributed import Event, get_client
+
+            return Event(job.cancel_key, client=get_client()).is_set()
+        except Exception:  # no scheduler to ask: nobody is left to take the frame
+            return True
+
+    return cancelled
+
+
 def skipped_report(job: Job, frame) -> dict | None:
     """The report of a frame --skip-existing leaves alone, or None if it must be rendered."""
-    if job.skip_existing and frame_done(job, frame):
-        return {"frame": frame, "paths": job.frame_paths(frame), "skipped": True,
-                "seconds": {}, "lights": [], "warnings": []}
-    return None
+    paths = frame_done(job, frame) if job.skip_existing else None
+    if paths is None:
+        return None
+    return {"frame": frame, "paths": paths, "skipped": True, "seconds": {}, "lights": [],
+            "warnings": []}
 
 
 def run_frame(job: Job, frame) -> dict:
@@ -234,7 +366,8 @@ def _report(reporter, report: dict, seen_warnings: set) -> None:
 def run_job(job: Job, reporter, scheduler: str | None = None, tiles: int = 1) -> JobResult:
     """Run every frame of ``job``, locally or on the Dask scheduler at ``scheduler`` (each frame
     in ``tiles`` bands of rows when > 1)."""
-    job.outputs.check(list(job.frames))
+    check_node_options(job.options)
+    job.outputs.check(list(job.frames), job.stage)
     job = job.absolute()
     if not os.path.exists(job.stage):  # once for the job, not once a frame
         raise MdiCompError(f"stage not found: {job.stage}")
@@ -260,7 +393,7 @@ def run_frames(job: Job, reporter, render_one) -> JobResult:
         try:
             report = render_one(job, frame)
         except MdiCompError as exc:
-            if len(job.frames) == 1:
+            if len(job.frames) == 1 or isinstance(exc, JobError):
                 raise
             result.failures[frame] = str(exc)
             reporter.frame_failed(frame, str(exc))

@@ -10,6 +10,8 @@ import json
 import sys
 import time
 
+from .frames import frame_name
+
 
 class Reporter:
     """Receives a job's events.
@@ -57,19 +59,19 @@ class Reporter:
     def frame_start(self, frame) -> None:
         self._emit("frame_start", frame=frame)
         if not self.json and self.verbosity > 0:
-            self._line(f"mdi-comp: frame {frame}: started")
+            self._line(f"mdi-comp: frame {frame_name(frame)}: started")
 
     def frame_end(self, frame, seconds: dict, paths: list[str], skipped: bool = False) -> None:
         self._emit("frame_end", frame=frame, seconds=seconds, paths=paths, skipped=skipped)
         if not self.json and self.verbosity > 0:
             what = "skipped (outputs exist)" if skipped else f"{seconds.get('total', 0):.2f} s"
-            self._line(f"mdi-comp: frame {frame}: {what}")
+            self._line(f"mdi-comp: frame {frame_name(frame)}: {what}")
         self._advance()
 
     def frame_failed(self, frame, message: str) -> None:
         self._emit("error", frame=frame, message=message)
         if not self.json:
-            self._line(f"mdi-comp: error: frame {frame}: {message}")
+            self._line(f"mdi-comp: error: frame {frame_name(frame)}: {message}")
         self._advance()
 
     def warning(self, message: str, frame=None) -> None:

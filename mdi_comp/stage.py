@@ -2128,6 +2128,32 @@ def _finish_lights(stage: Usd.Stage, lights: list[Light], paths: list[str], tc, 
             _warn_dark(prim, tc, warn)
 
 
+def _lights(found: dict, tc, xforms, wanted, warn) -> list[Light]:
+    """The lights kept (all, or ``wanted``), read and named as their channels are."""
+    kept = _select_lights(found["lights"], found["hidden_lights"], wanted, found["other_lights"])
+    lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
+    for light, name in zip(lights, _channel_names(kept), strict=True):
+        light.name = name
+    return lights
+
+
+def read_lights(path: str, time: float | None = None,
+                lights: list[str] | None = None) -> list[Light]:
+    """The lights :func:`read_scene` would read at ``time`` (all, or those ``lights`` names),
+    named as it names them, without the camera or the geometry: a stage's lights are a few
+    prims, its meshes the cost (``--skip-existing`` asks which MDI files a frame writes).
+
+    Raises
+    ------
+    MdiCompError
+        As :func:`read_scene` for the stage and its lights.
+    """
+    stage = open_stage(path, [])
+    tc = _time_code(time)
+    found = _collect(stage, tc, lambda line: None)
+    return _lights(found, tc, UsdGeom.XformCache(tc), lights, lambda line: None)
+
+
 def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
           refine: int = 0, nthreads: int = 1) -> Scene:
     found = _collect(stage, tc, warn)
@@ -2139,11 +2165,7 @@ def _read(stage: Usd.Stage, tc: Usd.TimeCode, camera, wanted_lights, warn,
     cam_prim = _select_camera(stage, camera, found["cameras"], settings, warn)
     cam = _read_camera(cam_prim, tc, xforms) if cam_prim is not None else None
     render_settings = _settings_dict(stage, settings, tc, warn)
-    kept = _select_lights(found["lights"], found["hidden_lights"], wanted_lights,
-                          found["other_lights"])
-    lights = [_read_light(p, _light_kind(p), tc, xforms, warn) for p in kept]
-    for light, name in zip(lights, _channel_names(kept), strict=True):
-        light.name = name
+    lights = _lights(found, tc, xforms, wanted_lights, warn)
     # Without --light every light would get a channel: say which cannot, and why.
     geometry.warn_lights = wanted_lights is None
     for prim in found["other_lights"] if wanted_lights is None else ():

@@ -239,3 +239,123 @@ def test_shadow_outputs_and_stats_all_or_none(tmp_path, stage, monkeypatch):
     assert "s.json: No space left on device" in str(res.exception)
     assert out.read_text() == "earlier run" and not (tmp_path / "s.json").exists()
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]
+
+
+FAST = ["--resolution", "64x36", "--mdi-resolution", "128", "--samples", "4"]
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--stats", "s.0002.exr"], "--stats s.0002.exr: the same file as --output s.0002.exr "
+                                "(frame 2)"),
+    (["--preview", "p.####.png", "--contact-sheet", "p.0003.png"],
+     "--contact-sheet p.0003.png: the same file as --preview p.0003.png (frame 3)"),
+    (["--write-deep", "s.#.exr", "--frames", "999-1000"], "the same file as --output "
+                                                          "s.1000.exr (frame 1000)"),
+])
+def test_a_file_that_is_one_frames_output_is_refused_before_work(tmp_path, stage, flags,
+                                                                  needle):
+    r = run_cli(stage, "--frames", "1-3", "-o", "s.####.exr", *FAST, *flags, cwd=tmp_path)
+    assert r.returncode == 2 and needle in one_error_line(r)
+    assert files_in(tmp_path) == ["scene.usda"]
+
+
+def test_a_hash_in_a_folder_or_the_stage_name_is_literal(tmp_path, stage):
+    """Frame tokens only in the file name: ``take#2/`` and a stage ``sh#010.usda`` keep their
+    ``#``, each frame's files land in the one folder."""
+    shot = tmp_path / "sh#010.usda"
+    os.rename(stage, shot)
+    r = run_cli(shot, "--frames", "1-2", "--no-deep", *FAST, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_cli(shot, "--frames", "1-2", "--output-dir", "take#2", "--no-deep", *FAST,
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert files_in(tmp_path) == ["sh#010.usda",
+                                  "sh#010_mdi/sh#010.shadow.0001.exr",
+                                  "sh#010_mdi/sh#010.shadow.0002.exr",
+                                  "take#2/sh#010.shadow.0001.exr",
+                                  "take#2/sh#010.shadow.0002.exr"]
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--samples", "5"], "--samples 5: must be a positive square number"),
+    (["--mdi-resolution", "7"], "--mdi-resolution 7: must be an integer in [8, 65536]"),
+    (["--buckets", "16"], "--buckets"),
+])
+def test_node_flags_are_checked_once_before_the_stage(tmp_path, stage, flags, needle):
+    """A bad --samples on a three-frame job: one line, exit 2, not three frame failures; the
+    stage is not read (a stage that would fail to read does not get in first)."""
+    r = run_cli(stage, "--frames", "1-3", "-o", "s.####.exr", *flags, cwd=tmp_path)
+    assert r.returncode == 2 and needle in one_error_line(r)
+    (tmp_path / "junk.usda").write_text("not a stage\n")
+    r = run_cli(tmp_path / "junk.usda", "--frames", "1-3", "-o", "s.####.exr", *flags,
+                cwd=tmp_path)
+    assert r.returncode == 2 and needle in one_error_line(r)
+    assert files_in(tmp_path) == ["junk.usda", "scene.usda"]
+
+
+def test_a_second_signal_during_the_discard_leaves_no_temporary(tmp_path, monkeypatch):
+    """SIGTERM sent twice (a farm's kill retried): the second one lands while the first one's
+    unwinding unlinks the frame's temporaries; they are all unlinked, then it is raised."""
+    from mdi_comp import atomic
+
+    class Term(BaseException):
+        pass
+
+    def handler(signum, frame):
+        raise Term
+
+    real_unlink, sent = os.unlink, []
+
+    def unlink(path, *args, **kwargs):
+        if not sent:  # the second signal, before the first temporary is unlinked
+            sent.append(path)
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_unlink(path, *args, **kwargs)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with pytest.raises(Term), committed_together():
+            for name in ("a.exr", "b.exr", "c.exr"):
+                with atomic_path(str(tmp_path / name)) as tmp, open(tmp, "w") as f:
+                    f.write("new")
+            monkeypatch.setattr(atomic.os, "unlink", unlink)
+            raise Term  # the first signal
+    finally:
+        monkeypatch.undo()
+        signal.signal(signal.SIGTERM, old)
+    assert sent and files_in(tmp_path) == []
+
+
+def test_a_writer_that_finishes_after_the_discard_leaves_no_temporary(tmp_path):
+    """A writer thread still running when an interrupt unwound its frame: its file, added to
+    the set afterwards, is unlinked, not left behind."""
+    import contextvars
+    import threading
+
+    started, release = threading.Event(), threading.Event()
+
+    def late_writer():
+        with atomic_path(str(tmp_path / "late.exr")) as tmp:
+            started.set()
+            release.wait(10)
+            with open(tmp, "w") as f:
+                f.write("late")
+
+    with pytest.raises(KeyboardInterrupt), committed_together():
+        t = threading.Thread(target=contextvars.copy_context().run, args=(late_writer,))
+        t.start()
+        started.wait(10)
+        raise KeyboardInterrupt
+    release.set()
+    t.join(10)
+    assert files_in(tmp_path) == []
+
+
+def test_a_name_collision_is_reported_once_per_frame(tmp_path, stage):
+    """A light named sun and ``-o sun.####.exr --write-mdi {light}.####.exr`` over two frames:
+    one line a frame, the frame named once."""
+    r = run_cli(stage, "--frames", "1-2", "-o", "sun.####.exr", "--write-mdi",
+                "{light}.####.exr", *FAST, cwd=tmp_path)
+    errors = [ln for ln in r.stderr.splitlines() if "error" in ln]
+    assert r.returncode == 1 and len(errors) == 2, r.stderr
+    assert all(ln.count("frame ") == 1 and "the same file as output" in ln for ln in errors)

@@ -8,11 +8,11 @@ from dataclasses import replace
 
 import click
 
-from ..atomic import atomic_path, check_distinct, check_output
+from ..atomic import atomic_path, check_output
 from ..errors import UsageError
 from ..examples import example_path
-from ..frames import expand, parse_frames
-from ..job import Job, Outputs, run_job
+from ..frames import expand, frame_name, literal, parse_frames
+from ..job import Job, Outputs, check_frame_files, check_node_options, run_job
 from ..pipeline import RenderOptions
 from ..progress import Reporter
 from .options import node_options, parse_data_window, parse_resolution
@@ -20,13 +20,14 @@ from .options import node_options, parse_data_window, parse_resolution
 
 def default_outputs(stage: str, folder: str | None, frames: list, deep: bool) -> Outputs:
     """The main job's files: one folder per shot holding the AOV, the camera deep EXR, the deep
-    AOV and one MDI per light."""
+    AOV and one MDI per light, named after the stage (its name literal: a ``#`` in it is no
+    frame token)."""
     stem = os.path.splitext(os.path.basename(stage))[0]
     folder = folder or f"{stem}_mdi"
     tok = ".####" if frames != [None] else ""
 
     def name(kind: str) -> str:
-        return os.path.join(folder, f"{stem}.{kind}{tok}.exr")
+        return os.path.join(folder, f"{literal(stem)}.{kind}{tok}.exr")
 
     if not deep:
         return Outputs(name("shadow"))
@@ -49,25 +50,28 @@ def choose_outputs(stage, output, output_dir, write_mdi, write_deep, deep_output
 def check_outputs(stage: str, outputs: Outputs, frames: list, stats_path: str | None,
                   contact_sheet: str | None) -> None:
     """Refuse, before the stage is read, outputs that could not be written (each flag's path at
-    the first frame) and two outputs, or an output and the stage, that are one file."""
-    named = [("--output", outputs.aov), ("--write-mdi", outputs.mdi),
-             ("--write-deep", outputs.deep), ("--deep-output", outputs.deep_aov),
-             ("--beauty", outputs.beauty), ("--preview", outputs.preview),
-             ("--stats", stats_path), ("--contact-sheet", contact_sheet)]
+    the first frame) and two outputs, or an output and the stage, that are one file at any
+    frame (``--stats`` on one frame's AOV)."""
+    named = [(f, p) for f, p in (("--output", outputs.aov), ("--write-mdi", outputs.mdi),
+                                 ("--write-deep", outputs.deep),
+                                 ("--deep-output", outputs.deep_aov),
+                                 ("--beauty", outputs.beauty), ("--preview", outputs.preview))
+             if p is not None]
+    # --stats and --contact-sheet are single files: literal, whatever characters they hold.
+    named += [(f, literal(p)) for f, p in (("--stats", stats_path),
+                                           ("--contact-sheet", contact_sheet)) if p is not None]
     for flag, pattern in named:
-        if pattern is not None:
-            check_output(flag, expand(pattern, frames[0], light="light"))
-    check_distinct([(f, p) for f, p in named if p is not None], [("STAGE", stage)])
+        check_output(flag, expand(pattern, frames[0], light="light"))
+    check_frame_files(named, frames, [("STAGE", stage)])
 
 
 def write_contact_sheet(path: str, preview_pattern: str, frames: list) -> None:
     from .. import preview
-    from ..frames import expand
 
     done = [f for f in frames if os.path.exists(expand(preview_pattern, f))]
     if done:
         preview.contact_sheet([expand(preview_pattern, f) for f in done], path,
-                              labels=[str(f) for f in done])
+                              labels=[frame_name(f) for f in done])
 
 
 def write_stats(path: str, doc: dict) -> None:
@@ -89,7 +93,7 @@ def write_stats(path: str, doc: dict) -> None:
               "top-right; beyond is overscan): a crop whose files keep their place in the "
               "frame [render settings' dataWindowNDC, else 0 0 1 1].")
 @click.option("--frames", default=None, help="Frames: 1001-1100, 1-10x2, 5 or 1,3,7 "
-              "[the stage's default time].")
+              "[the stage's earliest time].")
 @click.option("--output", "-o", default=None,
               help="Shadow AOV EXR (#### or %04d for the frame) [DIR/<stage>.shadow.exr].")
 @click.option("--output-dir", default=None,
@@ -145,6 +149,7 @@ def render(stage, example, camera, lights, resolution, data_window_ndc, frames, 
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads, method=method, refine=refine, denoise=denoise,
                          coverage_samples=not full_fragment_samples)
+    check_node_options(opts)  # once for the job, before the stage is read
     if tiles > 1 and not scheduler:
         raise UsageError("--tiles needs --scheduler (tiles are Dask tasks)")
     if contact_sheet and not preview:
