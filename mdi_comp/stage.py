@@ -1468,6 +1468,16 @@ def _settings_camera(stage: Usd.Stage, settings) -> Sdf.Path | None:
     return None
 
 
+def _settings_reals(stage: Usd.Stage, settings, getter: str, tc, n: int):
+    """(prim, attribute, value, ``n`` reals or None) of the first product's authored
+    ``getter``, else the settings', or None when neither authors it."""
+    found = _authored_attr(_settings_layers(stage, settings), getter, tc)
+    if found is None:
+        return None
+    schema, attr, value = found
+    return schema.GetPrim(), attr, value, _reals(value, n)
+
+
 def _resolution(stage: Usd.Stage, settings, tc) -> tuple[int, int] | None:
     """Authored ``resolution`` of the first product, else of the settings.
 
@@ -1479,12 +1489,10 @@ def _resolution(stage: Usd.Stage, settings, tc) -> tuple[int, int] | None:
     """
     from .pipeline import MAX_PIXELS  # the renderer's limit, as for --resolution
 
-    found = _authored_attr(_settings_layers(stage, settings), "GetResolutionAttr", tc)
+    found = _settings_reals(stage, settings, "GetResolutionAttr", tc, 2)
     if found is None:
         return None
-    schema, attr, value = found
-    prim = schema.GetPrim()
-    size = _reals(value, 2)
+    prim, attr, value, size = found
     if size is None or not all(math.isfinite(v) and v.is_integer() for v in size):
         raise _bad_value(prim, attr, value, f"expected two integers (an int2), authored as "
                          f"{_authored_type(attr)}", tc)
@@ -1504,12 +1512,10 @@ def _data_window_ndc(stage: Usd.Stage, settings, tc) -> tuple[tuple, str] | None
     MdiCompError
         Not four finite numbers with xmin < xmax and ymin < ymax.
     """
-    found = _authored_attr(_settings_layers(stage, settings), "GetDataWindowNDCAttr", tc)
+    found = _settings_reals(stage, settings, "GetDataWindowNDCAttr", tc, 4)
     if found is None:
         return None
-    schema, attr, value = found
-    prim = schema.GetPrim()
-    box = _reals(value, 4)
+    prim, attr, value, box = found
     if box is None or not all(math.isfinite(v) for v in box):
         raise _bad_value(prim, attr, value, "expected four finite numbers (a float4: xmin, "
                          f"ymin, xmax, ymax), authored as {_authored_type(attr)}", tc)

@@ -169,8 +169,8 @@ def test_import_does_no_work():
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
 
 
-@pytest.fixture
-def dask_cluster():
+def _local_cluster():
+    """Two single-threaded worker processes on this machine, closed after the test(s)."""
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                        host="127.0.0.1", dashboard_address=None)
@@ -178,6 +178,11 @@ def dask_cluster():
         yield cluster
     finally:
         cluster.close()
+
+
+@pytest.fixture
+def dask_cluster():
+    yield from _local_cluster()
 
 
 def test_dask_gives_identical_pixels(tmp_path, anim, dask_cluster):
@@ -295,13 +300,7 @@ SMALL = ["--resolution", "64x36", "--mdi-resolution", "128", "--samples", "4"]
 @pytest.fixture(scope="module")
 def shared_cluster():
     """One cluster for the tests that leave its workers as they found them."""
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       host="127.0.0.1", dashboard_address=None)
-    try:
-        yield cluster
-    finally:
-        cluster.close()
+    yield from _local_cluster()
 
 
 def test_skip_existing_renders_a_frame_missing_any_of_its_files(tmp_path, anim):
