@@ -492,8 +492,10 @@ def test_losing_the_scheduler_is_one_line(tmp_path, anim):
             "host='127.0.0.1', dashboard_address=None)\n"
             "print(c.scheduler_address, flush=True)\n"
             "while True: time.sleep(1)\n")
+    # Started outside the source tree, whose mdi_comp has no built extension (its scheduler
+    # unpickles the tasks, so it imports mdi_comp).
     cluster = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL, text=True, env=env)
+                               stderr=subprocess.DEVNULL, text=True, env=env, cwd=tmp_path)
     try:
         address = cluster.stdout.readline().strip()
         proc = subprocess.Popen(
