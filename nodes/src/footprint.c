@@ -366,9 +366,12 @@ void mdi_light_half_axes(const double p[3], double ax, double ay, int spherical,
 /* Where the rays from the receiver p toward the light points l_j meet the shell |q| = dk
  * (c = p.p - dk^2), on the view's image plane (x_j, y_j): view units, since the growth wants
  * differences only (the window's corner and the pixel size enter once, in half_span). The four
- * crossings side by side, without branches, so that they overlap. */
+ * crossings side by side, without branches, so that they overlap. A ray that meets no shell
+ * (the light point beyond it) or crosses it behind the light gives the receiver's own place
+ * (px, py): no growth from it. */
 static void shell_crossings(const mdi_view *light, const double p[3], double c, const double lx[4],
-                            const double ly[4], const double lz[4], double x[4], double y[4]) {
+                            const double ly[4], const double lz[4], double px, double py,
+                            double x[4], double y[4]) {
     const int lp = light->perspective != 0;
     for (int j = 0; j < 4; ++j) {
         double e0 = lx[j] - p[0], e1 = ly[j] - p[1], e2 = lz[j] - p[2];
@@ -376,29 +379,42 @@ static void shell_crossings(const mdi_view *light, const double p[3], double c, 
         double disc = b * b - 4.0 * a * c;
         int ok = (a > 0) & (disc >= 0);
         double t = (-b - sqrt(ok ? disc : 0.0)) / (2.0 * (ok ? a : 1.0));
-        t = ok & (t >= 0) & (t <= 1) ? t : 1.0;
+        int met = ok & (t >= 0) & (t <= 1);
+        t = met ? t : 1.0;
         double q0 = p[0] + t * e0, q1 = p[1] + t * e1, q2 = p[2] + t * e2;
         int front = image_plane(lp, q0, q1, q2, &x[j], &y[j]);
-        x[j] = front ? x[j] : 0.0; /* behind the light: no growth from it */
-        y[j] = front ? y[j] : 0.0;
+        x[j] = front & met ? x[j] : px;
+        y[j] = front & met ? y[j] : py;
     }
 }
 
-void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
-                          int spherical, double dk, double *gx, double *gy) {
+void mdi_growth_finite_sides(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                             int spherical, double dk, double *gx, double *gy, double *ox,
+                             double *oy) {
     double p[3] = {r->lx, r->ly, r->lz}, ex[3], ey[3];
+    *ox = *oy = 0.0;
     if (dk >= r->dist || dk <= 0) {
         *gx = *gy = 0.0;
         return;
     }
     mdi_light_half_axes(p, ax, ay, spherical, ex, ey);
-    double c2 = mdi_dot3(p, p) - dk * dk, x[4], y[4];
+    double c2 = mdi_dot3(p, p) - dk * dk, x[4], y[4], px, py;
+    if (!image_plane(light->perspective != 0, p[0], p[1], p[2], &px, &py)) px = py = 0.0;
     /* the light points +ex, -ex, +ey, -ey */
     const double lx[4] = {ex[0], -ex[0], ey[0], -ey[0]}, ly[4] = {ex[1], -ex[1], ey[1], -ey[1]};
     const double lz[4] = {ex[2], -ex[2], ey[2], -ey[2]};
-    shell_crossings(light, p, c2, lx, ly, lz, x, y);
+    shell_crossings(light, p, c2, lx, ly, lz, px, py, x, y);
     *gx = half_span(light, x[1], y[1], x[0], y[0]);
     *gy = half_span(light, x[3], y[3], x[2], y[2]);
+    /* The centres of the two pairs off the receiver's own place, in MDI pixels (rows down). */
+    *ox = (0.5 * (x[0] + x[1]) - px) / light->pixel_x;
+    *oy = -(0.5 * (y[2] + y[3]) - py) / light->pixel_y;
+}
+
+void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                          int spherical, double dk, double *gx, double *gy) {
+    double ox, oy;
+    mdi_growth_finite_sides(r, light, ax, ay, spherical, dk, gx, gy, &ox, &oy);
 }
 
 /* The light's points l = (+-a, 0, 0) lie in the light-space plane z = 0, so the ray from the

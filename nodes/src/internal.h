@@ -60,6 +60,9 @@ static inline int mdi_bits_at_most(uint64_t x, int n) {
 /* min / max of two non-NaN doubles, inline (fmin and fmax are calls that also order NaNs). */
 static inline double mdi_min(double a, double b) { return a < b ? a : b; }
 static inline double mdi_max(double a, double b) { return a > b ? a : b; }
+static inline double mdi_clamp(double v, double lo, double hi) {
+    return mdi_max(lo, mdi_min(v, hi));
+}
 
 /* p' = p * M for a point (w = 1), row-vector convention. */
 static inline void mdi_xform_point(const double m[16], const double p[3], double out[3]) {

@@ -2,7 +2,8 @@
  * voxel-like slabs (§5).
  *
  * The ray of a sample at (sx, sy), depth zs, toward light point (su, sv) crosses boundary k at
- * (sx + su g_k, sy + sv g_k) (parallel: g_k = (zs - d_k) tan, finite: the receiver's growth); in
+ * (sx + o_k + su g_k, sy + o'_k + sv g'_k) (parallel: g_k = (zs - d_k) tan and no offset, finite:
+ * the receiver's growth and the offset of its crossings' centre, shade_growth); in
  * bucket k it runs between its crossings of boundaries k + 1 and k, a straight segment on the MDI
  * screen. The paper tests bits k-1 and k at each crossing pixel; with slab sides every layered
  * depth pixel of each run is tested for bit k (short runs over their bounding box, long ones by a
@@ -21,11 +22,10 @@
 
 /* Where the ray of sample (sx, sy) toward light point (su, sv) crosses boundary k. */
 static inline void crossing(const shade_ctx *c, double sx, double sy, double su, double sv,
-                            double zs, int64_t k, const double *gx, const double *gy, double *x,
-                            double *y) {
+                            double zs, int64_t k, const shade_growth *gr, double *x, double *y) {
     if (c->prm->perspective) {
-        *x = sx + su * gx[k];
-        *y = sy + sv * gy[k];
+        *x = sx + gr->ox[k] + su * gr->gx[k];
+        *y = sy + gr->oy[k] + sv * gr->gy[k];
     } else {
         double t = zs - boundary(c->mdi, k);
         *x = sx + su * t * c->tan_x;
@@ -175,7 +175,7 @@ MDI_ALWAYS_INLINE static inline int run_hits(const shade_ctx *c, const uint64_t 
  * This walks the buckets of `todo` one by one; it returns 1 + a bucket that blocks, 0 for none.
  */
 static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, double sv,
-                           double zs, uint64_t todo, const double *gx, const double *gy) {
+                           double zs, uint64_t todo, const shade_growth *gr) {
     const mdi_image *m = c->mdi;
     const uint64_t *mask = c->pyr->level[0];
     int64_t w = m->width, h = m->height;
@@ -201,8 +201,8 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
         todo &= ~(1ULL << k);
         uint64_t bit = 1ULL << k;
         double nx, ny, ax, ay;
-        if (far_k != k + 1) crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &fx, &fy);
-        crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+        if (far_k != k + 1) crossing(c, sx, sy, su, sv, zs, k + 1, gr, &fx, &fy);
+        crossing(c, sx, sy, su, sv, zs, k, gr, &nx, &ny);
         ax = fx;
         ay = fy;
         far_k = k; /* this run's near end is the next (nearer) bucket's far end */
@@ -247,25 +247,25 @@ static int ray_buckets_hit(const shade_ctx *c, double sx, double sy, double su, 
  * ray_buckets_hit over `todo` (1 + a blocking bucket, or 0): a cull only skips buckets whose
  * bit is nowhere on the path. */
 static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                         uint64_t todo, const double *gx, const double *gy) {
+                         uint64_t todo, const shade_growth *gr) {
     if (!todo) return 0;
     int lo = __builtin_ctzll(todo), hi = 63 - __builtin_clzll(todo);
     double ax, ay, bx, by;
-    crossing(c, sx, sy, su, sv, zs, hi + 1, gx, gy, &ax, &ay);
-    crossing(c, sx, sy, su, sv, zs, lo, gx, gy, &bx, &by);
+    crossing(c, sx, sy, su, sv, zs, hi + 1, gr, &ax, &ay);
+    crossing(c, sx, sy, su, sv, zs, lo, gr, &bx, &by);
     int64_t x0 = mdi_ifloor(mdi_min(ax, bx)), x1 = mdi_ifloor(mdi_max(ax, bx));
     int64_t y0 = mdi_ifloor(mdi_min(ay, by)), y1 = mdi_ifloor(mdi_max(ay, by));
     if (lo == hi || (x1 - x0) + (y1 - y0) <= RAY_SPLIT_PIXELS)
-        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+        return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gr);
     uint64_t q = or_pyramid_query(c->pyr, x0, y0, x1, y1) & todo;
     if (!q) return 0;
     /* Every bucket may be there (dense geometry): halving would only add queries. */
-    if (q == todo) return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+    if (q == todo) return ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gr);
     /* Halve by bucket index; the far half (nearer the receiver) first. */
     int mid = (lo + hi + 1) / 2;
     uint64_t far = q & ~((1ULL << mid) - 1), near = q & ((1ULL << mid) - 1);
-    int hit = ray_range_hit(c, sx, sy, su, sv, zs, far, gx, gy);
-    return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gx, gy);
+    int hit = ray_range_hit(c, sx, sy, su, sv, zs, far, gr);
+    return hit ? hit : ray_range_hit(c, sx, sy, su, sv, zs, near, gr);
 }
 
 /* Does the ray's run in bucket k block (ray_buckets_hit over bucket k alone)? Its crossings are
@@ -274,13 +274,13 @@ static int ray_range_hit(const shade_ctx *c, double sx, double sy, double su, do
  * pixel. Under a canopy that pixel answers most blocked rays. */
 MDI_ALWAYS_INLINE static inline int ray_bucket_hit(const shade_ctx *c, double sx, double sy,
                                                    double su, double sv, double zs, int64_t k,
-                                                   const double *gx, const double *gy) {
+                                                   const shade_growth *gr) {
     const uint64_t *mask = c->pyr->level[0];
     int64_t w = c->mdi->width, h = c->mdi->height;
     uint64_t bit = 1ULL << k;
     double ax, ay, nx, ny;
-    crossing(c, sx, sy, su, sv, zs, k + 1, gx, gy, &ax, &ay);
-    crossing(c, sx, sy, su, sv, zs, k, gx, gy, &nx, &ny);
+    crossing(c, sx, sy, su, sv, zs, k + 1, gr, &ax, &ay);
+    crossing(c, sx, sy, su, sv, zs, k, gr, &nx, &ny);
     int64_t ix0 = mdi_ifloor(ax), iy0 = mdi_ifloor(ay), ix1 = mdi_ifloor(nx), iy1 = mdi_ifloor(ny);
     int64_t span = llabs(ix1 - ix0) + llabs(iy1 - iy0);
     int by_steepness = run_by_steepness(c, span);
@@ -303,22 +303,22 @@ MDI_ALWAYS_INLINE static inline int ray_bucket_hit(const shade_ctx *c, double sx
  * thread) is tested first, because under a canopy its neighbours are blocked in the same slab.
  */
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                      int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint) {
+                      int64_t bs, uint64_t live, const shade_growth *gr, int *hint) {
     if (bs < 2) return 0;
     uint64_t todo = live & ((1ULL << (bs - 1)) - 1);
     if (*hint >= 0 && (todo >> *hint & 1)) {
-        if (ray_bucket_hit(c, sx, sy, su, sv, zs, *hint, gx, gy)) return 1;
+        if (ray_bucket_hit(c, sx, sy, su, sv, zs, *hint, gr)) return 1;
         todo &= ~(1ULL << *hint);
     }
     if (!todo) return 0;
     int hit;
     if (!(todo & (todo - 1))) { /* one bucket left */
         int k = __builtin_ctzll(todo);
-        hit = ray_bucket_hit(c, sx, sy, su, sv, zs, k, gx, gy) ? 1 + k : 0;
+        hit = ray_bucket_hit(c, sx, sy, su, sv, zs, k, gr) ? 1 + k : 0;
     } else {
         hit = mdi_bits_at_most(todo, RAY_DIRECT_BUCKETS)
-                  ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gx, gy)
-                  : ray_range_hit(c, sx, sy, su, sv, zs, todo, gx, gy);
+                  ? ray_buckets_hit(c, sx, sy, su, sv, zs, todo, gr)
+                  : ray_range_hit(c, sx, sy, su, sv, zs, todo, gr);
     }
     if (hit) *hint = hit - 1;
     return hit != 0;

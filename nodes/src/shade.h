@@ -108,12 +108,22 @@ static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_
 int shade_self_shadowed(const shade_ctx *c, const mdi_receiver *r, double sx, double sy,
                         double bias, int64_t bs);
 
+/* A receiver's rays toward a finite light at each bucket boundary k, in MDI pixels (§3.5): the
+ * ray of sample (sx, sy) toward light point (su, sv) crosses boundary k at
+ * (sx + ox[k] + su gx[k], sy + oy[k] + sv gy[k]). gx, gy: the growth; ox, oy: where the
+ * crossings' centre lies off the sample, second order in the light's size (off the light's
+ * axis the rays toward its near and far edges cross a shell unequally far from the receiver:
+ * a 4 x 4 light 1.2 above the ground had put a halo of shadow far outside the penumbra). */
+typedef struct shade_growth {
+    double gx[65], gy[65], ox[65], oy[65];
+} shade_growth;
+
 /* ray.c: is the ray of a sample (bucket bs, depth zs) toward light point (su, sv) blocked in
- * buckets 0 .. bs - 2 of `live`? gx, gy: the growth at each boundary (finite lights). *hint (a
+ * buckets 0 .. bs - 2 of `live`? gr: the growth at each boundary (finite lights). *hint (a
  * bucket, or -1) is tested first and becomes the bucket that blocked: it orders the tests, the
  * answer does not depend on it. */
 int shade_ray_blocked(const shade_ctx *c, double sx, double sy, double su, double sv, double zs,
-                      int64_t bs, uint64_t live, const double *gx, const double *gy, int *hint);
+                      int64_t bs, uint64_t live, const shade_growth *gr, int *hint);
 
 /* The light's half axes as receiver r sees them (a direction offset for parallel lights). */
 static inline light_axes shade_axes(const shade_ctx *c, const mdi_receiver *r) {

@@ -26,13 +26,15 @@
  * crossings (|x| < 1e5, eps 1e-16), so a run's pixels never fall outside its filter. */
 #define FILTER_SLACK 1e-6
 
-/* Half size of bucket k's filter: the footprint and the growth at boundary k. It holds every
- * sample's crossing of boundary k (|su|, |sv| <= 1), and so the whole run inside bucket k. */
+/* Half size of bucket k's filter, around the receiver: the footprint and the growth at
+ * boundary k, and the offset of the crossings' centre. It holds every sample's crossing of
+ * boundary k (|su|, |sv| <= 1), and so the whole run inside bucket k (growth and offset both
+ * grow toward the light). */
 static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_t k,
-                               const double *gx, const double *gy, double *hx, double *hy) {
+                               const shade_growth *gr, double *hx, double *hy) {
     if (c->prm->perspective) {
-        *hx = gx[k];
-        *hy = gy[k];
+        *hx = gr->gx[k] + fabs(gr->ox[k]);
+        *hy = gr->gy[k] + fabs(gr->oy[k]);
     } else {
         *hx = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_x;
         *hy = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_y;
@@ -52,9 +54,9 @@ static inline void half_box(const mdi_receiver *r, double hx, double hy, int64_t
 
 /* The layered depth pixels of bucket k's filter. */
 static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t k,
-                              const double *gx, const double *gy, int64_t box[4]) {
+                              const shade_growth *gr, int64_t box[4]) {
     double hx, hy;
-    filter_half(c, r, k, gx, gy, &hx, &hy);
+    filter_half(c, r, k, gr, &hx, &hy);
     half_box(r, hx, hy, box);
 }
 
@@ -345,17 +347,17 @@ static inline int ztest_hit(const shade_ctx *c, const mdi_receiver *r, const zte
  * 1 and k, which (the crossings being linear in the growth) lies in the box of the two filters'
  * mean half size, around the filter of k + 1. */
 static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t live, int64_t b_lo,
-                         const double *gx, const double *gy) {
+                         const shade_growth *gr) {
     uint64_t todo = live & (b_lo >= 2 ? (1ULL << (b_lo - 1)) - 1 : 0);
     int middle = c->steep != NULL, tries = 0;
     while (todo && tries++ < UMBRA_TRIES) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
         double hx, hy;
-        filter_half(c, r, k + 1, gx, gy, &hx, &hy);
+        filter_half(c, r, k + 1, gr, &hx, &hy);
         if (middle) {
             double kx, ky;
-            filter_half(c, r, k, gx, gy, &kx, &ky);
+            filter_half(c, r, k, gr, &kx, &ky);
             hx = 0.5 * (hx + kx);
             hy = 0.5 * (hy + ky);
         }
@@ -377,9 +379,10 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
  * the right, and the same in y for sv: live_q[q], q = (su >= 0) + 2 (sv >= 0), drops the buckets
  * whose bit is nowhere in that quadrant of their filter. Exact, like the culling. */
 static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
-                          uint64_t live, const int64_t (*boxes)[4], uint64_t live_q[4]) {
+                          uint64_t live, const int64_t (*boxes)[4], const shade_growth *gr,
+                          uint64_t live_q[4]) {
     for (int q = 0; q < 4; ++q) live_q[q] = live;
-    int64_t cx = mdi_ifloor(r->x), cy = mdi_ifloor(r->y);
+    const int finite = c->prm->perspective != 0;
     known_or known[4];
     for (int q = 0; q < 4; ++q) known_or_init(&known[q]);
     while (live) { /* widest filter first (nearest the light) */
@@ -387,9 +390,16 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
         live &= live - 1;
         const int64_t *box = boxes[k];
         if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
+        /* The crossings' centre, off the receiver toward a finite light: su < 0 rays run left of
+         * it at both of the run's boundaries (the nearer one's offset the larger, same sign). */
+        double ox = finite ? gr->ox[k] : 0.0, oy = finite ? gr->oy[k] : 0.0;
+        int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, 0.0)),
+                hi_x = mdi_ifloor(r->x + mdi_max(ox, 0.0));
+        int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, 0.0)),
+                hi_y = mdi_ifloor(r->y + mdi_max(oy, 0.0));
         for (int q = 0; q < 4; ++q) {
-            int64_t part[4] = {(q & 1) ? cx : box[0], (q & 2) ? cy : box[1], (q & 1) ? box[2] : cx,
-                               (q & 2) ? box[3] : cy};
+            int64_t part[4] = {(q & 1) ? lo_x : box[0], (q & 2) ? lo_y : box[1],
+                               (q & 1) ? box[2] : hi_x, (q & 2) ? box[3] : hi_y};
             if (!bucket_live(c, memo, 64 + 4 * k + q, 1ULL << k, part, &known[q]))
                 live_q[q] &= ~(1ULL << k);
         }
@@ -418,15 +428,16 @@ static int growth_bound(const shade_ctx *c, const mdi_receiver *r, double *bx, d
  * growth table gx, gy and the candidates' filters. */
 MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const mdi_receiver *r,
                                                       shade_memo *memo, double cx, double cy,
-                                                      int64_t b_hi, double *gx, double *gy,
-                                                      int64_t (*boxes)[4]) {
+                                                      double ocx, double ocy, int64_t b_hi,
+                                                      shade_growth *gr, int64_t (*boxes)[4]) {
     const mdi_image *m = c->mdi;
     const mdi_shadow_params *p = c->prm;
     double reach_x, reach_y;
     if (p->perspective) {
         double front = mdi_max(m->bucket_base, 1e-6 * r->dist);
-        reach_x = cx * mdi_max(r->dist / front - 1.0, 0.0);
-        reach_y = cy * mdi_max(r->dist / front - 1.0, 0.0);
+        double f = mdi_max(r->dist / front - 1.0, 0.0);
+        reach_x = cx * f + mdi_min(fabs(ocx) * f / front, cx * f);
+        reach_y = cy * f + mdi_min(fabs(ocy) * f / front, cy * f);
     } else {
         double t = r->z - m->bucket_base;
         reach_x = t * c->tan_x;
@@ -463,8 +474,12 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
             int k = __builtin_ctzll(need);
             need &= need - 1;
             double ik = c->inv_boundary[k], f = ik > 0 ? mdi_max(r->dist * ik - 1.0, 0.0) : 0.0;
-            gx[k] = cx * f;
-            gy[k] = cy * f;
+            gr->gx[k] = cx * f;
+            gr->gy[k] = cy * f;
+            /* Second order, f_k / d_k, and never past the growth: a planar light's rays toward
+             * its two edges cross a shell on either side of the receiver. */
+            gr->ox[k] = mdi_clamp(ocx * f * ik, -gr->gx[k], gr->gx[k]);
+            gr->oy[k] = mdi_clamp(ocy * f * ik, -gr->gy[k], gr->gy[k]);
         }
     }
     known_or known;
@@ -472,7 +487,7 @@ MDI_ALWAYS_INLINE static inline uint64_t live_buckets(const shade_ctx *c, const 
     while (cand) { /* widest filter first (nearest the light) */
         int k = __builtin_ctzll(cand);
         cand &= cand - 1;
-        filter_box(c, r, k, gx, gy, boxes[k]);
+        filter_box(c, r, k, gr, boxes[k]);
         if (bucket_live(c, memo, k, 1ULL << k, boxes[k], &known)) live |= 1ULL << k;
     }
     return live;
@@ -521,7 +536,8 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     }
     /* The samples' buckets after the bias; their rays test buckets 0 .. b_hi - 2. */
     int64_t b_lo = bucket_of(c, r->z - p->bias_max), b_hi = bucket_of(c, r->z - p->bias_min);
-    double gx[65], gy[65], cx = 0.0, cy = 0.0, bx, by;
+    shade_growth gr;
+    double cx = 0.0, cy = 0.0, ocx = 0.0, ocy = 0.0, bx, by;
     int64_t boxes[64][4]; /* the filters of the candidate buckets */
     /* The z-test only where a depth of the receiver's buckets may lie in front of its plane;
      * where it hits every sample, the receiver is in umbra whatever the rays would say. */
@@ -537,30 +553,40 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
      * none under the exact ones, and the exact growth (four shell crossings) is not needed. It
      * is then lit where its z-test cannot hit, and sampled by the z-test alone where it can. */
     int quiet = certify && all_above && memo->last_quiet && growth_bound(c, r, &bx, &by) &&
-                !live_buckets(c, r, memo, bx, by, b_hi, gx, gy, boxes);
+                !live_buckets(c, r, memo, bx, by, 0.0, 0.0, b_hi, &gr, boxes);
     uint64_t live = 0;
     if (!quiet) {
         if (p->perspective) {
             /* The growth toward a finite light is C (d_x / d_k - 1) to first order in the
-             * light's size (§3.5, with NOTES.md's 1/cos): C is measured once per receiver by
-             * the exact shell crossing at a depth between it and the light, then every
-             * boundary costs a multiplication (by the tabled 1 / d_k). */
-            double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy;
+             * light's size (§3.5, with NOTES.md's 1/cos), and the crossings' centre moves off
+             * the receiver by O (d_x / d_k - 1) / d_k, the second order: C and O are measured
+             * once per receiver by the exact shell crossings at a depth between it and the
+             * light, then every boundary costs a few multiplications (by the tabled 1 / d_k). */
+            double dm = 0.5 * (m->bucket_base + r->dist), gmx, gmy, omx, omy;
+            /* Beyond the light's half size, where every edge ray meets the shell (a shell
+             * inside the light's extent is missed by the rays toward its far edges). */
+            if (!p->spherical)
+                dm = mdi_max(dm, mdi_min(1.5 * mdi_max(p->half_x, p->half_y), 0.9 * r->dist));
             if (dm > 0 && r->dist > dm) {
-                mdi_growth_finite_at(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm, &gmx,
-                                     &gmy);
-                cx = gmx / (r->dist / dm - 1.0);
-                cy = gmy / (r->dist / dm - 1.0);
+                mdi_growth_finite_sides(r, c->light, p->half_x, p->half_y, (int)p->spherical, dm,
+                                        &gmx, &gmy, &omx, &omy);
+                double fm = r->dist / dm - 1.0;
+                cx = gmx / fm;
+                cy = gmy / fm;
+                /* A sphere shows every receiver a disk centred on the ray toward its centre,
+                 * which the MDI sees end on, at the receiver: its crossings have no offset. */
+                ocx = p->spherical ? 0.0 : omx * dm / fm;
+                ocy = p->spherical ? 0.0 : omy * dm / fm;
             }
         }
-        live = live_buckets(c, r, memo, cx, cy, b_hi, gx, gy, boxes);
+        live = live_buckets(c, r, memo, cx, cy, ocx, ocy, b_hi, &gr, boxes);
     }
     memo->last_quiet = certify && !live && all_above;
     if (memo->last_quiet && !ztest) { /* nothing between it and the light */
         ++memo->counts.lit;
         return 0.0f;
     }
-    if (certify && umbra_certain(c, r, live, b_lo, gx, gy)) {
+    if (certify && umbra_certain(c, r, live, b_lo, &gr)) {
         ++memo->counts.umbra;
         return c->any_weight ? 1.0f : 0.0f;
     }
@@ -570,7 +596,7 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     if (certify && !live && zt.valid && all_above && ztest)
         return ztest_samples(c, g, r, id, &zt, memo);
     uint64_t live_q[4];
-    quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, live_q);
+    quadrant_cull(c, r, memo, live, (const int64_t (*)[4])boxes, &gr, live_q);
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = g->n;
@@ -587,7 +613,7 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
                       (ztest && ztest_hit(c, r, &zt, s.sx, s.sy, s.bias, bs));
             if (!hit) {
                 ++memo->counts.rays;
-                hit = shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, gx, gy, &hint);
+                hit = shade_ray_blocked(c, s.sx, s.sy, s.su, s.sv, zs, bs, ray_live, &gr, &hint);
             }
             sum_w += s.w;
             if (hit) sum_s += s.w;

@@ -212,6 +212,15 @@ void mdi_growth_finite_exact(const mdi_receiver *r, const mdi_view *light, doubl
 void mdi_growth_finite_at(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
                           int spherical, double dk, double *gx, double *gy);
 
+/* The same, and (ox, oy): where the centre of the edge rays' crossings lies off the receiver's
+ * own MDI position, in MDI pixels (x right, y down). The crossings of the rays toward +-ax are
+ * at r->x + ox +- gx along x (and likewise in y) for a planar light, exactly; off the light's
+ * axis they are not symmetric about the receiver, by a part second order in the light's size. A
+ * ray that meets no shell (the light point beyond it) counts as crossing at the receiver. */
+void mdi_growth_finite_sides(const mdi_receiver *r, const mdi_view *light, double ax, double ay,
+                             int spherical, double dk, double *gx, double *gy, double *ox,
+                             double *oy);
+
 /* An upper bound (bx, by) on a planar light's (spherical = 0) growth constant C at depth dm:
  * mdi_growth_finite_at(dm) / (r->dist / dm - 1) <= b for both axes, from the half sizes alone
  * (one division each, no shell crossing). Returns 0, b untouched, where there is none: the
