@@ -22,8 +22,9 @@ Light sampling (``u`` is a jittered stratified point of the unit square):
 
 Shadow rays start at the primary hit (rebuilt from its barycentrics) pushed along the geometric
 normal that faces the camera, by :data:`OFFSET_SCALE` times the scene's bounds diagonal; so a
-surface seen from the side away from the light shadows itself. The camera's clipping range is
-not applied to primary rays.
+surface seen from the side away from the light shadows itself. Primary rays see what the camera
+pass sees up to its far clipping plane (a nearest hit beyond it is no hit); the near plane is
+not applied.
 
 Random numbers come from one :class:`numpy.random.Generator` per image row, seeded with
 ``(seed, row)``, so a row's values do not depend on ``rows``, on how the work is chunked or on
@@ -47,8 +48,11 @@ CHUNK_RAYS = 1 << 21
 #: Most primary sub-rays handled at once (their hit records are float64).
 PRIMARY_RAYS = 1 << 18
 #: Shadow-ray origin offset along the normal, relative to the scene's bounding-box diagonal
-#: (hit points are rebuilt from barycentrics, so they lie on their triangle's plane).
-OFFSET_SCALE = 1.0e-5
+#: (hit points are rebuilt from barycentrics, so they lie on their triangle's plane). Small:
+#: a ray leaving a facet just past a curved surface's terminator must meet the facet's own
+#: plane within the facet (at 1e-5 of a 57-unit scene, rays half a degree below a 0.03-unit
+#: facet escaped: a lit line along a tessellated sphere's terminator).
+OFFSET_SCALE = 1.0e-6
 #: Minimum offset in float32 ulps of the hit position's largest coordinate: rounding the origin
 #: to float32 moves it by at most sqrt(3) / 2 such ulps, so it stays on the normal's side.
 OFFSET_ULPS = 2
