@@ -57,7 +57,6 @@ from .deep_headers import _as_read, _check_camera_header, _check_mdi_header
 from .deep_probe import (
     _attr,
     _m44d,
-    _m44f,
     _one_line,
     _open_error,
     _Probe,
@@ -67,7 +66,7 @@ from .deep_probe import (
     _v,
 )
 from .errors import MdiCompError
-from .exr import Framing, atomic_path
+from .exr import Framing, atomic_path, camera_attributes
 from .fragments import Fragments
 from .lights import LightModel
 from .mdi import MDI, bucket_masks, steep_flags, steep_masks
@@ -78,7 +77,7 @@ MAX_SAMPLES = 8
 """Largest K :func:`read_camera_deep` keeps per pixel: in a pixel of more samples the K most
 visible keep a slot and every other gives its coverage to the kept one nearest in depth."""
 
-_SORTED, _TIDY = 1, 3
+_MESSY, _TIDY = 0, 3
 
 
 # ---------------------------------------------------------------------------------------------
@@ -294,13 +293,15 @@ def _sort_order(z: np.ndarray, counts: np.ndarray) -> np.ndarray | None:
 
 
 def _sample_state(z: np.ndarray, counts: np.ndarray) -> int:
-    """TIDY unless two samples of a pixel share a depth (then only SORTED)."""
+    """TIDY (sorted nearest first, no two samples overlapping) unless two samples of a pixel
+    share a depth: point samples (no ``ZBack``) at one depth are neither in OpenEXR's SORTED
+    order (Z, then ZBack, strictly increasing) nor non-overlapping, so MESSY."""
     if z.size < 2:
         return _TIDY
     same = z[1:] == z[:-1]
     first = _starts(counts)[counts > 0]  # a pixel's first sample is not its neighbour's twin
     same[first[first > 0] - 1] = False
-    return _SORTED if same.any() else _TIDY
+    return _MESSY if same.any() else _TIDY
 
 
 # ---------------------------------------------------------------------------------------------
@@ -330,8 +331,7 @@ def _mdi_attributes(mdi: MDI) -> dict:
     window = [float(v["x_left"]), float(v["y_top"]), float(v["pixel_x"]), float(v["pixel_y"])]
     lv = _light_view(mdi)
     return {
-        "worldToCamera": _m44f(lv.exr_world_to_camera()),
-        "worldToNDC": _m44f(lv.exr_world_to_ndc()),
+        **camera_attributes(lv),  # the light's projection as OpenEXR's camera (screen window)
         "mdi:file": "mdi",
         "mdi:projection": "perspective" if v["perspective"] else "parallel",
         "mdi:depth": "euclidean" if v["perspective"] else "planar",

@@ -200,8 +200,13 @@ def _framing(result):
     camera image, a crop's too."""
     from .exr import Framing, camera_attributes
 
-    par = float((result.scene.render_settings or {}).get("pixelAspectRatio") or 1.0)
+    rs = result.scene.render_settings or {}
     display = result.display_view
+    par = float(rs.get("pixelAspectRatio") or 1.0)
+    if rs.get("aspectRatioConformPolicy") == "adjustPixelAspectRatio":
+        # The aperture kept whole over the image: its pixels are as wide as it makes them.
+        left, right, bottom, top = display.window
+        par = float(((right - left) / display.width) / ((top - bottom) / display.height))
     attrs = {"pixelAspectRatio": par, **camera_attributes(display)}
     return Framing(result.window, ((0, 0), (display.width - 1, display.height - 1)), attrs)
 
@@ -214,8 +219,10 @@ def _writers(job: Job, result, frame) -> list[tuple[str, object]]:
     view, o = result.view, job.outputs
     framing = _framing(result)
     aov = expand(o.aov, frame)
+    # The flat AOV alone is denoised: say so, since its deep AOV's flatten then differs.
+    flat_attrs = {**attrs, "mdi:denoised": 1} if job.options.denoise else attrs
     out = [(aov, lambda: exr.write_flat_aov(aov, result.channels(), view.exr_world_to_camera(),
-                                            view.exr_world_to_ndc(), attrs, framing))]
+                                            view.exr_world_to_ndc(), flat_attrs, framing))]
     if not (o.mdi or o.deep or o.deep_aov):
         return out
     from . import deep

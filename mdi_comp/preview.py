@@ -13,7 +13,9 @@ importing ``mdi_comp.preview`` does no GL or OCIO work, so the shadow AOV never 
   pinned OCIO config's default display and view to 8-bit PNGs.
 
 Colour: everything scene-linear here is in the pinned config's ``scene_linear`` role (ACEScg in
-``cg-config-v5.0.0_aces-v2.1_ocio-v2.6``); displayColor is taken to be in that space as authored.
+``cg-config-v5.0.0_aces-v2.1_ocio-v2.6``). displayColor is read as linear Rec.709
+(:data:`DISPLAY_COLOR_SPACE`: UsdColorSpaceAPI's fallback, and what DCCs write) and converted to
+it by OCIO before shading; a stage's own ``colorSpace:name`` opinions are not read.
 
 The beauty goes through pyrender's 8-bit framebuffer: its shader writes ``pow(c, 1/2.2)`` clamped
 to [0, 1]; we render every light at :data:`HEADROOM` of its intensity, decode ``(c/255)**2.2`` and
@@ -35,6 +37,8 @@ from .errors import MdiCompError
 from .exr import atomic_path
 
 OCIO_CONFIG = "ocio://cg-config-v5.0.0_aces-v2.1_ocio-v2.6"
+#: The colour space displayColor is read in (UsdColorSpaceAPI's fallback colorSpace:name).
+DISPLAY_COLOR_SPACE = "lin_rec709_scene"
 
 #: Lit radiance of a white surface facing a light, per light (the lights share it equally).
 KEY = 1.0
@@ -344,7 +348,7 @@ def _mesh(pyrender, scene, view):
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     t = tris.shape[0]
     colors = np.ones((t, 4), np.float32)
-    colors[:, :3] = np.clip(np.asarray(scene.colors, np.float32).reshape(t, 3), 0.0, None)
+    colors[:, :3] = np.clip(display_color_to_scene_linear(scene.colors), 0.0, None)
     material = pyrender.MetallicRoughnessMaterial(baseColorFactor=[1.0, 1.0, 1.0, 1.0],
                                                   metallicFactor=0.0, roughnessFactor=1.0,
                                                   doubleSided=True)
@@ -524,6 +528,16 @@ def composite_result(result, beauty_rgb: np.ndarray, weights: dict | None = None
 
 # --------------------------------------------------------------------------------------------
 # Display
+
+
+def display_color_to_scene_linear(colors: np.ndarray) -> np.ndarray:
+    """(N, 3) displayColor values (linear Rec.709) in the config's scene_linear (ACEScg)."""
+    OCIO = _ocio()
+    proc = ocio_config().getProcessor(DISPLAY_COLOR_SPACE, OCIO.ROLE_SCENE_LINEAR)
+    a = np.array(colors, dtype=np.float32, order="C", copy=True).reshape(-1, 1, 3)
+    if a.size:
+        proc.getDefaultCPUProcessor().applyRGB(a)  # in place, C-contiguous float32
+    return a.reshape(-1, 3)
 
 
 def to_display(rgb_linear: np.ndarray) -> np.ndarray:

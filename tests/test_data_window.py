@@ -189,3 +189,24 @@ def test_bad_windows_are_one_line_and_write_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc != 0 and "sliver.usda: /Render/Settings: dataWindowNDC" in err, err
     assert "holds no pixel centre" in err and not out.exists()
+
+
+def test_adjust_pixel_aspect_ratio_writes_the_pixels_it_makes(tmp_path):
+    """aspectRatioConformPolicy adjustPixelAspectRatio keeps the 36 x 24 aperture over a square
+    image: its pixels are 1.5 times as wide as tall, and every camera image says so."""
+    stage = ub.new_stage()
+    ub.add_ground(stage, "/World/ground", size=10.0)
+    ub.add_camera(stage, "/World/camera", (0.0, 6.0, 8.0), (0.0, 0.0, 0.0))
+    ub.add_rect_light(stage, "/World/rect", (0.5, 4.0, 0.3), 1.5, 1.0)
+    ub.add_render_settings(stage, "/World/camera", (32, 32), pixel_aspect_ratio=1.0,
+                           conform_policy="adjustPixelAspectRatio")
+    paths = render(ub.save(stage, tmp_path / "par.usda"), tmp_path / "out")
+    for key in ("aov", "deep", "deep_aov"):
+        assert windows_of(paths[key])[2].getattribute("PixelAspectRatio") == pytest.approx(1.5)
+
+
+def test_a_denoised_flat_aov_says_so(tmp_path):
+    """--denoise filters the flat AOV alone: its header says so, the deep AOV's does not."""
+    paths = render(shot(tmp_path / "s.usda"), tmp_path / "out", "--denoise")
+    assert read_flat(paths["aov"])[1]["mdi:denoised"] == 1
+    assert windows_of(paths["deep_aov"])[2].getattribute("mdi:denoised") is None

@@ -200,11 +200,17 @@ def test_mdi_header_is_a_camera(fence, tmp_path):
     info = run_oiiotool("--info", "-v", path)
     for text in ("deep", "worldToCamera", "worldToNDC", "mdi:bucketBase", 'mdi:depth: "euclidean"'):
         assert text in info
-    # Tidy (sorted, no two samples at one depth) unless some pixel holds a depth twice.
+    # Tidy (sorted, no two samples at one depth) unless some pixel holds a depth twice: point
+    # samples at one depth are not in OpenEXR's strict SORTED order, so then messy.
     pix = np.repeat(np.arange(lr.mdi.count.size), lr.mdi.count.ravel())
     d = lr.mdi.depth
     twice = np.any((d[1:] == d[:-1]) & (pix[1:] == pix[:-1]))
-    assert f'deepImageState: "{"sorted" if twice else "tidy"}"' in info
+    assert f'deepImageState: "{"messy" if twice else "tidy"}"' in info
+    # The light's projection as OpenEXR's camera: the screen window is the MDI's window.
+    lv = deep._light_view(lr.mdi)
+    left, right, _, _ = lv.window
+    width = float(info.split("screenWindowWidth:")[1].split()[0])
+    assert width == pytest.approx(right - left, rel=1e-5) and width != 1.0  # printed to 6 digits
     v = lr.mdi.view
     w2v = np.asarray(v["world_to_view"]).reshape(4, 4)
     c2w = np.linalg.inv(w2v)

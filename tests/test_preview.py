@@ -425,3 +425,12 @@ def test_preview_shadowed_ground_is_clearly_darker(tmp_path):
     lit = ground & (aov["shadow.sun"] < 0.01)
     assert shadowed.sum() > 20 and lit.sum() > 20
     assert np.median(lum[shadowed]) < 0.7 * np.median(lum[lit])
+
+
+def test_display_color_is_read_as_linear_rec709():
+    """displayColor is linear Rec.709 (UsdColorSpaceAPI's fallback): pure Rec.709 red lands
+    in ACEScg as the primaries' matrix has it, and neutrals stay neutral."""
+    pytest.importorskip("PyOpenColorIO")
+    out = preview.display_color_to_scene_linear(np.array([[1, 0, 0], [0.5, 0.5, 0.5]]))
+    np.testing.assert_allclose(out[0], [0.6131, 0.0702, 0.0206], atol=2e-4)
+    np.testing.assert_allclose(out[1], [0.5, 0.5, 0.5], atol=1e-5)
