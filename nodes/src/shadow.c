@@ -26,15 +26,13 @@
  * crossings (|x| < 1e5, eps 1e-16), so a run's pixels never fall outside its filter. */
 #define FILTER_SLACK 1e-6
 
-/* Half size of bucket k's filter, around the receiver: the footprint and the growth at
- * boundary k, and the offset of the crossings' centre. It holds every sample's crossing of
- * boundary k (|su|, |sv| <= 1), and so the whole run inside bucket k (growth and offset both
- * grow toward the light). */
+/* Half size of the samples' crossings of boundary k about their centre (filter_centre): the
+ * footprint and the growth at boundary k (|su|, |sv| <= 1). */
 static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_t k,
                                const shade_growth *gr, double *hx, double *hy) {
     if (c->prm->perspective) {
-        *hx = gr->gx[k] + fabs(gr->ox[k]);
-        *hy = gr->gy[k] + fabs(gr->oy[k]);
+        *hx = gr->gx[k];
+        *hy = gr->gy[k];
     } else {
         *hx = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_x;
         *hy = mdi_max(r->z - boundary(c->mdi, k), 0.0) * c->tan_y;
@@ -43,21 +41,45 @@ static inline void filter_half(const shade_ctx *c, const mdi_receiver *r, int64_
     *hy += r->fy + FILTER_SLACK;
 }
 
-/* The layered depth pixels within half sizes (hx, hy) of the receiver, {x0, y0, x1, y1}
- * inclusive (not clipped). */
-static inline void half_box(const mdi_receiver *r, double hx, double hy, int64_t box[4]) {
-    box[0] = mdi_ifloor(r->x - hx);
-    box[1] = mdi_ifloor(r->y - hy);
-    box[2] = mdi_ifloor(r->x + hx);
-    box[3] = mdi_ifloor(r->y + hy);
+/* The offset of the centre of the samples' crossings of boundary k from the receiver: none
+ * toward a parallel light, the growth's offset toward a finite one (shade_growth). */
+static inline void filter_centre(const shade_ctx *c, int64_t k, const shade_growth *gr, double *ox,
+                                 double *oy) {
+    int finite = c->prm->perspective != 0;
+    *ox = finite ? gr->ox[k] : 0.0;
+    *oy = finite ? gr->oy[k] : 0.0;
 }
 
-/* The layered depth pixels of bucket k's filter. */
+/* The layered depth pixels within half sizes (hx, hy) of the receiver moved by (ox, oy),
+ * {x0, y0, x1, y1} inclusive (not clipped). */
+static inline void half_box(const mdi_receiver *r, double ox, double oy, double hx, double hy,
+                            int64_t box[4]) {
+    box[0] = mdi_ifloor(r->x + ox - hx);
+    box[1] = mdi_ifloor(r->y + oy - hy);
+    box[2] = mdi_ifloor(r->x + ox + hx);
+    box[3] = mdi_ifloor(r->y + oy + hy);
+}
+
+/* The layered depth pixels of bucket k's filter: the crossings of boundaries k and k + 1,
+ * between which every sample's run inside bucket k lies. Toward a parallel light the filter of
+ * k holds that of k + 1 (the growth widens toward the light, about one centre); toward a finite
+ * one, whose crossings' centres move with the boundary, it is the box of both. */
 static inline void filter_box(const shade_ctx *c, const mdi_receiver *r, int64_t k,
                               const shade_growth *gr, int64_t box[4]) {
-    double hx, hy;
+    double hx, hy, ox, oy;
     filter_half(c, r, k, gr, &hx, &hy);
-    half_box(r, hx, hy, box);
+    filter_centre(c, k, gr, &ox, &oy);
+    half_box(r, ox, oy, hx, hy, box);
+    if (!c->prm->perspective) return;
+    double kx, ky, px, py;
+    int64_t near[4];
+    filter_half(c, r, k + 1, gr, &kx, &ky);
+    filter_centre(c, k + 1, gr, &px, &py);
+    half_box(r, px, py, kx, ky, near);
+    box[0] = box[0] < near[0] ? box[0] : near[0];
+    box[1] = box[1] < near[1] ? box[1] : near[1];
+    box[2] = box[2] > near[2] ? box[2] : near[2];
+    box[3] = box[3] > near[3] ? box[3] : near[3];
 }
 
 void shade_memo_init(shade_memo *m) {
@@ -353,16 +375,20 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
     while (todo && tries++ < UMBRA_TRIES) {
         int k = 63 - __builtin_clzll(todo);
         todo &= ~(1ULL << k);
-        double hx, hy;
+        double hx, hy, ox, oy;
         filter_half(c, r, k + 1, gr, &hx, &hy);
+        filter_centre(c, k + 1, gr, &ox, &oy);
         if (middle) {
-            double kx, ky;
+            double kx, ky, px, py;
             filter_half(c, r, k, gr, &kx, &ky);
+            filter_centre(c, k, gr, &px, &py);
             hx = 0.5 * (hx + kx);
             hy = 0.5 * (hy + ky);
+            ox = 0.5 * (ox + px);
+            oy = 0.5 * (oy + py);
         }
         int64_t box[4];
-        half_box(r, hx, hy, box);
+        half_box(r, ox, oy, hx, hy, box);
         if (and_pyramid_all(c->pyr, box[0], box[1], box[2], box[3], 1ULL << k)) return 1;
     }
     return 0;
@@ -390,13 +416,14 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
         live &= live - 1;
         const int64_t *box = boxes[k];
         if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
-        /* The crossings' centre, off the receiver toward a finite light: su < 0 rays run left of
-         * it at both of the run's boundaries (the nearer one's offset the larger, same sign). */
+        /* The crossings' centres, off the receiver toward a finite light: su < 0 rays run left
+         * of the run's two boundaries' centres, su >= 0 rays right of them. */
         double ox = finite ? gr->ox[k] : 0.0, oy = finite ? gr->oy[k] : 0.0;
-        int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, 0.0)),
-                hi_x = mdi_ifloor(r->x + mdi_max(ox, 0.0));
-        int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, 0.0)),
-                hi_y = mdi_ifloor(r->y + mdi_max(oy, 0.0));
+        double px = finite ? gr->ox[k + 1] : 0.0, py = finite ? gr->oy[k + 1] : 0.0;
+        int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, px)),
+                hi_x = mdi_ifloor(r->x + mdi_max(ox, px));
+        int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, py)),
+                hi_y = mdi_ifloor(r->y + mdi_max(oy, py));
         for (int q = 0; q < 4; ++q) {
             int64_t part[4] = {(q & 1) ? lo_x : box[0], (q & 2) ? lo_y : box[1],
                                (q & 1) ? box[2] : hi_x, (q & 2) ? box[3] : hi_y};
