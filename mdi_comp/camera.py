@@ -215,6 +215,24 @@ def make_view(camera: Camera, width: int, height: int, policy: str = "expandAper
                 int(width), int(height), float(near), float(far))
 
 
+NOT_FOUR_NUMBERS = "expected four finite numbers"
+
+
+def data_window_problem(ndc) -> str | None:
+    """Why ``ndc`` is no UsdRender ``dataWindowNDC`` (four finite numbers xmin, ymin, xmax, ymax
+    with xmin < xmax and ymin < ymax), or None: the one rule of the stage's attribute, the
+    ``--data-window-ndc`` flag and :class:`mdi_comp.pipeline.RenderOptions`."""
+    try:
+        box = tuple(float(v) for v in ndc)
+    except (TypeError, ValueError):
+        box = ()
+    if len(box) != 4 or not all(math.isfinite(v) for v in box):
+        return NOT_FOUR_NUMBERS
+    if not (box[0] < box[2] and box[1] < box[3]):
+        return "needs xmin < xmax and ymin < ymax"
+    return None
+
+
 def data_window(width: int, height: int, ndc) -> tuple[tuple[int, int], tuple[int, int]]:
     """The pixels of a ``width`` x ``height`` image that UsdRender's ``dataWindowNDC`` asks for.
 

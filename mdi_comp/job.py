@@ -18,8 +18,9 @@ from .errors import MdiCompError, UsageError
 from .exr import header_int
 from .frames import check_pattern, expand, expander, frame_name, has_frame_token, shown
 from .native import default_threads
-from .pipeline import RenderOptions, render_frame
-from .settings import BUCKET_COUNTS, RESOLUTION_RANGE, samples_problem
+from .node import samples_per_axis
+from .pipeline import RenderOptions, check_int, render_frame
+from .settings import BUCKET_COUNTS, RESOLUTION_RANGE
 
 
 class JobError(MdiCompError):
@@ -109,18 +110,18 @@ def _claim(seen: dict, key: str, flag: str, pattern: str, frame) -> None:
 def check_node_options(opts: RenderOptions) -> None:
     """The node's flags that need no stage (``--samples``, ``--mdi-resolution``,
     ``--buckets``), checked once for the job before any frame: one line, exit status 2."""
-    if opts.samples is not None:
-        why = samples_problem(opts.samples) if _is_int(opts.samples) else "must be an integer"
-        if why:
-            raise UsageError(f"--samples {opts.samples}: {why}")
-    lo, hi = RESOLUTION_RANGE
-    if opts.mdi_resolution is not None and not (_is_int(opts.mdi_resolution)
-                                                and lo <= opts.mdi_resolution <= hi):
-        raise UsageError(f"--mdi-resolution {opts.mdi_resolution}: must be an integer in "
-                         f"[{lo}, {hi}]")
-    if opts.buckets is not None and opts.buckets not in BUCKET_COUNTS:
-        raise UsageError(f"--buckets {opts.buckets}: must be "
-                         f"{' or '.join(map(str, BUCKET_COUNTS))}")
+    try:  # the rules each light's own settings meet later (pipeline.mdi_size, the node)
+        if opts.samples is not None:
+            if not _is_int(opts.samples):
+                raise MdiCompError(f"--samples {opts.samples}: must be an integer")
+            samples_per_axis(opts.samples)
+        if opts.mdi_resolution is not None:
+            check_int(opts.mdi_resolution, "--mdi-resolution", *RESOLUTION_RANGE)
+        if opts.buckets is not None and opts.buckets not in BUCKET_COUNTS:
+            raise MdiCompError(f"--buckets {opts.buckets}: must be "
+                               f"{' or '.join(map(str, BUCKET_COUNTS))}")
+    except MdiCompError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _is_int(value) -> bool:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import View, data_window, make_view
+from .camera import View, data_window, data_window_problem, make_view
 from .errors import MdiCompError
 from .fragments import camera_fragments
 from .lights import light_model
@@ -144,7 +144,8 @@ def _origin(flag: str, value, light: Light, key: str) -> str:
         f"{light.path}: mdi:{key}"
 
 
-def _check_int(value, name: str, lo: int, hi: int) -> int:
+def check_int(value, name: str, lo: int, hi: int) -> int:
+    """``value`` as an int in [lo, hi], else one MdiCompError line naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
         raise MdiCompError(f"{name} {value}: must be an integer in [{lo}, {hi}]")
     return int(value)
@@ -214,11 +215,10 @@ def data_window_of(scene: Scene, opts: RenderOptions, w: int, h: int) -> tuple |
     if ndc is None:
         ndc, where = rs.get("dataWindowNDC"), rs.get("dataWindowNDC:where", "dataWindowNDC")
     if ndc is not None:
+        why = data_window_problem(ndc)
+        if why:
+            raise MdiCompError(f"{where} {tuple(ndc)}: {why}")
         ndc = tuple(float(v) for v in ndc)
-        if len(ndc) != 4 or not all(np.isfinite(ndc)) or not (ndc[0] < ndc[2] and
-                                                             ndc[1] < ndc[3]):
-            raise MdiCompError(f"{where} {ndc}: expected xmin ymin xmax ymax, finite, with "
-                               "xmin < xmax and ymin < ymax")
         if ndc == (0.0, 0.0, 1.0, 1.0):
             ndc = None
     box = None if ndc is None else _pixels_of(where, ndc, w, h)
@@ -250,7 +250,7 @@ def mdi_size(light: Light, resolution: int | None = None,
     MDI's buffers within the memory left: one MdiCompError line naming the flag or the light's
     attribute, before anything is allocated."""
     res_from = _origin("--mdi-resolution", resolution, light, "resolution")
-    res = _check_int(_setting(resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
+    res = check_int(_setting(resolution, light, "resolution", DEFAULT_MDI_RESOLUTION),
                      res_from, *RESOLUTION_RANGE)
     nb = _setting(buckets, light, "buckets", DEFAULT_BUCKETS)
     if nb not in BUCKET_COUNTS:

@@ -31,7 +31,7 @@ import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender
 
 from . import schema as _schema
-from .camera import CONFORM_POLICIES
+from .camera import CONFORM_POLICIES, NOT_FOUR_NUMBERS, data_window_problem
 from .errors import MdiCompError
 from .scene import Camera, Light, Scene
 from .settings import BUCKET_COUNTS, RESOLUTION_RANGE, samples_problem
@@ -1516,11 +1516,11 @@ def _data_window_ndc(stage: Usd.Stage, settings, tc) -> tuple[tuple, str] | None
     if found is None:
         return None
     prim, attr, value, box = found
-    if box is None or not all(math.isfinite(v) for v in box):
-        raise _bad_value(prim, attr, value, "expected four finite numbers (a float4: xmin, "
-                         f"ymin, xmax, ymax), authored as {_authored_type(attr)}", tc)
-    if not (box[0] < box[2] and box[1] < box[3]):
-        raise _bad_value(prim, attr, value, "needs xmin < xmax and ymin < ymax", tc)
+    why = NOT_FOUR_NUMBERS if box is None else data_window_problem(box)
+    if why == NOT_FOUR_NUMBERS:
+        why += f" (a float4: xmin, ymin, xmax, ymax), authored as {_authored_type(attr)}"
+    if why:
+        raise _bad_value(prim, attr, value, why, tc)
     return tuple(float(v) for v in box), f"{_file_of(prim, attr, tc)}: {prim.GetPath()}: " \
         f"{attr.GetName()}"
 

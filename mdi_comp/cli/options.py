@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import math
 import re
 
 import click
 
+from ..camera import data_window_problem
 from ..errors import UsageError
 
 
@@ -25,7 +25,7 @@ def parse_data_window(values) -> tuple[float, float, float, float] | None:
     if not values:
         return None
     box = tuple(float(v) for v in values)
-    if not all(math.isfinite(v) for v in box) or not (box[0] < box[2] and box[1] < box[3]):
+    if data_window_problem(box):
         shown = " ".join(f"{v:g}" for v in box)
         raise UsageError(f"--data-window-ndc {shown}: expected finite XMIN YMIN XMAX YMAX with "
                          "XMIN < XMAX and YMIN < YMAX")
