@@ -217,7 +217,8 @@ def _run_frame_tasks(client, job, reporter, address: str) -> JobResult:
     except BaseException:  # an interrupt (or a lost scheduler): no task commits its files now
         _cancel(client, futures, job.cancel_key)
         raise
-    result.reports.sort(key=lambda r: job.frames.index(r["frame"]))
+    order = {frame: i for i, frame in enumerate(job.frames)}  # not frames.index: n^2 a job
+    result.reports.sort(key=lambda r: order[r["frame"]])
     return result
 
 
