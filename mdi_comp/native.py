@@ -20,7 +20,7 @@ VIEW_DTYPE = np.dtype([
 ])
 RECEIVER_DTYPE = np.dtype([
     (name, "<f8") for name in ("x", "y", "z", "fx", "fy", "gx", "gy", "dist", "lx", "ly", "lz",
-                               "nx", "ny", "nz")
+                               "nx", "ny", "nz", "ux", "uy", "vx", "vy")
 ])
 SHADOW_PARAMS_DTYPE = np.dtype([
     ("n", "<i8"), ("perspective", "<i8"), ("spherical", "<i8"),

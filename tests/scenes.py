@@ -305,3 +305,21 @@ def closed_room_under_rect(half=0.5, height=4.0, light_height=30.0, light_size=2
     cam = Camera("/cam", m, "orthographic", horizontal_aperture=ap, vertical_aperture=0.6 * ap,
                  clipping_range=(0.01, 100.0))
     return make_scene(tris, cam, [lt])
+
+
+def slats_under_sun(roll: float = 30.0, n: int = 30) -> Scene:
+    """Flat slats (a venetian blind laid flat) 2 above the ground under a 0.53 degree zenith sun,
+    seen from below them straight down with the camera rolled ``roll`` degrees about its axis:
+    a fine stripe pattern, each camera pixel turned in the sun's MDI."""
+    tris = ground(2.5)
+    for i in range(n):
+        z = (i - n / 2) * 0.1
+        tris += quad([-2, 2.0, z - 0.025], [2, 2.0, z - 0.025], [2, 2.0, z + 0.025],
+                     [-2, 2.0, z + 0.025])
+    cam = camera((0.0, 1.5, 0.01), (0.0, 0.0, 0.0), focal=20.0)
+    a = np.radians(roll)
+    turn = np.eye(4)
+    turn[0, 0] = turn[1, 1] = np.cos(a)
+    turn[0, 1], turn[1, 0] = np.sin(a), -np.sin(a)
+    cam.camera_to_world = turn @ np.asarray(cam.camera_to_world)
+    return make_scene(tris, cam, [distant("sun", (0.0, 1.0, 0.0), 0.53)])

@@ -108,3 +108,23 @@ def test_steep_masks_keep_leaves_from_widening(measure):
     assert abs(steep["bias"]) < 0.5 * every["bias"], (steep, every)
     assert steep["mae"] < every["mae"] - 0.003, (steep, every)
     assert steep["leak_rate"] <= LEAKS and every["leak_rate"] <= LEAKS
+
+
+def test_samples_cover_the_transformed_pixel_not_its_box():
+    """A camera pixel seen turned in the MDI is sampled on its own parallelogram: the paper's
+    bounding box, up to twice its area, blurred fine stripes (flat slats under a sun, camera
+    rolled 30 degrees: MAE 0.097 against an area-sampled truth; 0.050 on the parallelogram).
+    The truth here samples each pixel's area (8 x 8 primary rays) as the node's footprint does."""
+    gt = pytest.importorskip("mdi_comp.groundtruth")
+    pytest.importorskip("embreex")
+    from mdi_comp.metrics import compare, interior_pixels
+    from mdi_comp.pipeline import RenderOptions, render_scene
+
+    scene = scenes.slats_under_sun(roll=30.0)
+    result = render_scene(scene, RenderOptions(resolution=(96, 64), threads=2))
+    truth = gt.trace_shadow(scene, result.view, scene.lights[0], spp=16, subpixel=8)
+    mask = interior_pixels(result.alpha, truth["interior"])
+    assert mask.sum() > 4000
+    assert 0.3 < truth["shadow"][mask].mean() < 0.7  # stripes: about half in shadow
+    figures = compare(result.lights[0].flat, truth["shadow"], mask)
+    assert figures["mae"] <= 0.07, figures

@@ -1,5 +1,6 @@
 /* footprint.c: a camera pixel's surface point and area moved into the light's MDI (the paper's
- * "transformed pixel" and its bounding box), and the filter growth per blocker image. */
+ * "transformed pixel": its axes, on which the node samples, and its bounding box, which its
+ * filters hold), and the filter growth per blocker image. */
 #include <math.h>
 
 #include "internal.h"
@@ -66,17 +67,21 @@ typedef struct footprint_lanes {
     double p[3][FOOTPRINT_LANES], n[3][FOOTPRINT_LANES], pl[3][FOOTPRINT_LANES];
     double nl[3][FOOTPRINT_LANES], rx[FOOTPRINT_LANES], ry[FOOTPRINT_LANES];
     double cd[FOOTPRINT_LANES], pc2[FOOTPRINT_LANES], sx[FOOTPRINT_LANES], sy[FOOTPRINT_LANES];
+    /* the half axes on the image plane (view units) */
+    double ux[FOOTPRINT_LANES], uy[FOOTPRINT_LANES], vx[FOOTPRINT_LANES], vy[FOOTPRINT_LANES];
 } footprint_lanes;
 
-/* The footprint's half sizes on the MDI's image plane (view units), L->sx and L->sy: the camera
- * pixel's four corner rays met with the fragment's tangent plane (each corner at most `reach`
- * from p, world units), projected into the light, their largest offsets from the fragment's own
- * projection (rx, ry). The pixel centre's ray, relative to p, has origin bo and direction bd
- * (world, and _l in the light's space); a corner adds a h_x + b h_y (a, b = +-1, half a camera
- * pixel) to the direction of a perspective camera's ray, to the origin of an orthographic one's
- * (so). Each step runs over all lanes without branches (so and lp, a perspective light, are
- * constants of each copy), so that it compiles to SIMD.
- * The corners are met in single precision: they set only the half sizes of a box (within 5e-4
+/* The footprint on the MDI's image plane (view units): the camera pixel's four corner rays met
+ * with the fragment's tangent plane (each corner at most `reach` from p, world units), projected
+ * into the light; their offsets from the fragment's own projection (rx, ry) give the transformed
+ * pixel's mean half axes L->u, L->v, whose parallelogram's box is L->sx, L->sy (the paper
+ * samples the box: a pixel seen turned in the MDI blurs a shadow's edges over its diagonal,
+ * and a venetian blind's slats under a sun by twice the truth's error at 30-45 degrees). The pixel
+ * centre's ray, relative to p, has origin bo and direction bd (world, and _l in the light's space);
+ * a corner adds a h_x + b h_y (a, b = +-1, half a camera pixel) to the direction of a perspective
+ * camera's ray, to the origin of an orthographic one's (so). Each step runs over all lanes without
+ * branches (so and lp, a perspective light, are constants of each copy), so that it compiles to
+ * SIMD. The corners are met in single precision: they set only the half sizes of a box (within 5e-4
  * of its size; the receiver's own place, depth and plane keep double precision), and float
  * lanes are twice as many a vector (the footprints had been a third of the node on the tree;
  * they are 20-25 % faster). The vectors from p are formed in double first (the eye less p, both
@@ -94,7 +99,8 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
         h_y_l[c] = (float)f->half_y_l[c];
     }
     float bo[3][N], bd[3][N], bo_l[3][N], bd_l[3][N], pl[3][N], reach2[N], reach[N];
-    float bo_n[N], bd_n[N], hx_n[N], hy_n[N], rx[N], ry[N], sx[N], sy[N];
+    float bo_n[N], bd_n[N], hx_n[N], hy_n[N], rx[N], ry[N];
+    float ux[N], uy[N], vx[N], vy[N], behind[N];
     for (int i = 0; i < N; ++i) {
         double cd = L->cd[i];
         double rc = so ? pix : pix * cd;
@@ -118,7 +124,7 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
         bd_n[i] = bd[0][i] * n[0] + bd[1][i] * n[1] + bd[2][i] * n[2];
         hx_n[i] = h_x[0] * n[0] + h_x[1] * n[1] + h_x[2] * n[2];
         hy_n[i] = h_y[0] * n[0] + h_y[1] * n[1] + h_y[2] * n[2];
-        sx[i] = sy[i] = 0.0f;
+        ux[i] = uy[i] = vx[i] = vy[i] = behind[i] = 0.0f;
     }
     for (int k = 0; k < 4; ++k) {
         /* Pixel x grows with +x; pixel y grows downward, toward -y. */
@@ -160,15 +166,29 @@ MDI_ALWAYS_INLINE static inline void corner_spread_v(const mdi_footprint_ctx *f,
             int front = image_plane_f(lp, q0, q1, q2, &qx, &qy);
             qx = front ? qx : 1e30f;
             qy = front ? qy : 1e30f;
-            float dx = fabsf(qx - rx[i]), dy = fabsf(qy - ry[i]);
-            sx[i] = ok & (dx > sx[i]) ? dx : sx[i];
-            sy[i] = ok & (dy > sy[i]) ? dy : sy[i];
+            /* The corner (a, b) is +-u +-v: u = sum a e / 4, v = sum b e / 4 over the corners
+             * that met the plane (exact for a parallelogram; a perspective quad's mean half
+             * axes). One behind a perspective light makes the box unbounded. */
+            float ex = qx - rx[i], ey = qy - ry[i];
+            int good = ok & front & (fabsf(ex) < 1e30f) & (fabsf(ey) < 1e30f); /* not NaN */
+            ex = good ? ex : 0.0f;
+            ey = good ? ey : 0.0f;
+            ux[i] += 0.25f * a * ex;
+            uy[i] += 0.25f * a * ey;
+            vx[i] += 0.25f * b * ex;
+            vy[i] += 0.25f * b * ey;
+            behind[i] = ok & !front ? 1.0f : behind[i];
         }
     }
     for (int i = 0; i < N; ++i) {
         int seen = so | (L->cd[i] > 1e-12);
-        L->sx[i] = seen ? (double)sx[i] : 0.0;
-        L->sy[i] = seen ? (double)sy[i] : 0.0;
+        double far = behind[i] > 0 ? 1e30 : 0.0;
+        L->sx[i] = seen ? mdi_max(far, fabs((double)ux[i]) + fabs((double)vx[i])) : 0.0;
+        L->sy[i] = seen ? mdi_max(far, fabs((double)uy[i]) + fabs((double)vy[i])) : 0.0;
+        L->ux[i] = seen ? ux[i] : 0.0f;
+        L->uy[i] = seen ? uy[i] : 0.0f;
+        L->vx[i] = seen ? vx[i] : 0.0f;
+        L->vy[i] = seen ? vy[i] : 0.0f;
     }
 }
 
@@ -190,6 +210,26 @@ MDI_ALWAYS_INLINE static inline double plane_depth(const mdi_view *light, const 
     return along ? NAN : depth;
 }
 
+/* Receiver r's half axes in MDI pixels (rows down) from lane i (ix, iy: 1 / the pixel size):
+ * su along the axis that moves x the more, ux, vy >= 0 (samples with su < 0 lie left of the
+ * centre but for |vx|: the node's quadrants), widened to the box (its 0.5 minimum):
+ * fx = ux + |vx|, fy = |uy| + vy. An unbounded box (a corner behind the light) keeps its own. */
+static inline void footprint_axes(const footprint_lanes *L, int i, double ix, double iy,
+                                  mdi_receiver *r) {
+    /* Selects, not branches: a leaf's axes turn every way. */
+    int bounded = L->sx[i] < 1e29 && L->sy[i] < 1e29;
+    double ax = bounded ? L->ux[i] * ix : 0.0, ay = bounded ? -L->uy[i] * iy : 0.0;
+    double bx = bounded ? L->vx[i] * ix : 0.0, by = bounded ? -L->vy[i] * iy : 0.0;
+    int swap = fabs(ax) < fabs(bx);
+    double ux = swap ? bx : ax, uy = swap ? by : ay, vx = swap ? ax : bx, vy = swap ? ay : by;
+    uy = ux < 0 ? -uy : uy;
+    vx = vy < 0 ? -vx : vx;
+    r->ux = r->fx - fabs(vx);
+    r->uy = uy;
+    r->vx = vx;
+    r->vy = r->fy - fabs(uy);
+}
+
 /* Receivers for the fragments frag[0 .. n) of pos and nrm (3 floats each), n <= the batch, for
  * an orthographic camera or not (so) and a perspective light or not (lp). */
 MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *f, const float *pos,
@@ -200,6 +240,7 @@ MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *
     const double *lm = light->world_to_view, *cm = f->camera->world_to_view;
     const double x_left = light->x_left, y_top = light->y_top;
     const double pixel_x = light->pixel_x, pixel_y = light->pixel_y;
+    const double inv_px = 1.0 / pixel_x, inv_py = 1.0 / pixel_y;
     enum { N = FOOTPRINT_LANES };
     footprint_lanes L;
     for (int i = 0; i < N; ++i) { /* spare lanes repeat the first fragment */
@@ -265,6 +306,7 @@ MDI_ALWAYS_INLINE static inline void footprint_batch_v(const mdi_footprint_ctx *
         r->nx = nx[i];
         r->ny = ny[i];
         r->nz = nz[i];
+        footprint_axes(&L, i, inv_px, inv_py, r);
     }
 }
 

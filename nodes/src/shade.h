@@ -86,11 +86,13 @@ static inline double shade_bias(const mdi_shadow_params *p, double jb) {
     return p->bias_min + jb * (p->bias_max - p->bias_min);
 }
 
-/* Draw sample (i, j) of grid g. Every sample's numbers are drawn, used or not, so that the
- * streams never shift; returns 0 for a sample of zero weight (skipped, as the paper does). */
+/* Draw sample (i, j) of grid g, on the parallelogram of half axes (ux, uy), (vx, vy) about the
+ * receiver (the transformed pixel: the receiver's own axes; a box: (hx, 0), (0, hy)). Every
+ * sample's numbers are drawn, used or not, so that the streams never shift; returns 0 for a
+ * sample of zero weight (skipped, as the paper does). */
 static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
-                             mdi_rng *rng, int64_t i, int64_t j, double hx, double hy,
-                             shade_sample *s) {
+                             mdi_rng *rng, int64_t i, int64_t j, double ux, double uy, double vx,
+                             double vy, shade_sample *s) {
     const mdi_shadow_params *p = c->prm;
     double ju, jv, jb;
     mdi_rng_uniform3(rng, &ju, &jv, &jb);
@@ -98,8 +100,8 @@ static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_
     if (!(s->w > 0)) return 0;
     s->su = 2.0 * (((double)i + ju) * g->inv_n) - 1.0;
     s->sv = 2.0 * (((double)j + jv) * g->inv_n) - 1.0;
-    s->sx = r->x + s->su * hx;
-    s->sy = r->y + s->sv * hy;
+    s->sx = r->x + s->su * ux + s->sv * vx;
+    s->sy = r->y + s->su * uy + s->sv * vy;
     s->bias = shade_bias(p, jb);
     return 1;
 }

@@ -400,10 +400,11 @@ static int umbra_certain(const shade_ctx *c, const mdi_receiver *r, uint64_t liv
 #define QUADRANT_PIXELS 24
 
 /* The live buckets of each quadrant of the n x n rays. A ray's crossing of boundary k is the
- * receiver plus (su, sv) times its footprint and growth, so the rays of samples with su < 0 run
- * in the left half of every filter (the receiver's own column included), those with su >= 0 in
- * the right, and the same in y for sv: live_q[q], q = (su >= 0) + 2 (sv >= 0), drops the buckets
- * whose bit is nowhere in that quadrant of their filter. Exact, like the culling. */
+ * receiver plus su (ux + g_k) + sv vx in x (footprint axes and growth), so the rays of samples
+ * with su < 0 run in the left half of every filter (the receiver's own column included) but for
+ * |vx|, those with su >= 0 in the right, and the same in y for sv (but for |uy|): live_q[q], q =
+ * (su >= 0) + 2 (sv >= 0), drops the buckets whose bit is nowhere in that quadrant of their filter.
+ * Exact, like the culling. */
 static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo *memo,
                           uint64_t live, const int64_t (*boxes)[4], const shade_growth *gr,
                           uint64_t live_q[4]) {
@@ -420,10 +421,13 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
          * of the run's two boundaries' centres, su >= 0 rays right of them. */
         double ox = finite ? gr->ox[k] : 0.0, oy = finite ? gr->oy[k] : 0.0;
         double px = finite ? gr->ox[k + 1] : 0.0, py = finite ? gr->oy[k + 1] : 0.0;
-        int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, px)),
-                hi_x = mdi_ifloor(r->x + mdi_max(ox, px));
-        int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, py)),
-                hi_y = mdi_ifloor(r->y + mdi_max(oy, py));
+        /* The transformed pixel's cross terms: sv moves a sample along x by up to |vx|, su
+         * along y by up to |uy| (mdi_receiver: ux, vy >= 0). */
+        double cx = fabs(r->vx), cy = fabs(r->uy);
+        int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, px) - cx),
+                hi_x = mdi_ifloor(r->x + mdi_max(ox, px) + cx);
+        int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, py) - cy),
+                hi_y = mdi_ifloor(r->y + mdi_max(oy, py) + cy);
         for (int q = 0; q < 4; ++q) {
             int64_t part[4] = {(q & 1) ? lo_x : box[0], (q & 2) ? lo_y : box[1],
                                (q & 1) ? box[2] : hi_x, (q & 2) ? box[3] : hi_y};
@@ -536,7 +540,7 @@ MDI_NOINLINE static float ztest_samples(const shade_ctx *c, const shade_grid *g,
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, &s)) continue;
             int hit = ztest_hit(c, r, zt, s.sx, s.sy, s.bias, bucket_of(c, r->z - s.bias));
             sum_w += s.w;
             sum_s += s.w * (double)hit; /* w or +0, which leaves the sum as it was */
@@ -632,7 +636,7 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, &rng, i, j, r->fx, r->fy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, &s)) continue;
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(c, zs);
             uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];

@@ -536,13 +536,14 @@ static void test_pose(double ax, double ay, double az, double angle, double tx, 
  * depth for a perspective camera) met with its tangent plane in world space, pulled back to
  * 4 camera pixels from p, transformed into the light and projected. */
 static void reference_half_size(const mdi_footprint_ctx *f, const float *pf, const float *nf,
-                                double out[2]) {
+                                double out[3]) {
     const mdi_view *cam = f->camera, *light = f->light;
     double p[3] = {pf[0], pf[1], pf[2]}, n[3] = {nf[0], nf[1], nf[2]}, pc[3], pl[3];
     mdi_xform_point(cam->world_to_view, p, pc);
     mdi_xform_point(light->world_to_view, p, pl);
     double w = -pc[2], reach = 4.0 * (cam->pixel_x > cam->pixel_y ? cam->pixel_x : cam->pixel_y);
     out[0] = out[1] = 0.5;
+    out[2] = 0.0;
     if (cam->perspective && !(w > 1e-12)) return; /* behind the camera: the least footprint */
     if (cam->perspective) reach *= w;
     double rx = 0.0, ry = 0.0;
@@ -550,7 +551,7 @@ static void reference_half_size(const mdi_footprint_ctx *f, const float *pf, con
         rx = pl[0], ry = pl[1];
     else if (-pl[2] > 1e-12)
         rx = pl[0] / -pl[2], ry = pl[1] / -pl[2];
-    double sx = 0.0, sy = 0.0;
+    double u[2] = {0.0, 0.0}, v[2] = {0.0, 0.0}, far = 0.0;
     for (int k = 0; k < 4; ++k) {
         double a = (k & 1) ? 1.0 : -1.0, b = (k & 2) ? -1.0 : 1.0, o[3], d[3];
         for (int c = 0; c < 3; ++c) {
@@ -572,11 +573,18 @@ static void reference_half_size(const mdi_footprint_ctx *f, const float *pf, con
             qx = xl[0], qy = xl[1];
         else if (-xl[2] > 1e-12)
             qx = xl[0] / -xl[2], qy = xl[1] / -xl[2];
-        sx = fabs(qx - rx) > sx ? fabs(qx - rx) : sx;
-        sy = fabs(qy - ry) > sy ? fabs(qy - ry) : sy;
+        if (qx == 1e30) far = 1e30;
+        /* the transformed pixel's mean half axes over the corners that met the plane */
+        u[0] += 0.25 * a * (qx - rx), u[1] += 0.25 * a * (qy - ry);
+        v[0] += 0.25 * b * (qx - rx), v[1] += 0.25 * b * (qy - ry);
     }
+    double sx = far > 0 ? far : fabs(u[0]) + fabs(v[0]),
+           sy = far > 0 ? far : fabs(u[1]) + fabs(v[1]);
     out[0] = sx / light->pixel_x > 0.5 ? sx / light->pixel_x : 0.5;
     out[1] = sy / light->pixel_y > 0.5 ? sy / light->pixel_y : 0.5;
+    /* its area (MDI pixels), where no side was widened to the 0.5 minimum */
+    if (far == 0 && out[0] > 0.5 && out[1] > 0.5)
+        out[2] = fabs(u[0] * v[1] - u[1] * v[0]) / (light->pixel_x * light->pixel_y);
 }
 
 /* The footprints' two builds (AVX2 where the CPU has it, and the baseline) give the same
@@ -603,7 +611,7 @@ static void test_footprint_builds(void) {
         for (int k = 0; k < 3; ++k) nrm[3 * i + k] = (float)(n[k] / len);
     }
     static mdi_receiver a[N], b[N], one[N];
-    int checked = 0, compared = 0;
+    int checked = 0, compared = 0, axes_compared = 0;
     for (int cam_persp = 0; cam_persp < 2; ++cam_persp)
         for (int light_persp = 0; light_persp < 2; ++light_persp) {
             mdi_view cam = test_view(cam_persp, -0.6, 0.4, 1.2 / 64, 0.8 / 48, 64, 48);
@@ -629,16 +637,26 @@ static void test_footprint_builds(void) {
             mdi_footprint_ctx fp;
             CHECK(mdi_footprint_begin(&fp, &cam, &light));
             for (int i = 0; i < N; ++i) {
-                double ref[2];
+                double ref[3];
                 reference_half_size(&fp, pos + 3 * i, nrm + 3 * i, ref);
                 CHECK(fabs(a[i].fx - ref[0]) <= 2e-3 * ref[0]);
                 CHECK(fabs(a[i].fy - ref[1]) <= 2e-3 * ref[1]);
                 compared += ref[0] < 1e20 && ref[1] < 1e20;
+                /* The axes fill the box (ux, vy >= 0) and span the transformed pixel's area. */
+                CHECK(a[i].ux >= 0 && a[i].vy >= 0);
+                CHECK(fabs(a[i].ux + fabs(a[i].vx) - a[i].fx) <= 1e-9 * a[i].fx);
+                CHECK(fabs(fabs(a[i].uy) + a[i].vy - a[i].fy) <= 1e-9 * a[i].fy);
+                if (ref[2] > 0 && ref[0] < 1e20 && ref[1] < 1e20) {
+                    double det = fabs(a[i].ux * a[i].vy - a[i].uy * a[i].vx);
+                    CHECK(fabs(det - ref[2]) <= 5e-3 * a[i].fx * a[i].fy);
+                    axes_compared++;
+                }
             }
             for (int i = 0; i < N; ++i) checked += isfinite(a[i].x) && a[i].fx >= 0.5;
         }
-    CHECK(checked > 3 * N);  /* most fragments made ordinary receivers */
-    CHECK(compared > 3 * N); /* and their corners were compared */
+    CHECK(checked > 3 * N);       /* most fragments made ordinary receivers */
+    CHECK(compared > 3 * N);      /* and their corners were compared */
+    CHECK(axes_compared > 2 * N); /* and their axes, where no side was widened */
 }
 
 int main(void) {

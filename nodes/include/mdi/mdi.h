@@ -191,11 +191,18 @@ typedef struct mdi_receiver {
     double dist;       /* perspective: |p| (= z); parallel: unused */
     double lx, ly, lz; /* light-space position, for the finite-light filter growth */
     double nx, ny, nz; /* light-space unit normal, facing the camera (the horizon test) */
+    /* The transformed pixel's half axes (MDI pixels): the node's samples lie at (x, y) +
+     * su (ux, uy) + sv (vx, vy), su, sv in [-1, 1], the parallelogram the camera pixel's
+     * corners make on the MDI (their mean axes: exact for an affine view of the pixel), filling
+     * the box: ux, vy >= 0, fx = ux + |vx|, fy = |uy| + vy (a box, uy = vx = 0, where the box
+     * is unbounded). su runs along the axis that moves x the more. */
+    double ux, uy, vx, vy;
 } mdi_receiver;
 
 /* Transform n fragments (world position and normal) into the MDI of `light`: position, depth,
  * the camera pixel's footprint (its corners through `camera`, met on the fragment's tangent
- * plane, transformed into the MDI, bounding box) and the receiver-plane gradient. */
+ * plane, transformed into the MDI: their parallelogram's axes and its bounding box) and the
+ * receiver-plane gradient. */
 mdi_status mdi_footprints(const float *position, const float *normal, int64_t n,
                           const mdi_view *camera, const mdi_view *light, mdi_receiver *out,
                           int nthreads);
