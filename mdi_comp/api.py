@@ -41,7 +41,8 @@ def render(stage: str, frames=None, output: str = "shadow.exr", *, write_mdi: st
         :class:`~mdi_comp.pipeline.RenderOptions` fields: ``camera``, ``lights``,
         ``resolution`` ((w, h)), ``data_window_ndc`` ((xmin, ymin, xmax, ymax): a crop or an
         overscan), ``mdi_resolution``, ``buckets``, ``samples``, ``seed``, ``threads``,
-        ``coverage_samples`` (False: every fragment all the samples).
+        ``coverage_samples`` (False: every fragment all the samples), ``independent_rays``
+        (True: each ray toward a light cell of its own, not the paper's correlated one).
 
     Returns
     -------

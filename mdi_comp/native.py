@@ -28,6 +28,7 @@ SHADOW_PARAMS_DTYPE = np.dtype([
     ("bias_min", "<f8"), ("bias_max", "<f8"), ("seed", "<u8"), ("method", "<i8"),
     ("pcf_radius", "<f8"), ("slab_sides", "<i8"), ("planar", "<i8"),
     ("coverage_samples", "<i8"), ("certificates", "<i8"), ("squares", "<i8"),
+    ("independent_rays", "<i8"),
 ])
 METHODS = {"mdi": 0, "nobuckets": 1, "pcf": 2, "pcss": 3}
 SQUARES = {"auto": 0, "never": 1, "first": 2}  # mdi.h MDI_SQUARES_*

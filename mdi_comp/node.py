@@ -71,6 +71,16 @@ class NodeSettings:
         searches promise enough to come, ``"never"`` (the OR pyramid answers every question) or
         ``"first"`` (before the first receiver). Answers are exact either way: the same bits,
         only the time differs (a check of the culling's two paths).
+    independent_rays : bool
+        ``mdi``: each sample's ray goes to a light cell of its own (a lattice pairing of the
+        n x n cells of the transformed pixel and of the light, shifted at random per receiver),
+        not to the cell that matches its place on the pixel (the paper's correlated rays, §3.2,
+        which look smoother).
+        Where a pixel's footprint is about as wide as the penumbra, correlated rays blur it by
+        the sum of the two rather than their convolution: flat slats under a 0.53 degree sun,
+        MAE 0.060 -> 0.032 against an area-sampled truth (the benchmark stages the same or
+        lower: the fence 0.0029 -> 0.0024), at 3-8 % more node time. Filter weights follow the
+        light cell.
     """
 
     samples: int = 36
@@ -85,6 +95,7 @@ class NodeSettings:
     coverage_samples: bool = True
     certificates: bool = True
     squares: str = "auto"
+    independent_rays: bool = False
 
 
 def samples_per_axis(samples: int, what: str = "--samples") -> int:
@@ -141,6 +152,7 @@ def node_params(mdi: MDI, model: LightModel, settings: NodeSettings) -> tuple[np
     prm["slab_sides"] = int(bool(settings.slab_sides))
     prm["coverage_samples"] = int(bool(settings.coverage_samples))
     prm["certificates"] = int(bool(settings.certificates))
+    prm["independent_rays"] = int(bool(settings.independent_rays))
     if settings.squares not in SQUARES:
         raise MdiCompError(f"squares {settings.squares!r}: expected one of {', '.join(SQUARES)}")
     prm["squares"] = SQUARES[settings.squares]

@@ -39,7 +39,8 @@ class RenderOptions:
     ``slab_sides=False`` keeps the paper's two-bits-per-crossing ray test,
     ``steep_masks=False`` renders the MDI without slopes (every surface then counts as steep: the
     slab sides widen leaves under wide lights, as they do with an MDI file of another writer) and
-    ``coverage_samples=False`` gives every fragment all the samples (see ``NodeSettings``),
+    ``coverage_samples=False`` gives every fragment all the samples and ``independent_rays``
+    (``--independent-rays``) gives each ray a light cell of its own (see ``NodeSettings``),
     ``fit_depth`` ends the buckets at the farthest receiver (on: thinner buckets), ``subpixel``
     and ``max_fragments`` shape the camera pass (4 x 4 samples, 4 fragments a pixel).
     ``data_window_ndc`` (``--data-window-ndc``) overrides the stage's UsdRender
@@ -60,6 +61,7 @@ class RenderOptions:
     slab_sides: bool = True
     steep_masks: bool = True
     coverage_samples: bool = True
+    independent_rays: bool = False
     refine: int = 0
     denoise: bool = False
     subpixel: int = SUBPIXEL
@@ -288,7 +290,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
                             bias_min=light.settings.get("biasMin"),
                             bias_max=light.settings.get("biasMax"), seed=opts.seed,
                             weights=image_weights_for(light, samples), method=opts.method,
-                            slab_sides=opts.slab_sides, coverage_samples=opts.coverage_samples)
+                            slab_sides=opts.slab_sides, coverage_samples=opts.coverage_samples,
+                            independent_rays=opts.independent_rays)
     counts: dict = {}
     if node:
         try:
@@ -308,7 +311,8 @@ def shade_light(scene: Scene, light: Light, view, frags, opts: RenderOptions,
     seconds["shadow"] = seconds.get("shadow", 0.0) + (t2 - t1)
     st = mdi.stats()
     stats = {"name": light.name, "path": light.path, "resolution": res, "buckets": buckets,
-             "samples": samples, "coverage_samples": opts.coverage_samples, **st,
+             "samples": samples, "coverage_samples": opts.coverage_samples,
+             "independent_rays": opts.independent_rays, **st,
              "bucket_base": mdi.bucket_base,
              "bucket_size": mdi.bucket_size, "receivers": counts}
     return LightResult(light, flat, per_fragment, stats, mdi, model, settings)

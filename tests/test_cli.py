@@ -77,6 +77,25 @@ def test_full_fragment_samples_flag(tmp_path, stage):
     assert lc["receivers"]["rays"] < lf["receivers"]["rays"]
 
 
+def test_independent_rays_flag(tmp_path, stage):
+    """--independent-rays pairs each ray with a light cell of its own: the stats say so, the
+    same receivers are decided the same way (the certificates do not look at the pairing), the
+    penumbra's pixels change within noise, and a second run gives the same bits."""
+    runs = {}
+    for name, flag in (("paper", []), ("indep", ["--independent-rays"]),
+                       ("again", ["--independent-rays"])):
+        out, stats = tmp_path / f"{name}.exr", tmp_path / f"{name}.json"
+        assert main([str(stage), "--output", str(out), "--stats", str(stats), "--samples", "16",
+                     "--mdi-resolution", "256", *flag]) == 0
+        light = json.loads(stats.read_text())["frames"][0]["lights"][0]
+        runs[name] = (read_flat(str(out))[0]["shadow.sun"], light)
+    (paper, lp), (indep, li), (again, _) = runs["paper"], runs["indep"], runs["again"]
+    assert lp["independent_rays"] is False and li["independent_rays"] is True
+    assert indep.tobytes() == again.tobytes() and indep.tobytes() != paper.tobytes()
+    assert lp["receivers"]["sampled"] == li["receivers"]["sampled"]
+    assert np.abs(indep - paper).mean() < 0.01
+
+
 def test_header_matrices_project_the_scene(tmp_path, stage):
     """worldToNDC sends a world point to its pixel: NDC (0,0) top-left, (1,1) bottom-right."""
     from mdi_comp.stage import read_scene

@@ -3,6 +3,8 @@ settings and bad values."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scenes
@@ -21,13 +23,15 @@ def run(scene, **kw):
     return render_scene(scene, RenderOptions(resolution=RES, **kw))
 
 
+@pytest.mark.parametrize("independent", [False, True])
 @pytest.mark.parametrize("buckets", [32, 64])
 @pytest.mark.parametrize("name", ["fence_under_rect", "foliage"])
-def test_identical_for_any_thread_count(name, buckets):
+def test_identical_for_any_thread_count(name, buckets, independent):
     scene = getattr(scenes, name)()
-    one = run(scene, threads=1, buckets=buckets).lights[0].flat
-    two = run(scene, threads=2, buckets=buckets).lights[0].flat
-    five = run(scene, threads=5, buckets=buckets).lights[0].flat
+    kw = {"buckets": buckets, "independent_rays": independent}
+    one = run(scene, threads=1, **kw).lights[0].flat
+    two = run(scene, threads=2, **kw).lights[0].flat
+    five = run(scene, threads=5, **kw).lights[0].flat
     assert one.tobytes() == two.tobytes() == five.tobytes()
 
 
@@ -175,9 +179,10 @@ def aov_and_counts(result, settings):
     return flat.tobytes(), per.tobytes(), counts
 
 
+@pytest.mark.parametrize("independent", [False, True])
 @pytest.mark.parametrize("buckets", [32, 64])
 @pytest.mark.parametrize("name,mdi_res,decided", CERTIFIED)
-def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets):
+def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets, independent):
     """Facing away, lit and umbra are decided without samples; sampling every receiver instead
     must give the same bits (the umbra certificate with steep masks looks at the middle of each
     run, the ray test's bucket order depends on the receivers sampled before, and receivers
@@ -186,8 +191,9 @@ def test_certificates_give_what_the_samples_give(name, mdi_res, decided, buckets
 
     result = run(getattr(scenes, name)(), threads=2, buckets=buckets, mdi_resolution=mdi_res)
     assert result.lights[0].mdi.steep is not None
-    flat, per, certain = aov_and_counts(result, node.NodeSettings())
-    flat_all, per_all, every = aov_and_counts(result, node.NodeSettings(certificates=False))
+    st = node.NodeSettings(independent_rays=independent)
+    flat, per, certain = aov_and_counts(result, st)
+    flat_all, per_all, every = aov_and_counts(result, replace(st, certificates=False))
     assert every["sampled"] == every["receivers"] == certain["receivers"]
     if decided:
         assert certain[decided] > 0, certain

@@ -110,21 +110,34 @@ def test_steep_masks_keep_leaves_from_widening(measure):
     assert steep["leak_rate"] <= LEAKS and every["leak_rate"] <= LEAKS
 
 
-def test_samples_cover_the_transformed_pixel_not_its_box():
-    """A camera pixel seen turned in the MDI is sampled on its own parallelogram: the paper's
-    bounding box, up to twice its area, blurred fine stripes (flat slats under a sun, camera
-    rolled 30 degrees: MAE 0.097 against an area-sampled truth; 0.050 on the parallelogram).
-    The truth here samples each pixel's area (8 x 8 primary rays) as the node's footprint does."""
+def _slats_mae(roll, **options):
+    """The node's MAE on the slats against an area-sampled truth (8 x 8 primary rays a pixel, as
+    the node's footprint samples the pixel's area)."""
     gt = pytest.importorskip("mdi_comp.groundtruth")
     pytest.importorskip("embreex")
     from mdi_comp.metrics import compare, interior_pixels
     from mdi_comp.pipeline import RenderOptions, render_scene
 
-    scene = scenes.slats_under_sun(roll=30.0)
-    result = render_scene(scene, RenderOptions(resolution=(96, 64), threads=2))
+    scene = scenes.slats_under_sun(roll=roll)
+    result = render_scene(scene, RenderOptions(resolution=(96, 64), threads=2, **options))
     truth = gt.trace_shadow(scene, result.view, scene.lights[0], spp=16, subpixel=8)
     mask = interior_pixels(result.alpha, truth["interior"])
     assert mask.sum() > 4000
     assert 0.3 < truth["shadow"][mask].mean() < 0.7  # stripes: about half in shadow
-    figures = compare(result.lights[0].flat, truth["shadow"], mask)
-    assert figures["mae"] <= 0.07, figures
+    return compare(result.lights[0].flat, truth["shadow"], mask)["mae"]
+
+
+def test_samples_cover_the_transformed_pixel_not_its_box():
+    """A camera pixel seen turned in the MDI is sampled on its own parallelogram: the paper's
+    bounding box, up to twice its area, blurred fine stripes (flat slats under a sun, camera
+    rolled 30 degrees: MAE 0.097 against an area-sampled truth; 0.050 on the parallelogram)."""
+    assert _slats_mae(30.0) <= 0.07
+
+
+def test_independent_rays_sharpen_stripes_as_wide_as_a_pixel():
+    """The paper's correlated rays spread a pixel's crossings over its footprint plus the
+    penumbra, not the two convolved: stripes under two pixels wide under a sun whose penumbra is
+    two thirds of a pixel measured 0.060 (correlated) and 0.032 (independent)."""
+    correlated = _slats_mae(0.0)
+    independent = _slats_mae(0.0, independent_rays=True)
+    assert independent <= 0.045 and independent < 0.75 * correlated, (correlated, independent)

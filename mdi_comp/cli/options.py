@@ -48,6 +48,10 @@ def node_options(f):
                      help="Every camera fragment gets all --samples rays (by default one of "
                      "coverage c gets about c x --samples: a pixel's fragments share one "
                      "surface's rays)."),
+        click.option("--independent-rays", is_flag=True,
+                     help="Each ray toward a light cell of its own, not the one matching its "
+                     "place on the pixel (the paper's correlated rays): sharper where a pixel "
+                     "is as wide as the penumbra (fine stripes), 3-8 % slower."),
         click.option("--threads", type=click.IntRange(1, MAX_THREADS), default=None,
                      help="Threads [all cores]; the output does not depend on it."),
         click.option("--stats", "stats_path", type=click.Path(dir_okay=False), default=None,

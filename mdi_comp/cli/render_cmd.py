@@ -129,7 +129,7 @@ def render(stage, example, camera, lights, resolution, data_window_ndc, frames, 
            output_dir, write_mdi, write_deep, deep_output, no_deep, beauty, preview,
            contact_sheet, mdi_resolution, buckets, method, refine, denoise, skip_existing,
            scheduler, tiles, log_format, quiet, verbose, samples, seed, full_fragment_samples,
-           threads, stats_path):
+           independent_rays, threads, stats_path):
     """Render STAGE's shadow AOVs: one channel shadow.<light> per light, premultiplied by A.
 
     Without --output, writes one folder per shot (<stage>_mdi/) holding the AOV, the camera deep
@@ -148,7 +148,8 @@ def render(stage, example, camera, lights, resolution, data_window_ndc, frames, 
                          mdi_resolution=mdi_resolution,
                          buckets=int(buckets) if buckets else None, samples=samples, seed=seed,
                          threads=threads, method=method, refine=refine, denoise=denoise,
-                         coverage_samples=not full_fragment_samples)
+                         coverage_samples=not full_fragment_samples,
+                         independent_rays=independent_rays)
     check_node_options(opts)  # once for the job, before the stage is read
     if tiles > 1 and not scheduler:
         raise UsageError("--tiles needs --scheduler (tiles are Dask tasks)")

@@ -94,7 +94,7 @@ def _named(info: dict):
 
 
 def node_settings(info: dict, samples: int | None, seed: int,
-                  coverage_samples: bool = True) -> NodeSettings:
+                  coverage_samples: bool = True, independent_rays: bool = False) -> NodeSettings:
     """The node's settings for one light: --samples > the light's MdiShadowAPI > 36, as
     ``mdi-comp STAGE`` picks them (the MDI header carries the light's settings)."""
     light = info["light"]
@@ -107,14 +107,17 @@ def node_settings(info: dict, samples: int | None, seed: int,
             samples_per_axis(n, "mdi:settings:samples")
     return NodeSettings(samples=n, filter=st.get("filter"), bias_min=st.get("biasMin"),
                         bias_max=st.get("biasMax"), seed=int(seed),
-                        weights=image_weights_for(light, n), coverage_samples=coverage_samples)
+                        weights=image_weights_for(light, n), coverage_samples=coverage_samples,
+                        independent_rays=independent_rays)
 
 
 def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0,
-                 threads: int | None = None, coverage_samples: bool = True) -> list[dict]:
+                 threads: int | None = None, coverage_samples: bool = True,
+                 independent_rays: bool = False) -> list[dict]:
     """Run the node for every light. Returns per light: name, path, flat, per_fragment, stats."""
     nthreads = threads or default_threads()
-    settings = [node_settings(info, samples, seed, coverage_samples) for _, info in inputs.lights]
+    settings = [node_settings(info, samples, seed, coverage_samples, independent_rays)
+                for _, info in inputs.lights]
     key = framing_of(inputs.header).pixel_key  # a crop's pixels: the whole frame's numbers
     out = []
     for (mdi, info), st in zip(inputs.lights, settings, strict=True):
@@ -127,7 +130,8 @@ def shade_inputs(inputs: ShadowInputs, samples: int | None = None, seed: int = 0
                     "per_fragment": per_fragment,
                     "stats": {"name": info["name"], "path": info["path"], "samples": st.samples,
                               "coverage_samples": st.coverage_samples,
-                              **mdi.stats(), "buckets": mdi.nbuckets,
+                              "independent_rays": st.independent_rays, **mdi.stats(),
+                              "buckets": mdi.nbuckets,
                               "bucket_base": mdi.bucket_base, "bucket_size": mdi.bucket_size,
                               "receivers": counts, "seconds": time.perf_counter() - t0}})
     return out
@@ -137,7 +141,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
                  deep_output: str | None = None, samples: int | None = None, seed: int = 0,
                  threads: int | None = None, light_from: str | None = None,
                  mdi_resolution: int | None = None, coverage_samples: bool = True,
-                 stats_path: str | None = None) -> dict:
+                 stats_path: str | None = None, independent_rays: bool = False) -> dict:
     """The ``shadow`` command as a function: read, shade, write; returns a stats document.
 
     Writes the flat AOV ``output`` (``A`` and ``shadow.<light>``, premultiplied by ``A``, with
@@ -153,7 +157,7 @@ def shadow_files(mdi_paths: list[str], deep_path: str, output: str,
     t0 = time.perf_counter()
     inputs = load_inputs(list(mdi_paths), deep_path, light_from, mdi_resolution, threads)
     t1 = time.perf_counter()
-    results = shade_inputs(inputs, samples, seed, threads, coverage_samples)
+    results = shade_inputs(inputs, samples, seed, threads, coverage_samples, independent_rays)
     t2 = time.perf_counter()
     with committed_together():  # the AOVs and the stats, or none of them
         _write(inputs, results, output, deep_output, deep_path, mdi_paths, seed)
@@ -206,7 +210,7 @@ def _write_stats(path: str, doc: dict) -> None:
               help="With --light-from: the warped MDIs' size [schema, else 1024].")
 @node_options
 def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, samples, seed,
-           full_fragment_samples, threads, stats_path):
+           full_fragment_samples, independent_rays, threads, stats_path):
     """Shadow AOVs from a camera deep EXR and light MDIs alone (no stage).
 
     \b
@@ -214,6 +218,7 @@ def shadow(mdis, deep_path, output, deep_output, light_from, mdi_resolution, sam
       mdi-comp shadow --deep cam.exr --light-from lights.usda -o shadow.exr
     """
     doc = shadow_files(list(mdis), deep_path, output, deep_output, samples, seed, threads,
-                       light_from, mdi_resolution, not full_fragment_samples, stats_path)
+                       light_from, mdi_resolution, not full_fragment_samples, stats_path,
+                       independent_rays)
     for p in doc["outputs"]:
         click.echo(p)

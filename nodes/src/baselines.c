@@ -109,7 +109,7 @@ float shade_nobuckets(const shade_ctx *c, const shade_grid *g, const mdi_receive
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, NULL, &s)) continue;
             double zs = r->z - s.bias;
             int hit = !shade_above_horizon(&axes, s.su, s.sv) ||
                       shade_self_shadowed(c, r, s.sx, s.sy, s.bias, bucket_of(c, zs)) ||
@@ -128,7 +128,7 @@ static double pcf(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, rng, i, j, hx, 0.0, 0.0, hy, &s)) continue;
+            if (!shade_draw(c, g, r, rng, i, j, hx, 0.0, 0.0, hy, NULL, &s)) continue;
             int64_t ix = mdi_ifloor(s.sx), iy = mdi_ifloor(s.sy);
             int hit = !shade_above_horizon(a, s.su, s.sv) ||
                       nearest_depth(c->mdi, ix, iy) < shade_plane_at(r, ix, iy) - s.bias;

@@ -86,22 +86,57 @@ static inline double shade_bias(const mdi_shadow_params *p, double jb) {
     return p->bias_min + jb * (p->bias_max - p->bias_min);
 }
 
+/* Independent rays (mdi_shadow_params.independent_rays): the sample in cell (i, j) of the
+ * transformed pixel aims at light cell ((i + j + s) mod n, (2 i + j + t) mod n), a lattice that
+ * pairs every cell once (its matrix has determinant -1, so for any n), shifted by (s, t) per
+ * receiver, and jittered there from a stream of its own. A random shuffle of the cells instead
+ * measured 0.038 on the slats of test_node_truth, the lattice 0.032 (correlated: 0.060). */
+typedef struct shade_pairing {
+    int64_t s, t;
+    mdi_rng rng;
+} shade_pairing;
+
+static inline shade_pairing shade_pairing_begin(uint64_t seed, uint64_t id, int64_t n) {
+    shade_pairing pr;
+    pr.rng = mdi_rng_seed(seed ^ 0x2545f4914f6cdd1dULL, id);
+    double a, b, unused;
+    mdi_rng_uniform3(&pr.rng, &a, &b, &unused);
+    pr.s = (int64_t)(a * (double)n); /* a < 1: 0 .. n - 1 */
+    pr.t = (int64_t)(b * (double)n);
+    return pr;
+}
+
 /* Draw sample (i, j) of grid g, on the parallelogram of half axes (ux, uy), (vx, vy) about the
- * receiver (the transformed pixel: the receiver's own axes; a box: (hx, 0), (0, hy)). Every
- * sample's numbers are drawn, used or not, so that the streams never shift; returns 0 for a
- * sample of zero weight (skipped, as the paper does). */
+ * receiver (the transformed pixel: the receiver's own axes; a box: (hx, 0), (0, hy)), its ray
+ * toward light cell (i, j) (the paper's correlated rays) or the one `pair` gives it (NULL: the
+ * paper's); the filter weight is the light cell's. Every sample's numbers are drawn, used or
+ * not, so that the streams never shift; returns 0 for a sample of zero weight (skipped, as the
+ * paper does). (su, sv) is the light point. */
 static inline int shade_draw(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r,
                              mdi_rng *rng, int64_t i, int64_t j, double ux, double uy, double vx,
-                             double vy, shade_sample *s) {
+                             double vy, shade_pairing *pair, shade_sample *s) {
     const mdi_shadow_params *p = c->prm;
-    double ju, jv, jb;
+    double ju, jv, jb, lu = 0.0, lv = 0.0, unused;
     mdi_rng_uniform3(rng, &ju, &jv, &jb);
-    s->w = g->weights[j * g->n + i];
+    int64_t n = g->n, li = i, lj = j;
+    if (pair) {
+        mdi_rng_uniform3(&pair->rng, &lu, &lv, &unused);
+        li = (i + j + pair->s) % n;
+        lj = (2 * i + j + pair->t) % n;
+    }
+    s->w = g->weights[lj * n + li];
     if (!(s->w > 0)) return 0;
-    s->su = 2.0 * (((double)i + ju) * g->inv_n) - 1.0;
-    s->sv = 2.0 * (((double)j + jv) * g->inv_n) - 1.0;
-    s->sx = r->x + s->su * ux + s->sv * vx;
-    s->sy = r->y + s->su * uy + s->sv * vy;
+    double pu = 2.0 * (((double)i + ju) * g->inv_n) - 1.0;
+    double pv = 2.0 * (((double)j + jv) * g->inv_n) - 1.0;
+    s->sx = r->x + pu * ux + pv * vx;
+    s->sy = r->y + pu * uy + pv * vy;
+    if (pair) {
+        s->su = 2.0 * (((double)li + lu) * g->inv_n) - 1.0;
+        s->sv = 2.0 * (((double)lj + lv) * g->inv_n) - 1.0;
+    } else {
+        s->su = pu;
+        s->sv = pv;
+    }
     s->bias = shade_bias(p, jb);
     return 1;
 }

@@ -422,8 +422,10 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
         double ox = finite ? gr->ox[k] : 0.0, oy = finite ? gr->oy[k] : 0.0;
         double px = finite ? gr->ox[k + 1] : 0.0, py = finite ? gr->oy[k + 1] : 0.0;
         /* The transformed pixel's cross terms: sv moves a sample along x by up to |vx|, su
-         * along y by up to |uy| (mdi_receiver: ux, vy >= 0). */
-        double cx = fabs(r->vx), cy = fabs(r->uy);
+         * along y by up to |uy| (mdi_receiver: ux, vy >= 0); independent rays leave a ray's
+         * place anywhere on it, whatever its light point. */
+        int anywhere = c->prm->independent_rays != 0;
+        double cx = anywhere ? r->fx : fabs(r->vx), cy = anywhere ? r->fy : fabs(r->uy);
         int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, px) - cx),
                 hi_x = mdi_ifloor(r->x + mdi_max(ox, px) + cx);
         int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, py) - cy),
@@ -536,11 +538,13 @@ MDI_NOINLINE static float ztest_samples(const shade_ctx *c, const shade_grid *g,
                                         shade_memo *memo) {
     mdi_rng rng = mdi_rng_seed(c->prm->seed, id);
     int64_t n = g->n, unlit = 0;
+    shade_pairing pr, *pair = NULL;
+    if (c->prm->independent_rays) pr = shade_pairing_begin(c->prm->seed, id, n), pair = &pr;
     double sum_w = 0.0, sum_s = 0.0;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, pair, &s)) continue;
             int hit = ztest_hit(c, r, zt, s.sx, s.sy, s.bias, bucket_of(c, r->z - s.bias));
             sum_w += s.w;
             sum_s += s.w * (double)hit; /* w or +0, which leaves the sum as it was */
@@ -631,12 +635,14 @@ float shade_mdi(const shade_ctx *c, const shade_grid *g, const mdi_receiver *r, 
 
     mdi_rng rng = mdi_rng_seed(p->seed, id);
     int64_t n = g->n;
+    shade_pairing pr, *pair = NULL;
+    if (p->independent_rays) pr = shade_pairing_begin(p->seed, id, n), pair = &pr;
     double sum_w = 0.0, sum_s = 0.0;
     int hint = memo->hint;
     shade_sample s;
     for (int64_t j = 0; j < n; ++j)
         for (int64_t i = 0; i < n; ++i) {
-            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, &s)) continue;
+            if (!shade_draw(c, g, r, &rng, i, j, r->ux, r->uy, r->vx, r->vy, pair, &s)) continue;
             double zs = r->z - s.bias;
             int64_t bs = bucket_of(c, zs);
             uint64_t ray_live = live_q[(s.su >= 0.0) | ((s.sv >= 0.0) << 1)];
@@ -663,7 +669,8 @@ static int params_ok(const mdi_image *mdi, const mdi_view *light, const mdi_shad
     return image_ok(mdi) && light && p && weights && p->n >= 1 && p->n <= 64 &&
            p->bias_max >= p->bias_min && p->bias_min >= 0 && p->method >= MDI_METHOD_MDI &&
            p->method <= MDI_METHOD_PCSS && p->pcf_radius >= 0 && p->squares >= MDI_SQUARES_AUTO &&
-           p->squares <= MDI_SQUARES_FIRST && light->width == mdi->width &&
+           p->squares <= MDI_SQUARES_FIRST &&
+           (p->independent_rays == 0 || p->independent_rays == 1) && light->width == mdi->width &&
            light->height == mdi->height;
 }
 

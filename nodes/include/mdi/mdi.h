@@ -287,6 +287,16 @@ typedef struct mdi_shadow_params {
     int64_t squares;          /* MDI_METHOD_MDI: when the culling's tables of ORed squares are
                                  built (MDI_SQUARES_*); answers are exact either way, so the
                                  output is the same bits, only the time differs */
+    int64_t independent_rays; /* MDI_METHOD_MDI: 0 (the paper's correlated rays, §3.2): the ray
+                                 of the sample in cell (i, j) of the transformed pixel goes to
+                                 cell (i, j) of the light; 1: to a cell of its own, a lattice
+                                 pairing of the n x n cells shifted at random per receiver (each
+                                 light cell still gets one ray), jittered apart. The paper's rays
+                                 cross every bucket in one pattern and look smoother; where a
+                                 pixel's footprint is as wide as the penumbra they blur it by the
+                                 two's sum, not their convolution (fine stripes: MAE 0.060 ->
+                                 0.032), at 3-8 % more time. The filter weights follow the light
+                                 cell. */
 } mdi_shadow_params;
 
 /* When mdi_shadow builds the squares that answer its culling questions in a few reads. */
