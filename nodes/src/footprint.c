@@ -224,10 +224,10 @@ static inline void footprint_axes(const footprint_lanes *L, int i, double ix, do
     double ux = swap ? bx : ax, uy = swap ? by : ay, vx = swap ? ax : bx, vy = swap ? ay : by;
     uy = ux < 0 ? -uy : uy;
     vx = vy < 0 ? -vx : vx;
-    r->ux = r->fx - fabs(vx);
+    r->ux = mdi_max(r->fx - fabs(vx), 0.0); /* >= 0 through the rounding of 1 / pixel too */
     r->uy = uy;
     r->vx = vx;
-    r->vy = r->fy - fabs(uy);
+    r->vy = mdi_max(r->fy - fabs(uy), 0.0);
 }
 
 /* Receivers for the fragments frag[0 .. n) of pos and nrm (3 floats each), n <= the batch, for
