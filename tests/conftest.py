@@ -26,17 +26,20 @@ def truth_cache():
 def measure(truth_cache):
     """measure(name, scene, **options) -> (figures, result, truth) for the scene's first light,
     with the truth (256 stratified shadow rays over the light's true shape, 2x2 primary rays a
-    pixel) cached per scene name for the session."""
+    pixel; ``truth_rays=(spp, subpixel)`` for others) cached per scene name, resolution and
+    truth rays for the session. ``options`` are RenderOptions' (160 x 96, 2 threads unless
+    given)."""
     gt = pytest.importorskip("mdi_comp.groundtruth")
     pytest.importorskip("embreex")
 
-    def run(name, scene, light=0, **options):
-        opts = RenderOptions(resolution=TEST_RESOLUTION, threads=2, **options)
+    def run(name, scene, light=0, truth_rays=(256, 2), **options):
+        opts = RenderOptions(**{"resolution": TEST_RESOLUTION, "threads": 2, **options})
         result = render_scene(scene, opts)
-        key = (name, light)
+        key = (name, light, opts.resolution, truth_rays)
         if key not in truth_cache:
-            truth_cache[key] = gt.trace_shadow(scene, result.view, scene.lights[light], spp=256,
-                                               subpixel=2)
+            spp, subpixel = truth_rays
+            truth_cache[key] = gt.trace_shadow(scene, result.view, scene.lights[light], spp=spp,
+                                               subpixel=subpixel)
         truth = truth_cache[key]
         ours = result.lights[light].flat
         figures = compare(ours, truth["shadow"], interior_pixels(result.alpha, truth["interior"]))

@@ -11,6 +11,8 @@ from __future__ import annotations
 import pytest
 import scenes
 
+from mdi_comp.metrics import interior_pixels
+
 MAE, LEAKS, ACNE = 0.02, 0.002, 0.002
 
 CASES = ["edge_over_plane", "box_under_rect", "slanted_wall", "grazing_plane", "fence_under_rect",
@@ -110,34 +112,28 @@ def test_steep_masks_keep_leaves_from_widening(measure):
     assert steep["leak_rate"] <= LEAKS and every["leak_rate"] <= LEAKS
 
 
-def _slats_mae(roll, **options):
+def _slats_mae(measure, roll, **options):
     """The node's MAE on the slats against an area-sampled truth (8 x 8 primary rays a pixel, as
-    the node's footprint samples the pixel's area)."""
-    gt = pytest.importorskip("mdi_comp.groundtruth")
-    pytest.importorskip("embreex")
-    from mdi_comp.metrics import compare, interior_pixels
-    from mdi_comp.pipeline import RenderOptions, render_scene
-
-    scene = scenes.slats_under_sun(roll=roll)
-    result = render_scene(scene, RenderOptions(resolution=(96, 64), threads=2, **options))
-    truth = gt.trace_shadow(scene, result.view, scene.lights[0], spp=16, subpixel=8)
+    the node's footprint samples the pixel's area), at 96 x 64."""
+    figures, result, truth = measure(f"slats_roll_{roll:g}", scenes.slats_under_sun(roll=roll),
+                                     truth_rays=(16, 8), resolution=(96, 64), **options)
+    assert figures["pixels"] > 4000
     mask = interior_pixels(result.alpha, truth["interior"])
-    assert mask.sum() > 4000
     assert 0.3 < truth["shadow"][mask].mean() < 0.7  # stripes: about half in shadow
-    return compare(result.lights[0].flat, truth["shadow"], mask)["mae"]
+    return figures["mae"]
 
 
-def test_samples_cover_the_transformed_pixel_not_its_box():
+def test_samples_cover_the_transformed_pixel_not_its_box(measure):
     """A camera pixel seen turned in the MDI is sampled on its own parallelogram: the paper's
     bounding box, up to twice its area, blurred fine stripes (flat slats under a sun, camera
     rolled 30 degrees: MAE 0.097 against an area-sampled truth; 0.050 on the parallelogram)."""
-    assert _slats_mae(30.0) <= 0.07
+    assert _slats_mae(measure, 30.0) <= 0.07
 
 
-def test_independent_rays_sharpen_stripes_as_wide_as_a_pixel():
+def test_independent_rays_sharpen_stripes_as_wide_as_a_pixel(measure):
     """The paper's correlated rays spread a pixel's crossings over its footprint plus the
     penumbra, not the two convolved: stripes under two pixels wide under a sun whose penumbra is
     two thirds of a pixel measured 0.060 (correlated) and 0.032 (independent)."""
-    correlated = _slats_mae(0.0)
-    independent = _slats_mae(0.0, independent_rays=True)
+    correlated = _slats_mae(measure, 0.0)  # the two share one truth
+    independent = _slats_mae(measure, 0.0, independent_rays=True)
     assert independent <= 0.045 and independent < 0.75 * correlated, (correlated, independent)

@@ -409,7 +409,11 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
                           uint64_t live, const int64_t (*boxes)[4], const shade_growth *gr,
                           uint64_t live_q[4]) {
     for (int q = 0; q < 4; ++q) live_q[q] = live;
-    const int finite = c->prm->perspective != 0;
+    /* The transformed pixel's cross terms: sv moves a sample along x by up to |vx|, su along y
+     * by up to |uy| (mdi_receiver: ux, vy >= 0); independent rays leave a ray's place anywhere
+     * on it, whatever its light point. */
+    const int anywhere = c->prm->independent_rays != 0;
+    const double cx = anywhere ? r->fx : fabs(r->vx), cy = anywhere ? r->fy : fabs(r->uy);
     known_or known[4];
     for (int q = 0; q < 4; ++q) known_or_init(&known[q]);
     while (live) { /* widest filter first (nearest the light) */
@@ -419,13 +423,9 @@ static void quadrant_cull(const shade_ctx *c, const mdi_receiver *r, shade_memo 
         if (box[2] - box[0] < QUADRANT_PIXELS && box[3] - box[1] < QUADRANT_PIXELS) continue;
         /* The crossings' centres, off the receiver toward a finite light: su < 0 rays run left
          * of the run's two boundaries' centres, su >= 0 rays right of them. */
-        double ox = finite ? gr->ox[k] : 0.0, oy = finite ? gr->oy[k] : 0.0;
-        double px = finite ? gr->ox[k + 1] : 0.0, py = finite ? gr->oy[k + 1] : 0.0;
-        /* The transformed pixel's cross terms: sv moves a sample along x by up to |vx|, su
-         * along y by up to |uy| (mdi_receiver: ux, vy >= 0); independent rays leave a ray's
-         * place anywhere on it, whatever its light point. */
-        int anywhere = c->prm->independent_rays != 0;
-        double cx = anywhere ? r->fx : fabs(r->vx), cy = anywhere ? r->fy : fabs(r->uy);
+        double ox, oy, px, py;
+        filter_centre(c, k, gr, &ox, &oy);
+        filter_centre(c, k + 1, gr, &px, &py);
         int64_t lo_x = mdi_ifloor(r->x + mdi_min(ox, px) - cx),
                 hi_x = mdi_ifloor(r->x + mdi_max(ox, px) + cx);
         int64_t lo_y = mdi_ifloor(r->y + mdi_min(oy, py) - cy),
